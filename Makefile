@@ -1,0 +1,29 @@
+# The two commands of the quick start: `make sim` and `make test`. Both set up .venv themselves.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: test lint sim bench clean
+
+# Recreate the venv when it is missing or broken, reinstall when pyproject.toml changed.
+$(STAMP): pyproject.toml
+	@if ! $(PY) -c 'import sys' >/dev/null 2>&1; then rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); fi
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(PY) -m ruff check robotnav drivers firmware_proto tests tools
+
+sim: $(STAMP)
+	$(VENV)/bin/robotnav sim config/scenarios/lab_dynamic.yaml --mode hybrid --plot out/lab_dynamic.png --json out/lab_dynamic.json
+
+bench: $(STAMP)
+	$(VENV)/bin/robotnav bench all --json out/bench.json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,35 @@
+# The real robot: 4 x 97 mm mecanum wheels, RPLidar A1 on USB serial, MPU9250 on I2C bus 1,
+# motor MCU on USB serial. Units are in the key names; angles in rad.
+drive: mecanum
+
+geometry:
+  wheel_radius_m: 0.0485
+  lx_m: 0.095                 # half wheelbase (centre to front axle)
+  ly_m: 0.105                 # half track (centre to wheel contact, sideways)
+  footprint_radius_m: 0.18
+  encoder_counts_per_rev: 1320   # 11 PPR x 4 (quadrature) x 30:1 gearbox
+
+limits:
+  max_vx_mps: 0.5
+  max_vy_mps: 0.4
+  max_wz_radps: 1.5
+  max_ax_mps2: 1.0
+  max_ay_mps2: 1.0
+  max_alpha_radps2: 3.0
+  max_wheel_speed_radps: 30.0
+  min_vx_mps: -0.2
+
+drivers:
+  lidar:
+    backend: rplidar
+    port: /dev/ttyUSB0
+  imu:
+    backend: mpu9250
+    bus: 1
+    address: 0x68
+  motors:
+    backend: mcu_serial
+    port: /dev/ttyACM0
+
+loop:
+  rate_hz: 20.0

@@ -1,0 +1,30 @@
+# The same robot as config/robot.yaml, with every driver backend simulated.
+drive: mecanum
+
+geometry:
+  wheel_radius_m: 0.0485
+  lx_m: 0.095
+  ly_m: 0.105
+  footprint_radius_m: 0.18
+  encoder_counts_per_rev: 1320
+
+limits:
+  max_vx_mps: 0.5
+  max_vy_mps: 0.4
+  max_wz_radps: 1.5
+  max_ax_mps2: 1.0
+  max_ay_mps2: 1.0
+  max_alpha_radps2: 3.0
+  max_wheel_speed_radps: 30.0
+  min_vx_mps: -0.2
+
+drivers:
+  lidar:
+    backend: sim
+  imu:
+    backend: sim
+  motors:
+    backend: sim
+
+loop:
+  rate_hz: 20.0

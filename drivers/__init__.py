@@ -1,0 +1,1 @@
+"""Hardware behind interfaces: one interface per device family (see drivers.base)."""

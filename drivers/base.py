@@ -1,0 +1,260 @@
+"""The driver interfaces: one per device family (lidar, IMU, motor controller).
+
+The pattern is python-can's ``recv()`` over ``_recv_internal()``: the public methods live here and
+do the timestamping, validation, bad-data counting and staleness checks once; a backend implements
+small hooks. A threaded backend pushes data with ``_publish_*`` from its reader thread; a backend
+that produces data on demand (the simulator) overrides ``_poll()``, which the public getters call.
+
+Every backend class has a ``Params`` frozen dataclass (its config keys) and is built as
+``Backend(params, clock=..., **collaborators)`` by :mod:`drivers.registry`.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import math
+import threading
+from abc import ABC, abstractmethod
+from typing import Iterable
+
+import numpy as np
+
+from robotnav.clock import Clock
+from robotnav.types import DeviceHealth, DeviceInfo, ImuSample, LaserScan, WheelState
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoParams:
+    """A backend with no configuration keys."""
+
+
+class Driver(ABC):
+    """Lifecycle, counters, failure state and staleness shared by every driver."""
+
+    Params: type = NoParams
+    family = "device"
+
+    def __init__(self, clock: Clock, stale_after_s: float) -> None:
+        self.clock = clock
+        self.stale_after_s = float(stale_after_s)
+        self._lock = threading.Lock()
+        self._counters: collections.Counter[str] = collections.Counter()
+        self._last_rx: float | None = None  # clock time of the newest accepted datum
+        self._failure: str | None = None
+        self._opened = False
+
+    # lifecycle -----------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the device (idempotent). Raises DeviceError if it cannot be opened."""
+        if not self._opened:
+            self._open()
+            self._opened = True
+
+    def close(self) -> None:
+        """Stop and release the device (idempotent, never raises for an already-gone device)."""
+        if self._opened:
+            self._opened = False
+            try:
+                self._close()
+            except Exception:  # closing a vanished device must not mask the original problem
+                log.exception("%s: error while closing", self.family)
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _open(self) -> None:
+        """Backend hook: open ports, start threads."""
+
+    def _close(self) -> None:
+        """Backend hook: stop threads (joining them) and close ports."""
+
+    def _poll(self) -> None:
+        """Backend hook: produce data on demand (simulated backends)."""
+
+    # health --------------------------------------------------------------------------------
+    def count(self, name: str, n: int = 1) -> None:
+        with self._lock:
+            self._counters[name] += n
+
+    def counters(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._counters)
+
+    def mark_failed(self, reason: str) -> None:
+        """Report the device unusable (the safety layer stops the robot); logged once per change."""
+        with self._lock:
+            changed = self._failure != reason
+            self._failure = reason
+        if changed:
+            log.warning("%s failed: %s", self.family, reason)
+
+    def mark_ok(self) -> None:
+        with self._lock:
+            was = self._failure
+            self._failure = None
+        if was is not None:
+            log.info("%s recovered (was: %s)", self.family, was)
+
+    def _touch(self) -> None:
+        self._last_rx = self.clock.now()
+
+    def health(self) -> DeviceHealth:
+        now = self.clock.now()
+        with self._lock:
+            last, failure, counters = self._last_rx, self._failure, dict(self._counters)
+        age = None if last is None else now - last
+        stale = age is None or age > self.stale_after_s
+        if failure is not None:
+            status = failure
+        elif age is None:
+            status = "no data yet"
+        elif stale:
+            status = f"stale: no data for {age:.3f} s (limit {self.stale_after_s:g} s)"
+        else:
+            status = "ok"
+        return DeviceHealth(ok=failure is None and not stale, stale=stale, age_s=age,
+                            status=status, counters=counters)
+
+
+class Lidar(Driver):
+    """A 2-D scanning lidar: the newest full revolution, in the laser frame."""
+
+    family = "lidar"
+
+    def __init__(self, clock: Clock, stale_after_s: float = 0.5) -> None:
+        super().__init__(clock, stale_after_s)
+        self._scan: LaserScan | None = None
+
+    def latest_scan(self) -> LaserScan | None:
+        """The newest full revolution, or None before the first one."""
+        self._poll()
+        with self._lock:
+            return self._scan
+
+    def info(self) -> DeviceInfo:
+        return self._info()
+
+    def _info(self) -> DeviceInfo:
+        return DeviceInfo(model=type(self).__name__)
+
+    def _publish_scan(self, scan: LaserScan) -> bool:
+        """Validate and store a revolution; a bad one is counted and dropped."""
+        if len(scan) == 0 or not np.all(np.isfinite(scan.angles)) or not np.all(np.isfinite(scan.time_offsets)):
+            self.count("bad_scans")
+            return False
+        with self._lock:
+            self._scan = scan
+            self._counters["scans"] += 1
+        self._touch()
+        return True
+
+
+class Imu(Driver):
+    """An inertial measurement unit: samples since the last read, in the robot frame."""
+
+    family = "imu"
+
+    def __init__(self, clock: Clock, stale_after_s: float = 0.1, queue_len: int = 256) -> None:
+        super().__init__(clock, stale_after_s)
+        self._samples: collections.deque[ImuSample] = collections.deque(maxlen=queue_len)
+        self._latest: ImuSample | None = None
+        self.has_magnetometer = True
+
+    def read_samples(self) -> list[ImuSample]:
+        """All samples since the previous call (oldest first; the queue keeps the newest)."""
+        self._poll()
+        with self._lock:
+            out = list(self._samples)
+            self._samples.clear()
+        return out
+
+    def latest_sample(self) -> ImuSample | None:
+        self._poll()
+        with self._lock:
+            return self._latest
+
+    def identity(self) -> DeviceInfo:
+        return self._identity()
+
+    def _identity(self) -> DeviceInfo:
+        return DeviceInfo(model=type(self).__name__)
+
+    def _publish_sample(self, sample: ImuSample) -> bool:
+        ok = np.all(np.isfinite(sample.accel)) and np.all(np.isfinite(sample.gyro)) and math.isfinite(sample.stamp)
+        if ok and sample.mag is not None and not np.all(np.isfinite(sample.mag)):
+            sample = dataclasses.replace(sample, mag=None)
+            self.count("bad_mag")
+        if not ok:
+            self.count("bad_samples")
+            return False
+        with self._lock:
+            self._samples.append(sample)
+            self._latest = sample
+            self._counters["samples"] += 1
+        self._touch()
+        return True
+
+
+class MotorController(Driver):
+    """The motor MCU: four wheel-speed commands in, wheel state (encoders, speeds) out."""
+
+    family = "motors"
+
+    def __init__(self, clock: Clock, max_wheel_speed_radps: float, stale_after_s: float = 0.2) -> None:
+        super().__init__(clock, stale_after_s)
+        self.max_wheel_speed_radps = float(max_wheel_speed_radps)
+        self._state: WheelState | None = None
+
+    def command(self, wheel_speeds_radps: Iterable[float]) -> None:
+        """Command four wheel speeds (rad/s, WHEEL_ORDER). Non-finite input commands a stop."""
+        w = np.asarray(list(wheel_speeds_radps), dtype=float)
+        if w.shape != (4,) or not np.all(np.isfinite(w)):
+            self.count("bad_commands")
+            log.warning("motors: refusing command %r; stopping instead", w.tolist())
+            self._send_stop()
+            return
+        peak = float(np.max(np.abs(w)))
+        if peak > self.max_wheel_speed_radps:
+            self.count("clipped_commands")
+            w = w * (self.max_wheel_speed_radps / peak)  # scale together: keeps the direction
+        self._send_command(w)
+        self.count("commands")
+
+    def stop(self) -> None:
+        """Stop all wheels now."""
+        self._send_stop()
+        self.count("stops")
+
+    def latest_state(self) -> WheelState | None:
+        self._poll()
+        with self._lock:
+            return self._state
+
+    def link_health(self) -> DeviceHealth:
+        return self.health()
+
+    def _publish_state(self, state: WheelState) -> bool:
+        if not np.all(np.isfinite(state.wheel_speeds_radps)) or not math.isfinite(state.stamp):
+            self.count("bad_states")
+            return False
+        with self._lock:
+            self._state = state
+            self._counters["states"] += 1
+        self._touch()
+        return True
+
+    @abstractmethod
+    def _send_command(self, wheel_speeds_radps: np.ndarray) -> None:
+        """Backend hook: send a validated, clipped command."""
+
+    @abstractmethod
+    def _send_stop(self) -> None:
+        """Backend hook: stop the wheels."""

@@ -1,0 +1,5 @@
+import sys
+
+from robotnav.cli import main
+
+sys.exit(main())

@@ -1,0 +1,71 @@
+"""The ``robotnav`` command. Each subcommand lives in ``robotnav/commands/<name>.py`` and provides
+``add_parser(subparsers)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
+
+Every typed failure becomes one line on stderr and its exit status (2 for bad input); there is no
+traceback unless ``--log-level debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from robotnav import __version__
+from robotnav.errors import RobotnavError
+
+COMMANDS = ("check_config", "plan", "sim", "run", "bench", "probe")
+
+log = logging.getLogger("robotnav")
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"],
+                   help="logging verbosity (default: info)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="robotnav", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"robotnav {__version__}")
+    _add_common(parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"robotnav.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"robotnav.commands.{name}":
+                continue  # command not built yet
+            raise
+        p = module.add_parser(sub)
+        _add_common(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level.upper()), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%H:%M:%S",
+                        force=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    setup_logging(args.log_level)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except RobotnavError as e:
+        if args.log_level == "debug":
+            log.exception("failed")
+        print(f"robotnav: {e}", file=sys.stderr)
+        return e.exit_status
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

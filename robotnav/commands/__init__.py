@@ -1,0 +1,1 @@
+"""Subcommands of the ``robotnav`` command, one module each."""

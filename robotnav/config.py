@@ -1,0 +1,134 @@
+"""The robot configuration: YAML → typed frozen dataclasses, validated on load.
+
+``load_config(path)`` returns a :class:`RobotConfig` or raises :class:`ConfigError` with one line:
+``config/robot.yaml: limits.max_vx_mps: expected a number > 0, got -0.5``. Each subsystem owns the
+dataclass of its own section (``robotnav/<subsystem>/params.py``); this module assembles them.
+Driver sections name a backend, and the backend's own ``Params`` validate the remaining keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Any, Literal
+
+from drivers.registry import registry
+from robotnav.configschema import Context, Invalid, _show, load_file, load_section, param
+from robotnav.control.params import DWAParams
+from robotnav.errors import ConfigError
+from robotnav.localization.params import LocalizationParams
+from robotnav.maps.params import MapParams
+from robotnav.navigation.params import NavigationParams
+from robotnav.perception.params import PerceptionParams
+from robotnav.planning.params import PlannerParams
+
+
+@dataclasses.dataclass(frozen=True)
+class GeometryConfig:
+    wheel_radius_m: float = param(gt=0, lt=1)
+    lx_m: float = param(gt=0, doc="half wheelbase: centre to front axle")
+    ly_m: float = param(gt=0, doc="half track: centre to wheel contact, sideways")
+    footprint_radius_m: float = param(gt=0)
+    encoder_counts_per_rev: int = param(gt=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitsConfig:
+    max_vx_mps: float = param(gt=0)
+    max_vy_mps: float = param(ge=0)
+    max_wz_radps: float = param(gt=0)
+    max_ax_mps2: float = param(gt=0)
+    max_ay_mps2: float = param(gt=0)
+    max_alpha_radps2: float = param(gt=0, doc="angular acceleration limit")
+    max_wheel_speed_radps: float = param(gt=0)
+    min_vx_mps: float = param(0.0, le=0, doc="most negative forward speed (reversing)")
+
+
+@dataclasses.dataclass(frozen=True)
+class DriverConfig:
+    """``{backend: NAME, ...}``: the backend's name and its validated Params."""
+
+    family: str
+    backend: str
+    params: Any
+
+    @classmethod
+    def for_family(cls, family: str, data: Any, ctx: Context, prefix: str) -> DriverConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(ctx.source, prefix, "a mapping with a backend key", _show(data))
+        if "backend" not in data:
+            names = ", ".join(registry(family).names())
+            raise ConfigError(ctx.source, f"{prefix}.backend", f"a backend name ({names})", "nothing (missing key)")
+        name = data["backend"]
+        backend_cls = registry(family).load(str(name), source=ctx.source, key=f"{prefix}.backend")
+        rest = {k: v for k, v in data.items() if k != "backend"}
+        params = load_section(backend_cls.Params, rest, ctx, prefix)
+        return cls(family=family, backend=str(name), params=params)
+
+
+@dataclasses.dataclass(frozen=True)
+class DriversConfig:
+    lidar: DriverConfig
+    imu: DriverConfig
+    motors: DriverConfig
+
+    @classmethod
+    def from_config(cls, data: Any, ctx: Context, prefix: str) -> DriversConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(ctx.source, prefix, "a mapping with lidar, imu and motors", _show(data))
+        families = ("lidar", "imu", "motors")
+        for k in data:
+            if k not in families:
+                raise ConfigError(ctx.source, f"{prefix}.{k}", "a known key (imu, lidar, motors)", "an unknown key")
+        out = {}
+        for fam in families:
+            if fam not in data:
+                raise ConfigError(ctx.source, f"{prefix}.{fam}", "a driver section with a backend", "nothing (missing key)")
+            out[fam] = DriverConfig.for_family(fam, data[fam], ctx, f"{prefix}.{fam}")
+        return cls(**out)
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyParams:
+    stop_margin_m: float = param(0.05, ge=0, doc="stop zone = footprint radius + this, along the motion")
+    scan_timeout_s: float = param(0.5, gt=0)
+    wheel_timeout_s: float = param(0.2, gt=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopParams:
+    rate_hz: float = param(20.0, gt=0, le=200)
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    drive: Literal["mecanum", "differential"]
+    geometry: GeometryConfig
+    limits: LimitsConfig
+    drivers: DriversConfig
+    map: MapParams = dataclasses.field(default_factory=MapParams)
+    planner: PlannerParams = dataclasses.field(default_factory=PlannerParams)
+    dwa: DWAParams = dataclasses.field(default_factory=DWAParams)
+    perception: PerceptionParams = dataclasses.field(default_factory=PerceptionParams)
+    localization: LocalizationParams = dataclasses.field(default_factory=LocalizationParams)
+    navigation: NavigationParams = dataclasses.field(default_factory=NavigationParams)
+    safety: SafetyParams = dataclasses.field(default_factory=SafetyParams)
+    loop: LoopParams = dataclasses.field(default_factory=LoopParams)
+    source: str = dataclasses.field(default="", init=False, compare=False)
+
+    def check(self) -> None:
+        if self.drive == "differential" and self.limits.max_vy_mps != 0:
+            raise Invalid("limits.max_vy_mps", "0 for a differential drive", self.limits.max_vy_mps)
+        lim, g = self.limits, self.geometry
+        # the wheels must be able to reach the body speed limits
+        need = lim.max_vx_mps / g.wheel_radius_m
+        if need > lim.max_wheel_speed_radps + 1e-9:
+            raise Invalid("limits.max_wheel_speed_radps",
+                          f"a number >= max_vx_mps / wheel_radius_m ({need:.3g})", lim.max_wheel_speed_radps)
+
+
+def load_config(path: str | pathlib.Path) -> RobotConfig:
+    """Load and validate a robot configuration file."""
+    cfg = load_file(RobotConfig, path)
+    object.__setattr__(cfg, "source", str(path))
+    return cfg

@@ -1,0 +1,13 @@
+"""Configuration of how maps are read and inflated (section ``map``)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from robotnav.configschema import param
+
+
+@dataclasses.dataclass(frozen=True)
+class MapParams:
+    unknown_is_occupied: bool = True  # unknown cells block planning unless switched off
+    inflation_margin_m: float = param(0.05, ge=0, doc="safety margin added to the footprint radius")

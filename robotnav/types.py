@@ -1,0 +1,208 @@
+"""Core value types shared by every layer.
+
+SI units throughout (m, s, rad); ROS frame conventions (x forward, y left, yaw counter-clockwise);
+angles wrapped to (-pi, pi]. Timestamps are seconds from the injected clock.
+Wheel order everywhere is front-left, front-right, rear-left, rear-right (``WHEEL_ORDER``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+WHEEL_ORDER = ("front_left", "front_right", "rear_left", "rear_right")
+
+
+def wrap_angle(a):
+    """Wrap an angle (scalar or array) to (-pi, pi]."""
+    if np.ndim(a) == 0:
+        w = math.remainder(float(a), 2.0 * math.pi)  # in [-pi, pi]
+        return math.pi if w == -math.pi else w
+    arr = np.asarray(a, dtype=float)
+    w = np.remainder(arr + np.pi, 2.0 * np.pi) - np.pi  # in [-pi, pi)
+    return np.where(w == -np.pi, np.pi, w)
+
+
+def _readonly(a, dtype=float, shape_tail: tuple[int, ...] | None = None) -> np.ndarray:
+    arr = np.array(a, dtype=dtype, copy=True)
+    if shape_tail is not None and arr.shape[1:] != shape_tail:
+        raise ValueError(f"expected shape (N, {', '.join(map(str, shape_tail))}), got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    """A pose in the plane: position (m) and yaw (rad, wrapped)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x", float(self.x))
+        object.__setattr__(self, "y", float(self.y))
+        object.__setattr__(self, "yaw", wrap_angle(self.yaw))
+
+    def compose(self, other: Pose2D) -> Pose2D:
+        """self ⊕ other: ``other`` expressed in self's frame, returned in self's parent frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Pose2D(self.x + c * other.x - s * other.y,
+                      self.y + s * other.x + c * other.y,
+                      self.yaw + other.yaw)
+
+    def inverse(self) -> Pose2D:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Pose2D(-c * self.x - s * self.y, s * self.x - c * self.y, -self.yaw)
+
+    def transform_points(self, pts: np.ndarray) -> np.ndarray:
+        """Map (N, 2) points from this pose's frame into its parent frame."""
+        pts = np.asarray(pts, dtype=float)
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        out = np.empty_like(pts)
+        out[:, 0] = self.x + c * pts[:, 0] - s * pts[:, 1]
+        out[:, 1] = self.y + s * pts[:, 0] + c * pts[:, 1]
+        return out
+
+    def distance_to(self, other: Pose2D) -> float:
+        return math.hypot(other.x - self.x, other.y - self.y)
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.yaw])
+
+
+@dataclass(frozen=True)
+class Twist2D:
+    """Body-frame velocity of a holonomic base: vx forward, vy left (m/s), wz CCW (rad/s)."""
+
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("vx", "vy", "wz"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.vx, self.vy, self.wz])
+
+    def is_zero(self, tol: float = 1e-9) -> bool:
+        return abs(self.vx) <= tol and abs(self.vy) <= tol and abs(self.wz) <= tol
+
+
+ZERO_TWIST = Twist2D()
+
+
+@dataclass(frozen=True, eq=False)
+class LaserScan:
+    """One full revolution of a 2-D lidar, in the ``laser`` frame.
+
+    ``angles`` (rad, CCW from the laser's x axis), ``ranges`` (m; invalid beams are NaN/inf/0),
+    ``time_offsets`` (s after ``stamp`` at which each beam was measured). ``stamp`` is the time of
+    the first beam.
+    """
+
+    stamp: float
+    angles: np.ndarray
+    ranges: np.ndarray
+    time_offsets: np.ndarray
+    range_min: float = 0.15
+    range_max: float = 12.0
+    frame: str = "laser"
+
+    def __post_init__(self) -> None:
+        for name in ("angles", "ranges", "time_offsets"):
+            object.__setattr__(self, name, _readonly(getattr(self, name)))
+        n = self.angles.shape
+        if self.angles.ndim != 1 or self.ranges.shape != n or self.time_offsets.shape != n:
+            raise ValueError(
+                f"scan arrays must be 1-D of one length: angles {self.angles.shape}, "
+                f"ranges {self.ranges.shape}, time_offsets {self.time_offsets.shape}")
+
+    def __len__(self) -> int:
+        return int(self.angles.shape[0])
+
+    def valid_mask(self) -> np.ndarray:
+        """Beams with a finite range inside [range_min, range_max]."""
+        r = self.ranges
+        with np.errstate(invalid="ignore"):
+            return np.isfinite(r) & (r >= self.range_min) & (r <= self.range_max)
+
+
+@dataclass(frozen=True, eq=False)
+class ImuSample:
+    """One IMU sample in the robot frame: accel (m/s^2), gyro (rad/s), mag (T, or None)."""
+
+    stamp: float
+    accel: np.ndarray
+    gyro: np.ndarray
+    mag: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "accel", _readonly(self.accel))
+        object.__setattr__(self, "gyro", _readonly(self.gyro))
+        if self.mag is not None:
+            object.__setattr__(self, "mag", _readonly(self.mag))
+        for name in ("accel", "gyro") + (("mag",) if self.mag is not None else ()):
+            if getattr(self, name).shape != (3,):
+                raise ValueError(f"ImuSample.{name} must have 3 components")
+
+
+@dataclass(frozen=True, eq=False)
+class WheelState:
+    """Encoder counts (cumulative, signed) and measured wheel speeds (rad/s), in WHEEL_ORDER."""
+
+    stamp: float
+    encoder_counts: np.ndarray
+    wheel_speeds_radps: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "encoder_counts", _readonly(self.encoder_counts, dtype=np.int64))
+        object.__setattr__(self, "wheel_speeds_radps", _readonly(self.wheel_speeds_radps))
+        if self.encoder_counts.shape != (4,) or self.wheel_speeds_radps.shape != (4,):
+            raise ValueError("WheelState needs 4 encoder counts and 4 wheel speeds")
+
+
+@dataclass(frozen=True, eq=False)
+class Path:
+    """A planned path in the ``map`` frame: (N, 2) points in metres, plus its key points."""
+
+    points: np.ndarray
+    key_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    frame: str = "map"
+    stamp: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "points", _readonly(np.reshape(self.points, (-1, 2))))
+        object.__setattr__(self, "key_points", _readonly(np.reshape(self.key_points, (-1, 2))))
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def length_m(self) -> float:
+        if len(self) < 2:
+            return 0.0
+        return float(np.sum(np.hypot(*np.diff(self.points, axis=0).T)))
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What a device says about itself."""
+
+    model: str
+    firmware: str = ""
+    hardware: str = ""
+    serial: str = ""
+
+
+@dataclass(frozen=True)
+class DeviceHealth:
+    """A driver's view of its device: usable or not, and why."""
+
+    ok: bool
+    stale: bool
+    age_s: float | None
+    status: str = "ok"
+    counters: dict = field(default_factory=dict)

@@ -1,0 +1,53 @@
+import math
+
+import numpy as np
+import pytest
+
+from robotnav.types import LaserScan, Path, Pose2D, Twist2D, WheelState, wrap_angle
+
+
+@pytest.mark.parametrize("a", [-10.0, -math.pi, -3.0, 0.0, 1.0, math.pi, 3 * math.pi, 7.5, -7.5])
+def test_wrap_angle_range_and_equivalence(a):
+    w = wrap_angle(a)
+    assert -math.pi < w <= math.pi
+    assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-12)
+    assert math.isclose(math.sin(w), math.sin(a), abs_tol=1e-12)
+
+
+def test_wrap_angle_array_matches_scalar():
+    a = np.array([-math.pi, math.pi, -3 * math.pi, 0.5, 9.0])
+    np.testing.assert_allclose(wrap_angle(a), [wrap_angle(float(x)) for x in a])
+    assert wrap_angle(-math.pi) == math.pi
+
+
+def test_pose_yaw_is_wrapped_and_compose_inverse_roundtrip():
+    p = Pose2D(1.0, 2.0, 4.0)
+    assert -math.pi < p.yaw <= math.pi
+    q = Pose2D(0.3, -0.2, 0.7)
+    r = p.compose(q).compose(q.inverse())
+    assert math.isclose(r.x, p.x, abs_tol=1e-12) and math.isclose(r.y, p.y, abs_tol=1e-12)
+    assert math.isclose(r.yaw, p.yaw, abs_tol=1e-12)
+
+
+def test_pose_transform_points_ros_convention():
+    # robot facing +y (yaw = +90 deg, CCW): a point 1 m ahead (x forward) lies at +y in the map
+    p = Pose2D(0.0, 0.0, math.pi / 2)
+    out = p.transform_points(np.array([[1.0, 0.0], [0.0, 1.0]]))
+    np.testing.assert_allclose(out, [[0.0, 1.0], [-1.0, 0.0]], atol=1e-12)
+
+
+def test_scan_validates_shapes_and_masks_invalid():
+    s = LaserScan(0.0, [0.0, 1.0, 2.0, 3.0], [1.0, np.nan, 0.0, 20.0], [0, 0.01, 0.02, 0.03])
+    assert s.valid_mask().tolist() == [True, False, False, False]
+    with pytest.raises(ValueError):
+        LaserScan(0.0, [0.0, 1.0], [1.0], [0.0, 0.0])
+    with pytest.raises(ValueError):
+        s.ranges[0] = 3.0  # read-only
+
+
+def test_wheel_state_and_path():
+    with pytest.raises(ValueError):
+        WheelState(0.0, [1, 2, 3], [0, 0, 0])
+    path = Path([[0, 0], [3, 4]])
+    assert path.length_m() == pytest.approx(5.0)
+    assert Twist2D().is_zero() and not Twist2D(vx=0.1).is_zero()
