@@ -1,0 +1,1 @@
+"""imu drivers: real backend, simulated backend, byte-level emulator."""

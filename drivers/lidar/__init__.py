@@ -1,0 +1,1 @@
+"""lidar drivers: real backend, simulated backend, byte-level emulator."""

@@ -1,0 +1,1 @@
+"""motors drivers: real backend, simulated backend, byte-level emulator."""

@@ -1,0 +1,38 @@
+"""``robotnav bench NAME``: run a benchmark (or ``all``), print its table, optionally write JSON."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import pathlib
+
+BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar")
+
+
+def add_parser(sub):
+    p = sub.add_parser("bench", help="run benchmarks (medians, ratios against in-run baselines)")
+    p.add_argument("name", choices=BENCHES + ("all",), help="which benchmark")
+    p.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    return p
+
+
+def run(args) -> int:
+    names = BENCHES if args.name == "all" else (args.name,)
+    results = {}
+    for name in names:
+        try:
+            module = importlib.import_module(f"robotnav.bench.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"robotnav.bench.{name}" and args.name == "all":
+                continue
+            raise
+        print(f"== bench {name} ==", flush=True)
+        results[name] = module.run(quick=args.quick)
+    if args.json:
+        out = pathlib.Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        data = results if args.name == "all" else results[args.name]
+        out.write_text(json.dumps(data, indent=2))
+        print(f"wrote {out}")
+    return 0

@@ -1,0 +1,112 @@
+"""Drive kinematics: body twist ↔ wheel speeds. One module for the controller, simulator and driver.
+
+Mecanum (X-configuration rollers, wheels in WHEEL_ORDER = FL, FR, RL, RR), with ``L = lx + ly``:
+
+    w_fl = (vx - vy - L wz) / r        vx = r (w_fl + w_fr + w_rl + w_rr) / 4
+    w_fr = (vx + vy + L wz) / r        vy = r (-w_fl + w_fr + w_rl - w_rr) / 4
+    w_rl = (vx + vy - L wz) / r        wz = r (-w_fl + w_fr - w_rl + w_rr) / (4 L)
+    w_rr = (vx - vy + L wz) / r
+
+Differential (paper eqs. 6-9 with vy = 0): left wheels (FL, RL) at (v - wz b)/r, right wheels at
+(v + wz b)/r, where b = ly is half the track.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from robotnav.types import Pose2D, Twist2D, wrap_angle
+
+
+@dataclass(frozen=True)
+class MecanumKinematics:
+    wheel_radius_m: float
+    lx_m: float
+    ly_m: float
+
+    holonomic = True
+
+    def __post_init__(self) -> None:
+        r, L = self.wheel_radius_m, self.lx_m + self.ly_m
+        inv = np.array([[1, -1, -L], [1, 1, L], [1, 1, -L], [1, -1, L]], dtype=float) / r
+        fwd = np.array([[1, 1, 1, 1], [-1, 1, 1, -1], [-1 / L, 1 / L, -1 / L, 1 / L]]) * (r / 4)
+        object.__setattr__(self, "_inv", inv)
+        object.__setattr__(self, "_fwd", fwd)
+
+    def inverse(self, twist: Twist2D) -> np.ndarray:
+        """Wheel speeds (rad/s, WHEEL_ORDER) that produce ``twist``."""
+        return self._inv @ np.array([twist.vx, twist.vy, twist.wz])
+
+    def inverse_array(self, v: np.ndarray) -> np.ndarray:
+        """Vectorised inverse: ``v[..., 3]`` (vx, vy, wz) → ``[..., 4]`` wheel speeds."""
+        return np.asarray(v, dtype=float) @ self._inv.T
+
+    def forward(self, wheel_speeds_radps) -> Twist2D:
+        """Body twist from four wheel speeds (least squares for the mecanum's 4→3 map)."""
+        vx, vy, wz = self._fwd @ np.asarray(wheel_speeds_radps, dtype=float)
+        return Twist2D(vx, vy, wz)
+
+    def forward_array(self, w: np.ndarray) -> np.ndarray:
+        return np.asarray(w, dtype=float) @ self._fwd.T
+
+
+@dataclass(frozen=True)
+class DifferentialKinematics:
+    """Unicycle model: forward speed and yaw rate only (vy is always 0)."""
+
+    wheel_radius_m: float
+    ly_m: float
+    lx_m: float = 0.0
+
+    holonomic = False
+
+    def inverse(self, twist: Twist2D) -> np.ndarray:
+        r, b = self.wheel_radius_m, self.ly_m
+        left = (twist.vx - twist.wz * b) / r
+        right = (twist.vx + twist.wz * b) / r
+        return np.array([left, right, left, right])
+
+    def inverse_array(self, v: np.ndarray) -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        r, b = self.wheel_radius_m, self.ly_m
+        left = (v[..., 0] - v[..., 2] * b) / r
+        right = (v[..., 0] + v[..., 2] * b) / r
+        return np.stack([left, right, left, right], axis=-1)
+
+    def forward(self, wheel_speeds_radps) -> Twist2D:
+        w = np.asarray(wheel_speeds_radps, dtype=float)
+        left, right = (w[0] + w[2]) / 2, (w[1] + w[3]) / 2
+        r, b = self.wheel_radius_m, self.ly_m
+        return Twist2D(r * (left + right) / 2, 0.0, r * (right - left) / (2 * b))
+
+    def forward_array(self, w: np.ndarray) -> np.ndarray:
+        w = np.asarray(w, dtype=float)
+        left, right = (w[..., 0] + w[..., 2]) / 2, (w[..., 1] + w[..., 3]) / 2
+        r, b = self.wheel_radius_m, self.ly_m
+        return np.stack([r * (left + right) / 2, np.zeros_like(left), r * (right - left) / (2 * b)], axis=-1)
+
+
+def kinematics_for(drive: str, wheel_radius_m: float, lx_m: float, ly_m: float):
+    """The kinematics object for a config's ``drive``."""
+    if drive == "mecanum":
+        return MecanumKinematics(wheel_radius_m, lx_m, ly_m)
+    if drive == "differential":
+        return DifferentialKinematics(wheel_radius_m, ly_m, lx_m)
+    raise ValueError(f"unknown drive {drive!r}")
+
+
+def integrate_twist(pose: Pose2D, twist: Twist2D, dt: float) -> Pose2D:
+    """Exact pose after holding a constant body twist for ``dt`` (arc, not straight-line, motion)."""
+    vx, vy, wz = twist.vx, twist.vy, twist.wz
+    th = pose.yaw
+    if abs(wz) < 1e-9:
+        dx_b, dy_b = vx * dt, vy * dt
+    else:
+        s, c = math.sin(wz * dt), math.cos(wz * dt)
+        dx_b = (vx * s - vy * (1 - c)) / wz
+        dy_b = (vx * (1 - c) + vy * s) / wz
+    ct, st = math.cos(th), math.sin(th)
+    return Pose2D(pose.x + ct * dx_b - st * dy_b, pose.y + st * dx_b + ct * dy_b, wrap_angle(th + wz * dt))
