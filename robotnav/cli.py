@@ -26,7 +26,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="robotnav", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="robotnav", description="robotnav: improved A* + DWA navigation for a mecanum robot")
     parser.add_argument("--version", action="version", version=f"robotnav {__version__}")
     _add_common(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -101,7 +101,9 @@ class LaserScan:
 
     ``angles`` (rad, CCW from the laser's x axis), ``ranges`` (m; invalid beams are NaN/inf/0),
     ``time_offsets`` (s after ``stamp`` at which each beam was measured). ``stamp`` is the time of
-    the first beam.
+    the first beam. ``mount`` is the laser frame's pose in ``base_link``: drivers apply the sensor's
+    own conventions (clockwise degrees, upside-down mounting) so that angles are CCW in that frame,
+    and consumers map beams to the robot as ``mount ⊕ (r cos a, r sin a)``.
     """
 
     stamp: float
@@ -110,6 +112,7 @@ class LaserScan:
     time_offsets: np.ndarray
     range_min: float = 0.15
     range_max: float = 12.0
+    mount: Pose2D = field(default_factory=Pose2D)
     frame: str = "laser"
 
     def __post_init__(self) -> None:
@@ -123,6 +126,12 @@ class LaserScan:
 
     def __len__(self) -> int:
         return int(self.angles.shape[0])
+
+    def points_base(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Beam endpoints (N, 2) in base_link, ignoring motion during the revolution."""
+        m = self.valid_mask() if mask is None else mask
+        r, a = self.ranges[m], self.angles[m]
+        return self.mount.transform_points(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
 
     def valid_mask(self) -> np.ndarray:
         """Beams with a finite range inside [range_min, range_max]."""
