@@ -1,1 +1,1 @@
-
+"""The fixed-rate control loop, wiring from config (one place), service integration."""

@@ -1,0 +1,81 @@
+"""Local goals from the key points of the global path (paper Fig. 14).
+
+The local goal is the next key point ahead of the robot; when that key point is farther than the
+lookahead distance, it is the point of the path at the lookahead distance ahead of the robot
+instead, so that DWA follows the (smoothed) path rather than cutting across. Key points advance as
+the robot passes them; the last local goal is the goal itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robotnav.types import Path
+
+
+class LocalGoalSelector:
+    def __init__(self, path: Path, lookahead_m: float, reached_m: float) -> None:
+        pts = np.asarray(path.points, dtype=float)
+        if len(pts) == 0:
+            raise ValueError("empty path")
+        self.points = pts
+        kp = np.asarray(path.key_points, dtype=float)
+        self.key_points = kp if len(kp) else pts[[0, -1]]
+        self.lookahead_m = lookahead_m
+        self.reached_m = reached_m
+        seg = np.diff(pts, axis=0)
+        self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
+        # arc length of each key point along the dense path
+        self._kp_s = np.array([self._cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in self.key_points])
+        self._k = 1 if len(self.key_points) > 1 else 0
+        self._s = 0.0  # progress along the path (monotone)
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.points[-1]
+
+    def progress_m(self) -> float:
+        return self._s
+
+    def distance_from_path(self, xy) -> float:
+        return float(self._project(np.asarray(xy, dtype=float))[1])
+
+    def _project(self, xy: np.ndarray) -> tuple[float, float]:
+        """Arc length of the closest path point to ``xy`` and the distance to it."""
+        pts = self.points
+        if len(pts) == 1:
+            return 0.0, float(np.hypot(*(xy - pts[0])))
+        a = pts[:-1]
+        d = pts[1:] - a
+        L2 = np.maximum(self._seg_len ** 2, 1e-12)
+        t = np.clip(((xy - a) * d).sum(axis=1) / L2, 0.0, 1.0)
+        proj = a + d * t[:, None]
+        dist = np.hypot(*(proj - xy).T)
+        # only look a little behind the current progress: never jump back along a looping path
+        window = (self._cum[:-1] + t * self._seg_len) >= self._s - 0.5
+        dist_w = np.where(window, dist, np.inf)
+        i = int(np.argmin(dist_w))
+        return float(self._cum[i] + t[i] * self._seg_len[i]), float(dist_w[i])
+
+    def point_at(self, s: float) -> np.ndarray:
+        s = min(max(s, 0.0), float(self._cum[-1]))
+        i = int(np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self.points) - 2)) if len(self.points) > 1 else 0
+        if len(self.points) == 1:
+            return self.points[0]
+        t = (s - self._cum[i]) / max(self._seg_len[i], 1e-12)
+        return self.points[i] + (self.points[i + 1] - self.points[i]) * min(max(t, 0.0), 1.0)
+
+    def update(self, xy) -> np.ndarray:
+        """Advance with the robot at ``xy`` and return the current local goal (x, y)."""
+        xy = np.asarray(xy, dtype=float)
+        s, _ = self._project(xy)
+        self._s = max(self._s, s)
+        n = len(self.key_points)
+        while self._k < n - 1 and (np.hypot(*(self.key_points[self._k] - xy)) < self.reached_m
+                                   or self._kp_s[self._k] <= self._s):
+            self._k += 1
+        kp = self.key_points[self._k]
+        if np.hypot(*(kp - xy)) <= self.lookahead_m:
+            return kp.copy()
+        return self.point_at(self._s + self.lookahead_m)

@@ -1,0 +1,120 @@
+"""A fixed-rate loop with absolute deadlines on the injected clock (donkeycar's Vehicle.start).
+
+The same code runs on the robot (MonotonicClock: sleeps) and in the simulator (a clock whose
+``sleep_until`` steps the world to the deadline). Per-stage compute times are measured with a
+separate ``timer`` (performance counter, not used for scheduling) and summarised as p50/p99;
+a cycle whose compute time exceeds the period is an overrun (on the robot it misses its deadline).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+import time
+from typing import Callable, Protocol
+
+import numpy as np
+
+from robotnav.clock import Clock
+
+log = logging.getLogger(__name__)
+
+
+class Stages:
+    """Timing of named stages within one cycle: ``with stages("perception"): ...``."""
+
+    def __init__(self, timer: Callable[[], float]) -> None:
+        self._timer = timer
+        self.samples: dict[str, list[float]] = {}
+
+    def __call__(self, name: str) -> _StageTimer:
+        return _StageTimer(self, name)
+
+    def add(self, name: str, seconds: float) -> None:
+        self.samples.setdefault(name, []).append(seconds)
+
+
+class _StageTimer:
+    __slots__ = ("_stages", "_name", "_t0")
+
+    def __init__(self, stages: Stages, name: str) -> None:
+        self._stages, self._name = stages, name
+
+    def __enter__(self):
+        self._t0 = self._stages._timer()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stages.add(self._name, self._stages._timer() - self._t0)
+
+
+class CycleBody(Protocol):
+    def cycle(self, now: float, stages: Stages) -> bool:
+        """Run one control cycle; return False to end the loop (mission over)."""
+
+
+@dataclasses.dataclass
+class LoopReport:
+    cycles: int
+    overruns: int
+    cycle_ms_p50: float
+    cycle_ms_p99: float
+    cycle_ms_max: float
+    stage_ms: dict[str, dict[str, float]]
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class ControlLoop:
+    def __init__(self, clock: Clock, body: CycleBody, rate_hz: float,
+                 timer: Callable[[], float] = time.perf_counter) -> None:
+        if rate_hz <= 0:
+            raise ValueError("rate_hz must be > 0")
+        self.clock = clock
+        self.body = body
+        self.period_s = 1.0 / rate_hz
+        self.timer = timer
+        self.stages = Stages(timer)
+        self.cycle_s: list[float] = []
+        self.overruns = 0
+        self._stop = threading.Event()
+
+    def request_stop(self) -> None:
+        """Ask the loop to end after the current cycle (signal handlers call this)."""
+        self._stop.set()
+
+    def run(self, max_cycles: int | None = None) -> LoopReport:
+        t0 = self.clock.now()
+        k = 0
+        while not self._stop.is_set() and (max_cycles is None or k < max_cycles):
+            deadline = t0 + k * self.period_s
+            self.clock.sleep_until(deadline)
+            if self._stop.is_set():
+                break
+            start = self.timer()
+            keep_going = self.body.cycle(self.clock.now(), self.stages)
+            took = self.timer() - start
+            self.cycle_s.append(took)
+            k += 1
+            if took > self.period_s:
+                self.overruns += 1
+                log.debug("cycle %d overran: %.1f ms > %.1f ms", k, took * 1e3, self.period_s * 1e3)
+            # a late cycle does not trigger a burst of catch-up cycles: skip missed deadlines
+            behind = self.clock.now() - (t0 + k * self.period_s)
+            if behind > self.period_s:
+                skip = int(behind / self.period_s)
+                t0 += skip * self.period_s
+            if keep_going is False:
+                break
+        return self.report()
+
+    def report(self) -> LoopReport:
+        c = np.array(self.cycle_s) * 1e3 if self.cycle_s else np.zeros(1)
+        stage_ms = {name: {"p50": float(np.percentile(np.array(v) * 1e3, 50)),
+                           "p99": float(np.percentile(np.array(v) * 1e3, 99))}
+                    for name, v in self.stages.samples.items()}
+        return LoopReport(cycles=len(self.cycle_s), overruns=self.overruns,
+                          cycle_ms_p50=float(np.percentile(c, 50)), cycle_ms_p99=float(np.percentile(c, 99)),
+                          cycle_ms_max=float(c.max()), stage_ms=stage_ms)

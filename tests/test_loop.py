@@ -1,0 +1,53 @@
+import itertools
+
+from robotnav.clock import SimClock
+from robotnav.runtime.loop import ControlLoop
+
+
+class Body:
+    def __init__(self, clock, stop_after=None, work=None):
+        self.times = []
+        self.clock = clock
+        self.stop_after = stop_after
+
+    def cycle(self, now, stages):
+        self.times.append(now)
+        with stages("work"):
+            pass
+        return self.stop_after is None or len(self.times) < self.stop_after
+
+
+def test_fixed_rate_absolute_deadlines_on_sim_clock():
+    clock = SimClock(10.0)
+    body = Body(clock)
+    rep = ControlLoop(clock, body, rate_hz=20, timer=itertools.count(0, 0.001).__next__).run(max_cycles=5)
+    assert body.times == [10.0, 10.05, 10.1, 10.15, 10.2] or all(
+        abs(a - b) < 1e-9 for a, b in zip(body.times, [10.0, 10.05, 10.1, 10.15, 10.2]))
+    assert rep.cycles == 5 and rep.overruns == 0 and "work" in rep.stage_ms
+
+
+def test_overrun_counted_and_body_can_end_loop():
+    clock = SimClock()
+    fake = itertools.count(0, 0.03)  # every timer read advances 30 ms: each cycle "takes" 60 ms
+    body = Body(clock, stop_after=3)
+    rep = ControlLoop(clock, body, rate_hz=20, timer=fake.__next__).run(max_cycles=100)
+    assert rep.cycles == 3 and rep.overruns == 3
+
+
+def test_request_stop():
+    clock = SimClock()
+
+    class Stopper:
+        def __init__(self):
+            self.n = 0
+
+        def cycle(self, now, stages):
+            self.n += 1
+            if self.n == 2:
+                loop.request_stop()
+            return True
+
+    b = Stopper()
+    loop = ControlLoop(clock, b, rate_hz=10)
+    loop.run()
+    assert b.n == 2

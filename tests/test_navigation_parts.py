@@ -1,0 +1,75 @@
+import math
+import threading
+
+import numpy as np
+
+from robotnav.navigation.local_goal import LocalGoalSelector
+from robotnav.navigation.plan_worker import PlanWorker
+from robotnav.navigation.progress import OscillationDamper, ProgressChecker
+from robotnav.navigation.tracker import PurePursuit
+from robotnav.types import Path, Pose2D, Twist2D
+
+
+def l_path():
+    xs = np.linspace(0, 4, 81)
+    leg1 = np.stack([xs, np.zeros_like(xs)], 1)
+    ys = np.linspace(0, 4, 81)[1:]
+    leg2 = np.stack([np.full_like(ys, 4.0), ys], 1)
+    return Path(np.vstack([leg1, leg2]), key_points=[[0, 0], [4, 0], [4, 4]])
+
+
+def test_local_goal_is_key_point_within_lookahead_else_carrot_then_advances():
+    sel = LocalGoalSelector(l_path(), lookahead_m=1.0, reached_m=0.3)
+    g = sel.update((0.0, 0.0))
+    assert np.allclose(g, [1.0, 0.0], atol=0.06)  # key point (4, 0) is beyond the lookahead
+    g = sel.update((3.3, 0.0))
+    assert np.allclose(g, [4.0, 0.0])  # the corner key point, now within the lookahead
+    g = sel.update((3.9, 0.1))  # passing the corner: next key point
+    assert g[0] == 4.0 and g[1] > 0.5
+    g = sel.update((4.0, 3.5))
+    assert np.allclose(g, [4.0, 4.0])  # the last local goal is the goal itself
+    assert abs(sel.distance_from_path((4.5, 3.6)) - 0.5) < 1e-9
+
+
+def test_progress_checker_fires_after_window_without_motion():
+    pc = ProgressChecker(10.0, 0.3)
+    assert not pc.stuck(0.0, 0, 0)
+    assert not pc.stuck(9.9, 0.2, 0)
+    assert pc.stuck(10.0, 0.2, 0)
+    assert not pc.stuck(10.5, 0.5, 0)  # moved 0.5 m: the window restarts
+    assert not pc.stuck(19.0, 0.5, 0) and pc.stuck(20.5, 0.55, 0)
+
+
+def test_oscillation_damper_detects_flip_flop_and_holds_direction():
+    d = OscillationDamper(window_s=3.0, flips=4, hold_s=1.0)
+    out = [d.apply(0.1 * i, Twist2D(0.2, 0, 0.8 if i % 2 else -0.8)) for i in range(12)]
+    assert d.detections >= 1
+    wz = [o.wz for o in out[5:15]]
+    signs = {math.copysign(1, w) for w in wz if abs(w) > 1e-9}
+    assert len(signs) <= 1  # no more reversals while damped
+    assert all(o.vx == 0.2 for o in out[:4])  # the steady component is untouched before detection
+
+
+def test_plan_worker_deterministic_latency_and_errors():
+    w = PlanWorker(deterministic=True, latency_s=0.1)
+    gate = threading.Event()
+
+    def slow():
+        gate.wait(5)
+        return "path"
+
+    assert w.submit(0.0, slow, tag="new goal")
+    assert not w.submit(0.0, slow)  # one at a time
+    assert w.poll(0.05) is None  # not due yet in sim time, whatever the worker does
+    gate.set()
+    assert w.poll(0.1) == ("path", "new goal")  # due: waits for the worker if needed
+    w.submit(1.0, lambda: 1 / 0)
+    out, _ = w.poll(1.2)
+    assert isinstance(out, ZeroDivisionError)
+    w.close()
+
+
+def test_pure_pursuit_follows_path_holonomic():
+    pp = PurePursuit(LocalGoalSelector(l_path(), 1.0, 0.3), 0.4, 0.5, 1.5, holonomic=True)
+    tw = pp.command(Pose2D(1.0, 0.2, 0.0))
+    assert tw.vx > 0.4 and tw.vy < 0  # forward and back towards the path (right = -y)
