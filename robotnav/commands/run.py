@@ -1,0 +1,95 @@
+"""``robotnav run``: drive the robot to a goal or through a mission, on the real clock.
+
+    robotnav run --config config/robot.yaml --map MAP.yaml --goal X Y [YAW]
+    robotnav run --config config/robot.yaml --mission config/missions/lab_patrol.yaml
+
+With ``--config config/sim.yaml`` the same stack runs against the simulated drivers, paced in
+real time. SIGINT and SIGTERM stop the motors first, then close the drivers in reverse order, and
+the command exits 0. An exception anywhere in the loop stops the motors before it propagates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+
+log = logging.getLogger("robotnav.run")
+
+
+def add_parser(sub):
+    p = sub.add_parser("run", help="run the navigation stack on the robot (real clock)")
+    p.add_argument("--config", default="config/robot.yaml", help="robot configuration (default: %(default)s)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--goal", nargs="+", type=float, metavar="V", help="X Y [YAW] in the map frame")
+    g.add_argument("--mission", metavar="FILE", help="mission YAML: map, waypoints, loop")
+    p.add_argument("--map", metavar="MAP.yaml", help="map (required with --goal; a mission names its own)")
+    p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
+                   help="initial pose estimate (default: the mission's, else 0 0 0)")
+    p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
+    return p
+
+
+def run(args) -> int:
+    from robotnav.clock import MonotonicClock
+    from robotnav.config import load_config
+    from robotnav.errors import UsageError
+    from robotnav.maps.io import load_map
+    from robotnav.runtime.loop import ControlLoop
+    from robotnav.runtime.mission_file import load_mission
+    from robotnav.runtime.stack import Mission, goals_from
+    from robotnav.runtime.wiring import build_drivers, build_stack
+    from robotnav.types import Pose2D
+
+    cfg = load_config(args.config)
+    if args.goal is not None and len(args.goal) not in (2, 3):
+        raise UsageError(f"--goal: expected X Y [YAW], got {len(args.goal)} numbers")
+    if args.mission:
+        mf = load_mission(args.mission)
+        map_path, goals, loop = mf.map, goals_from(mf.waypoints), mf.loop
+        init = args.initial_pose or mf.initial_pose or (0.0, 0.0, 0.0)
+    else:
+        if not args.map:
+            raise UsageError("--map: required with --goal (the map the goal is given in)")
+        map_path, goals, loop = args.map, goals_from([args.goal]), False
+        init = args.initial_pose or (0.0, 0.0, 0.0)
+    grid = load_map(map_path, unknown_is_occupied=cfg.map.unknown_is_occupied)
+    initial = Pose2D(*init)
+    for i, g in enumerate(goals):
+        if not grid.contains([[g.x, g.y]])[0]:
+            raise UsageError(f"goal {i + 1} ({g.x:g}, {g.y:g}) is outside the map {map_path}")
+
+    simulated = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend} & {"sim"}
+    if simulated:
+        from robotnav.sim.realtime import realtime_world_clock
+
+        clock, world = realtime_world_clock(cfg, grid, initial)
+    else:
+        clock, world = MonotonicClock(), None
+    drivers = build_drivers(cfg, clock, world=world, seed=0)
+    drivers.open_all()
+    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
+                        mission=Mission(goals, loop), deterministic=False)
+    loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz)
+
+    def on_signal(signum, _frame):
+        log.info("%s: stopping", signal.Signals(signum).name)
+        stack.stop_motors()
+        loop_.request_stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        report = loop_.run(max_cycles=args.max_cycles)
+    except BaseException:
+        stack.stop_motors()
+        raise
+    finally:
+        stack.stop_motors()
+        stack.navigator.close()
+        drivers.close_all()
+        for s, h in old.items():
+            signal.signal(s, h)
+    log.info("run ended: %s; %d cycles, p50 %.2f ms, p99 %.2f ms, %d overruns, safety stops %s",
+             stack.outcome or "stopped", report.cycles, report.cycle_ms_p50, report.cycle_ms_p99,
+             report.overruns, stack.safety.stop_counts())
+    return 0 if not stack.outcome.startswith("failed") else 1

@@ -1,0 +1,156 @@
+"""One control cycle of the full stack (ARCHITECTURE.md's data flow):
+
+    sensors → localisation (EKF) → perception (costmap, tracks) → navigation (plan, local goal,
+    DWA) → safety layer → motors
+
+The stack owns no threads of its own (drivers run theirs, the planner has its worker) and reads
+time only from the ``now`` it is handed. It never sees the simulator's true pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from typing import Sequence
+
+import numpy as np
+
+from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
+from robotnav.types import ZERO_TWIST, LaserScan, Pose2D
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class Mission:
+    """Goals visited in order, once or in a loop."""
+
+    goals: tuple[Goal, ...]
+    loop: bool = False
+
+
+@dataclasses.dataclass
+class CycleRecord:
+    """What one cycle decided, for recorders and plots."""
+
+    t: float
+    pose: Pose2D
+    command: NavCommand
+    safety_cause: str
+    local_goal: tuple[float, float] | None
+
+
+class Stack:
+    def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
+                 mission: Mission, scan_timeout_s: float, wheel_timeout_s: float) -> None:
+        self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
+        self.localizer = localizer
+        self.perception = perception
+        self.navigator = navigator
+        self.safety = safety
+        self.kinematics = kinematics
+        self.mission = mission
+        self.scan_timeout_s = scan_timeout_s
+        self.wheel_timeout_s = wheel_timeout_s
+        self._goal_index = -1
+        self._last_scan_stamp: float | None = None
+        self._last_ws_stamp: float | None = None
+        self._scan: LaserScan | None = None
+        self._points_map: np.ndarray | None = None
+        self._imu_failed_logged = False
+        self.records: list[CycleRecord] = []
+        self.finished = False
+        self.outcome = ""
+
+    # mission ---------------------------------------------------------------------------------
+    def _next_goal(self, now: float, pose: Pose2D) -> bool:
+        self._goal_index += 1
+        goals = self.mission.goals
+        if self._goal_index >= len(goals):
+            if not self.mission.loop or not goals:
+                return False
+            self._goal_index = 0
+        g = goals[self._goal_index]
+        log.info("mission: goal %d/%d at (%.2f, %.2f)", self._goal_index + 1, len(goals), g.x, g.y)
+        self.navigator.set_goal(g, now, pose)
+        return True
+
+    # the cycle ---------------------------------------------------------------------------------
+    def cycle(self, now: float, stages) -> bool:
+        with stages("sensors"):
+            ws = self.motors.latest_state()
+            imu_samples = self.imu.read_samples()
+            scan = self.lidar.latest_scan()
+            new_scan = scan is not None and scan.stamp != self._last_scan_stamp
+            new_ws = ws is not None and ws.stamp != self._last_ws_stamp
+        with stages("localization"):
+            if new_ws:
+                self.localizer.on_wheel_state(ws)
+                self._last_ws_stamp = ws.stamp
+            for s in imu_samples:
+                self.localizer.on_imu(s)
+            if new_scan:
+                self.localizer.on_scan(scan)
+            est = self.localizer.estimate(now)
+        with stages("perception"):
+            if new_scan:
+                out = self.perception.update(scan, est.pose, est.twist)
+                self._scan, self._last_scan_stamp = scan, scan.stamp
+                self._points_map = out.points_map
+            tracks = self.perception.moving_tracks(now)
+            view = WorldView(self.perception.costmap(), self.perception.costmap_field(), self._points_map,
+                             [(tr.x, tr.y, tr.vx, tr.vy, tr.radius) for tr in tracks])
+        with stages("navigation"):
+            if self._goal_index < 0 and not self._next_goal(now, est.pose):
+                self.finished, self.outcome = True, "empty mission"
+            cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
+            if cmd.clear_local_layer:
+                self.perception.clear_local()
+            if cmd.status is Status.REACHED:
+                if not self._next_goal(now, est.pose):
+                    self.finished, self.outcome = True, "reached"
+            elif cmd.status is Status.FAILED:
+                self.finished, self.outcome = True, f"failed: {cmd.reason}"
+        with stages("safety"):
+            fault = self._input_fault(now, est)
+            twist = ZERO_TWIST if self.finished else cmd.twist
+            decision = self.safety.filter(twist, scan=self._scan if not fault else None, inputs_fault=fault)
+        with stages("motors"):
+            self.motors.command(self.kinematics.inverse(decision.twist))
+        self.records.append(CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal))
+        return not self.finished
+
+    def _input_fault(self, now: float, est) -> str:
+        h = self.lidar.health()
+        if h.age_s is None or h.age_s > self.scan_timeout_s or not h.ok:
+            age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
+            return f"lidar stale: last scan {age} ({h.status})"
+        h = self.motors.link_health()
+        if h.age_s is None or h.age_s > self.wheel_timeout_s or not h.ok:
+            age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
+            return f"wheel state stale: last {age} ({h.status})"
+        if not est.healthy:
+            return f"localisation failed: {est.reason}"
+        ih = self.imu.health()
+        if not ih.ok and not self._imu_failed_logged:
+            log.warning("imu unavailable (%s): continuing on wheel odometry and lidar", ih.status)
+            self._imu_failed_logged = True
+        elif ih.ok:
+            self._imu_failed_logged = False
+        return ""
+
+    def stop_motors(self) -> None:
+        """Stop the wheels now (shutdown and exception paths)."""
+        try:
+            self.motors.stop()
+        except Exception:
+            log.exception("could not stop the motors")
+
+
+def goals_from(points: Sequence[Sequence[float]]) -> tuple[Goal, ...]:
+    return tuple(Goal(float(p[0]), float(p[1]), float(p[2]) if len(p) > 2 else None) for p in points)
+
+
+def _finite(p: Pose2D) -> bool:
+    return all(math.isfinite(v) for v in (p.x, p.y, p.yaw))

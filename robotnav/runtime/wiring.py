@@ -1,0 +1,105 @@
+"""Everything is built from the configuration here, in one place (ARCHITECTURE.md): the drivers
+through the backend registry, and the stack (localisation, perception, planner, DWA, navigator,
+safety). Nothing else reads the configuration; everything else takes its collaborators."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import logging
+
+import numpy as np
+
+from drivers.registry import registry
+from robotnav.config import RobotConfig
+from robotnav.control.kinematics import kinematics_for
+from robotnav.control.safety import SafetyLayer
+from robotnav.navigation.navigator import Navigator
+from robotnav.runtime.stack import Mission, Stack
+from robotnav.types import Pose2D
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class Drivers:
+    lidar: object
+    imu: object
+    motors: object
+
+    def open_all(self) -> None:
+        opened = []
+        try:
+            for d in (self.motors, self.imu, self.lidar):
+                d.open()
+                opened.append(d)
+        except Exception:
+            for d in reversed(opened):
+                d.close()
+            raise
+
+    def close_all(self) -> None:
+        """Close in reverse order of opening (lidar, imu, motors last: they stop the robot)."""
+        for d in (self.lidar, self.imu, self.motors):
+            d.close()
+
+
+def _construct(cls, params, **kwargs):
+    """Pass each backend the collaborators its constructor takes (sim backends take a world and a
+    random generator, the MPU9250 an SMBus, the real ones neither)."""
+    sig = inspect.signature(cls)
+    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+        return cls(params, **kwargs)
+    return cls(params, **{k: v for k, v in kwargs.items() if k in sig.parameters})
+
+
+def build_drivers(cfg: RobotConfig, clock, *, world=None, seed: int | None = None) -> Drivers:
+    seeds = np.random.SeedSequence(seed if seed is not None else 0).spawn(3)
+    out = {}
+    for (fam, extra), ss in zip((
+            ("lidar", {"stale_after_s": cfg.safety.scan_timeout_s}),
+            ("imu", {}),
+            ("motors", {"stale_after_s": cfg.safety.wheel_timeout_s,
+                        "max_wheel_speed_radps": cfg.limits.max_wheel_speed_radps,
+                        "counts_per_rev": cfg.geometry.encoder_counts_per_rev})), seeds):
+        dc = getattr(cfg.drivers, fam)
+        cls = registry(fam).load(dc.backend, source=cfg.source, key=f"drivers.{fam}.backend")
+        out[fam] = _construct(cls, dc.params, clock=clock, world=world, rng=np.random.default_rng(ss), **extra)
+    return Drivers(**out)
+
+
+def inflation_radius_m(cfg: RobotConfig) -> float:
+    return cfg.geometry.footprint_radius_m + cfg.map.inflation_margin_m
+
+
+def make_plan_fn(cfg: RobotConfig, planner_name: str):
+    from robotnav.planning import make_planner
+
+    def plan(grid, start, goal, dynamic_obstacles):
+        planner = make_planner(planner_name, grid, cfg.planner, inflation_radius_m(cfg))
+        return planner.plan(start, goal, dynamic_obstacles=dynamic_obstacles)
+
+    return plan
+
+
+def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2D, t0: float,
+                mission: Mission, deterministic: bool, mode: str | None = None) -> Stack:
+    from robotnav.control.dwa import DWAController
+    from robotnav.localization import Localizer
+    from robotnav.perception import Perception
+
+    nav_params = cfg.navigation if mode is None else dataclasses.replace(cfg.navigation, mode=mode)
+    period = 1.0 / cfg.loop.rate_hz
+    g = cfg.geometry
+    kin = kinematics_for(cfg.drive, g.wheel_radius_m, g.lx_m, g.ly_m)
+    localizer = Localizer(cfg.localization, kin, grid, initial_pose, t0, g.encoder_counts_per_rev)
+    perception = Perception(cfg.perception, grid, g.footprint_radius_m)
+    dwa = DWAController(cfg.dwa, cfg.limits, kin, g.footprint_radius_m, period)
+    planner_name = {"hybrid": "improved", "improved": "improved", "astar": "astar", "dwa": "improved"}[nav_params.mode]
+    navigator = Navigator(nav_params, plan_fn=make_plan_fn(cfg, planner_name), static_grid=grid,
+                          controller=dwa, limits=cfg.limits, footprint_radius_m=g.footprint_radius_m,
+                          holonomic=kin.holonomic, deterministic=deterministic)
+    safety = SafetyLayer(cfg.limits, g.footprint_radius_m, cfg.safety.stop_margin_m, period, kin.holonomic)
+    return Stack(drivers=drivers, localizer=localizer, perception=perception, navigator=navigator,
+                 safety=safety, kinematics=kin, mission=mission,
+                 scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s)
