@@ -28,3 +28,9 @@ drivers:
 
 loop:
   rate_hz: 20.0
+
+sim:                          # the simulated world's physics (robotnav sim only)
+  physics_rate_hz: 100.0
+  motor_time_constant_s: 0.05
+  max_wheel_accel_radps2: 60.0
+  wheel_slip_std: 0.02

@@ -21,6 +21,7 @@ from robotnav.maps.params import MapParams
 from robotnav.navigation.params import NavigationParams
 from robotnav.perception.params import PerceptionParams
 from robotnav.planning.params import PlannerParams
+from robotnav.sim.params import SimParams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,6 +115,7 @@ class RobotConfig:
     navigation: NavigationParams = dataclasses.field(default_factory=NavigationParams)
     safety: SafetyParams = dataclasses.field(default_factory=SafetyParams)
     loop: LoopParams = dataclasses.field(default_factory=LoopParams)
+    sim: SimParams = dataclasses.field(default_factory=SimParams)  # the simulator's physics only
     source: str = dataclasses.field(default="", init=False, compare=False)
 
     def check(self) -> None:

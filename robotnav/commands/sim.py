@@ -1,0 +1,82 @@
+"""``robotnav sim SCENARIO.yaml``: run the stack against the simulated world and score the run."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+
+MODES = ("auto", "interim", "hybrid", "astar", "improved", "dwa")
+
+
+def add_parser(sub):
+    p = sub.add_parser("sim", help="run a scenario in the simulator and report ground-truth metrics")
+    p.add_argument("scenario", help="scenario YAML (e.g. config/scenarios/lab_static.yaml)")
+    p.add_argument("--config", default="config/sim.yaml", help="robot config with sim backends")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
+    p.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="plot map, obstacle tracks, path, trajectory")
+    p.add_argument("--mode", choices=MODES, default="auto",
+                   help="navigation mode; auto = the full stack when built, else the interim controller")
+    return p
+
+
+def _stack_factory(mode: str):
+    """The stack builder for a mode: the full stack (issue 8) when present, else the interim one."""
+    from robotnav.errors import UsageError
+    from robotnav.sim.harness import interim_stack_factory
+
+    if mode == "interim":
+        return interim_stack_factory, "interim"
+    try:
+        from robotnav.runtime.stack import build_stack  # the navigation stack (issue 8)
+    except ImportError:
+        if mode == "auto":
+            return interim_stack_factory, "interim"
+        raise UsageError(f"--mode {mode} needs the navigation stack (robotnav.runtime.stack), "
+                         "which is not built yet; use --mode interim") from None
+    resolved = "hybrid" if mode == "auto" else mode
+    return build_stack, resolved
+
+
+def run(args) -> int:
+    from robotnav.config import load_config
+    from robotnav.errors import UsageError
+    from robotnav.sim.harness import Mission
+    from robotnav.sim.scenario import load_scenario
+
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed: expected a whole number >= 0, got {args.seed}")
+    cfg = load_config(args.config)
+    scenario = load_scenario(args.scenario, cfg.geometry.footprint_radius_m,
+                             unknown_is_occupied=cfg.map.unknown_is_occupied)
+    factory, mode = _stack_factory(args.mode)
+    mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime)
+    tty = sys.stdout.isatty()
+
+    def progress(m) -> None:
+        print(f"\r  t {m.clock.now():7.2f} s   to goal {m.distance_to_goal():6.2f} m   "
+              f"speed {m.speed_mps():4.2f} m/s ", end="", flush=True)
+
+    result = mission.run(factory, mode=mode, progress=progress if tty else None)
+    if tty:
+        print()
+    summary = (f"{scenario.name} (seed {result['seed']}, {mode}): "
+               f"{'reached' if result['reached'] else 'NOT reached'} in {result['time_s']:.2f} s, "
+               f"path {result['path_length_m']:.2f} m, collisions {result['collisions']}, "
+               f"min clearance {result['min_clearance_m']:.3f} m, end error "
+               f"{result['end_error_m']:.3f} m, wall {result['wall_s']:.2f} s "
+               f"({result['time_s'] / max(result['wall_s'], 1e-9):.0f}x real time)")
+    print(summary)
+    if args.json:
+        out = pathlib.Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {out}")
+    if args.plot:
+        from robotnav.sim.plot import plot_mission
+
+        plot_mission(mission, args.plot)
+        print(f"wrote {args.plot}")
+    return 0

@@ -1,0 +1,160 @@
+"""Mission harness: builds the world and the simulated drivers, then runs a stack against them.
+
+The harness owns the simulated clock. It steps the physics at ``sim.physics_rate_hz`` and calls
+``stack.cycle()`` once per control period (``loop.rate_hz``), on the physics step grid. The
+stack reads the drivers itself and commands the motors; it is built by a factory from a
+:class:`StackContext`, which holds what a robot knows (config, the map, the start pose, the goal,
+the clock, the drivers) and nothing of the world's truth.
+
+A stack provides ``cycle()`` and a ``finished`` attribute (the mission ends when it is true or at
+the scenario's time limit); optionally ``planned_path`` (a Path, for plots) and
+``estimated_pose`` (a Pose2D, scored against truth).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from robotnav.clock import PacedSimClock, SimClock
+from robotnav.maps.grid import OccupancyGrid
+from robotnav.sim.params import SimParams
+from robotnav.sim.recorder import Recorder
+from robotnav.sim.scenario import Scenario
+from robotnav.sim.world import RobotSpec, World
+from robotnav.types import Pose2D
+
+DEFAULT_GOAL_TOLERANCE_M = 0.15
+
+
+@dataclasses.dataclass(frozen=True)
+class StackContext:
+    """What the stack may use: no world, no true pose."""
+
+    config: Any
+    map: OccupancyGrid
+    start: Pose2D
+    goal_xy: tuple[float, float]
+    goal_yaw: float | None
+    clock: SimClock
+    lidar: Any
+    imu: Any
+    motors: Any
+    mode: str = "interim"
+
+
+def _sim_params(config) -> SimParams:
+    return getattr(config, "sim", None) or SimParams()
+
+
+def _drivers_config(config):
+    """(family, backend class, params) for the three sim drivers; other backends are refused."""
+    from drivers.registry import registry
+    from robotnav.errors import ConfigError
+
+    out = {}
+    for fam in ("lidar", "imu", "motors"):
+        d = getattr(config.drivers, fam)
+        if d.backend != "sim":
+            raise ConfigError(config.source or "<config>", f"drivers.{fam}.backend",
+                              "sim (robotnav sim runs the simulated drivers)", repr(d.backend))
+        out[fam] = (registry(fam).load("sim"), d.params)
+    return out
+
+
+class Mission:
+    """One simulated run: world, drivers, clock and recorder, for a scenario and a seed."""
+
+    def __init__(self, config, scenario: Scenario, seed: int | None = None,
+                 realtime: bool = False, goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M) -> None:
+        self.config = config
+        self.scenario = scenario
+        self.seed = scenario.seed if seed is None else int(seed)
+        params = _sim_params(config)
+        self.clock = PacedSimClock() if realtime else SimClock()
+        world_rng, lidar_rng, imu_rng, motor_rng = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(4))
+        self.world = World(scenario.map, RobotSpec.from_config(config), scenario.start,
+                           static_additions=list(scenario.static_additions),
+                           obstacles=list(scenario.obstacles), params=params, rng=world_rng,
+                           t0=self.clock.now())
+        drv = _drivers_config(config)
+        common = {"clock": self.clock, "world": self.world}
+        self.lidar = drv["lidar"][0](drv["lidar"][1], rng=lidar_rng, **common)
+        self.imu = drv["imu"][0](drv["imu"][1], rng=imu_rng, **common)
+        self.motors = drv["motors"][0](drv["motors"][1], rng=motor_rng,
+                                       max_wheel_speed_radps=config.limits.max_wheel_speed_radps,
+                                       **common)
+        self.recorder = Recorder(self.world, scenario.goal_xy, goal_tolerance_m)
+        self.dt_s = 1.0 / params.physics_rate_hz
+        self.period_s = 1.0 / config.loop.rate_hz
+        self.stack = None
+        self._n = 0  # physics steps taken
+        self._t0 = self.world.t
+
+    def context(self, mode: str = "interim") -> StackContext:
+        s = self.scenario
+        return StackContext(self.config, s.map, s.start, s.goal_xy, s.goal_yaw, self.clock,
+                            self.lidar, self.imu, self.motors, mode)
+
+    def advance_to(self, t: float) -> None:
+        """Step the physics (and the clock with it) to the first physics step at or after ``t``."""
+        n_target = math.ceil((t - self._t0) / self.dt_s - 1e-9)
+        while self._n < n_target:
+            self._n += 1
+            self.clock.sleep_until(self._t0 + self._n * self.dt_s)
+            self.world.step(self.dt_s)
+
+    def run(self, stack_factory: Callable[[StackContext], Any], mode: str = "interim",
+            progress: Callable[[Mission], None] | None = None,
+            progress_every_s: float = 0.5) -> dict:
+        """Run to the stack's finish or the time limit; return the metrics (JSON-ready)."""
+        wall0 = time.perf_counter()
+        limit = self.world.t + self.scenario.time_limit_s
+        for drv in (self.motors, self.imu, self.lidar):
+            drv.open()
+        try:
+            self.stack = stack = stack_factory(self.context(mode))
+            k = 0
+            t_start = self.world.t
+            next_progress = t_start
+            while True:
+                now = self.clock.now()
+                stack.cycle()
+                self.recorder.on_cycle(now, stack)
+                if progress is not None and now >= next_progress:
+                    progress(self)
+                    next_progress = now + progress_every_s
+                if getattr(stack, "finished", False) or now >= limit - 1e-9:
+                    break
+                k += 1
+                self.advance_to(t_start + k * self.period_s)
+        finally:
+            for drv in (self.lidar, self.imu, self.motors):
+                drv.close()
+        wall_s = time.perf_counter() - wall0
+        out = {"scenario": self.scenario.name, "seed": self.seed, "mode": mode}
+        out.update(self.recorder.result())
+        out["stack_finished"] = bool(getattr(self.stack, "finished", False))
+        out["physics_steps"] = self.world.steps
+        out["control_cycles"] = len(self.recorder.t)
+        out["wall_s"] = round(wall_s, 4)  # the mission itself, not the scoring afterwards
+        return out
+
+    def distance_to_goal(self) -> float:
+        p = self.world.pose
+        return math.hypot(p.x - self.scenario.goal_xy[0], p.y - self.scenario.goal_xy[1])
+
+    def speed_mps(self) -> float:
+        vx, vy, _ = self.world.body_twist
+        return math.hypot(vx, vy)
+
+
+def interim_stack_factory(ctx: StackContext):
+    from robotnav.sim.interim_stack import InterimStack
+
+    return InterimStack(ctx)

@@ -1,0 +1,83 @@
+"""Ground-truth metrics of a simulated mission.
+
+Once per control cycle the recorder keeps the true pose, the true states of the moving obstacles
+and, when the stack exposes one, its estimated pose (``stack.estimated_pose``), so localisation
+and perception can be scored against truth later (``trace()``). Collisions and the minimum
+clearance come from the world, which checks them at every physics step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robotnav.types import Pose2D
+
+
+def turning_points(xy: np.ndarray, distance_field) -> int | None:
+    """Turning points of a driven path, by the planning module's metric (None until it exists)."""
+    try:
+        from robotnav.planning.metrics import trajectory_metrics
+    except ImportError:
+        return None
+    m = trajectory_metrics(xy, distance_field)
+    tp = m.get("turning_points") if isinstance(m, dict) else getattr(m, "turning_points", None)
+    return None if tp is None else int(tp)
+
+
+class Recorder:
+    def __init__(self, world, goal_xy, goal_tolerance_m: float) -> None:
+        self.world = world
+        self.goal = (float(goal_xy[0]), float(goal_xy[1]))
+        self.goal_tolerance_m = float(goal_tolerance_m)
+        self.t: list[float] = []
+        self.true_pose: list[tuple[float, float, float]] = []
+        self.est_pose: list[tuple[float, float, float] | None] = []
+        self.obstacles: list[np.ndarray] = []
+
+    def on_cycle(self, t: float, stack) -> None:
+        p = self.world.pose
+        self.t.append(t)
+        self.true_pose.append((p.x, p.y, p.yaw))
+        est = getattr(stack, "estimated_pose", None)
+        self.est_pose.append((est.x, est.y, est.yaw) if isinstance(est, Pose2D) else None)
+        if len(self.world.obstacles):
+            self.obstacles.append(self.world.obstacle_states(t))
+
+    def trace(self) -> dict:
+        """Per-cycle arrays: t (K,), true_pose (K, 3), est_pose (K, 3; NaN when absent),
+        obstacles (K, M, 4: x, y, vx, vy)."""
+        est = np.array([e if e is not None else (np.nan,) * 3 for e in self.est_pose]).reshape(-1, 3)
+        obs = np.array(self.obstacles) if self.obstacles else np.zeros((len(self.t), 0, 4))
+        return {"t": np.array(self.t), "true_pose": np.array(self.true_pose).reshape(-1, 3),
+                "est_pose": est, "obstacles": obs}
+
+    def driven_xy(self) -> np.ndarray:
+        return np.array(self.true_pose).reshape(-1, 3)[:, :2]
+
+    def result(self) -> dict:
+        xy = self.driven_xy()
+        seg = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
+        end = self.world.pose
+        end_err = math.hypot(end.x - self.goal[0], end.y - self.goal[1])
+        world = self.world
+        est = [e for e in self.est_pose if e is not None]
+        out = {
+            "reached": bool(end_err <= self.goal_tolerance_m),
+            "time_s": round(self.t[-1] if self.t else world.t, 6),
+            "path_length_m": round(float(seg.sum()), 6),
+            "turning_points": turning_points(xy, world.static_map.distance) if len(xy) > 1 else 0,
+            "collisions": len(world.collisions),
+            "collision_events": [c.as_dict() for c in world.collisions],
+            "min_clearance_m": round(float(world.min_clearance_m), 6),
+            "end_error_m": round(end_err, 6),
+            "goal_tolerance_m": self.goal_tolerance_m,
+            "end_pose": [round(end.x, 6), round(end.y, 6), round(end.yaw, 6)],
+        }
+        if est:
+            e = self.est_pose[-1] or est[-1]
+            out["end_estimate_error_m"] = round(math.hypot(e[0] - end.x, e[1] - end.y), 6)
+        if out["turning_points"] is None:
+            del out["turning_points"]  # the planning module's metric is not there yet
+        return out

@@ -1,0 +1,378 @@
+"""The simulated world: a static map, obstacles absent from the map, moving obstacles, the robot.
+
+Truth lives here and only here. The robot's map (what the stack is given) is ``static_map``; the
+world's own occupancy adds ``static_additions`` (boxes put down after mapping). Moving obstacles
+are analytic (:mod:`robotnav.sim.obstacles`).
+
+Physics, once per ``step(dt)`` (plain floats: a step costs tens of microseconds):
+wheel command -> saturation at the wheel speed limit -> first-order motor lag -> wheel
+acceleration saturation -> wheel-ground slip (a Gauss-Markov ratio per wheel) -> mecanum forward
+kinematics (:mod:`robotnav.control.kinematics`) -> exact arc integration of the pose.
+Encoders count wheel rotation (not ground motion), quantised to counts per revolution.
+
+Collisions: a step that would bring the true footprint into contact with anything (static map,
+static additions, moving obstacles, the outside of the map) is refused: the robot stops where
+it is, the wheels stall, and a :class:`CollisionEvent` records the time, the place and what was
+hit. A moving obstacle that runs into the robot is a collision too. Clearance is measured from
+the footprint's edge to the nearest surface (a blocked cell's edge, or a shape's edge).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import numpy as np
+
+from robotnav.control.kinematics import kinematics_for
+from robotnav.maps.grid import OccupancyGrid
+from robotnav.sim.obstacles import Obstacle, ObstacleSet
+from robotnav.sim.params import SimParams
+from robotnav.sim.raycast import RayCaster
+from robotnav.types import Pose2D, wrap_angle
+
+TWO_PI = 2.0 * math.pi
+CONTACT_RELEASE_M = 0.02
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotSpec:
+    """The physical robot: footprint, drive, wheel and encoder properties."""
+
+    footprint_radius_m: float
+    drive: str
+    wheel_radius_m: float
+    lx_m: float
+    ly_m: float
+    max_wheel_speed_radps: float
+    encoder_counts_per_rev: int
+
+    @classmethod
+    def from_config(cls, cfg) -> RobotSpec:
+        g = cfg.geometry
+        return cls(g.footprint_radius_m, cfg.drive, g.wheel_radius_m, g.lx_m, g.ly_m,
+                   cfg.limits.max_wheel_speed_radps, g.encoder_counts_per_rev)
+
+    def kinematics(self):
+        return kinematics_for(self.drive, self.wheel_radius_m, self.lx_m, self.ly_m)
+
+
+@dataclasses.dataclass(frozen=True)
+class CollisionEvent:
+    t_s: float
+    x_m: float
+    y_m: float
+    what: str  # "map", "static_addition N", "obstacle N (circle|box)"
+
+    def as_dict(self) -> dict:
+        return {"t_s": round(self.t_s, 6), "x_m": round(self.x_m, 6), "y_m": round(self.y_m, 6),
+                "what": self.what}
+
+
+def rasterise(grid: OccupancyGrid, shapes: list[Obstacle]) -> np.ndarray:
+    """Cells of ``grid`` whose centre lies inside any of the (standing) shapes."""
+    mask = np.zeros(grid.shape, dtype=bool)
+    if not shapes:
+        return mask
+    iy, ix = np.indices(grid.shape)
+    centres = grid.cell_to_world(ix, iy)
+    px, py = centres[..., 0], centres[..., 1]
+    for s in shapes:  # per shape, vectorised over cells
+        cx, cy = s.position(0.0)
+        if s.shape == "circle":
+            mask |= np.hypot(px - cx, py - cy) <= s.radius_m
+        else:
+            mask |= (np.abs(px - cx) <= s.half_x_m) & (np.abs(py - cy) <= s.half_y_m)
+    return mask
+
+
+class World:
+    """Truth: the world's geometry, the robot's physical state, collisions, pose history."""
+
+    def __init__(self, static_map: OccupancyGrid, robot: RobotSpec, start: Pose2D, *,
+                 static_additions: list[Obstacle] = (), obstacles: list[Obstacle] = (),
+                 params: SimParams | None = None, rng: np.random.Generator | None = None,
+                 t0: float = 0.0) -> None:
+        params = SimParams() if params is None else params
+        self.static_map = static_map
+        self.robot = robot
+        self.params = params
+        self.additions = list(static_additions)
+        self.obstacles = ObstacleSet(list(obstacles))
+        occ = static_map.occupied | rasterise(static_map, self.additions)
+        self.grid = static_map.with_occupied(occ)  # the world's own occupancy (map + additions)
+        self.caster = RayCaster.from_grid(self.grid)
+        self._res = self.grid.resolution
+        self._ox, self._oy = self.grid.origin.x, self.grid.origin.y
+        padded = np.pad(self.grid.distance.values, 1, mode="constant", constant_values=0.0)
+        self._dist_rows, self._dist_cols = padded.shape
+        self._dist = padded.tolist()  # nested lists: scalar lookups every physics step
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self.dt_s = 1.0 / params.physics_rate_hz
+        self._t0 = float(t0)
+        self._obs = self.obstacles.obstacles
+        self._cache_len = 1000
+        self._cache_n0 = -10 ** 9
+        self._cache: list = []
+
+        kin = robot.kinematics()
+        eye = np.eye(4)
+        fwd = kin.forward_array(eye)  # column i: twist of a unit speed on wheel i
+        self._fwd = [tuple(float(v) for v in fwd[:, k]) for k in range(3)]
+        self.kinematics = kin
+
+        # robot state (plain floats)
+        self.t = float(t0)
+        self._x, self._y, self._yaw = start.x, start.y, start.yaw  # yaw unwrapped
+        self._vx = self._vy = self._wz = 0.0
+        self._ax = self._ay = 0.0
+        self._cmd = [0.0] * 4
+        self._w = [0.0] * 4
+        self._angle = [0.0] * 4
+        self._slip = [0.0] * 4
+        self._noise = np.zeros((0, 4))
+        self._noise_i = 0
+        self.collisions: list[CollisionEvent] = []
+        self.in_contact = False
+        self.clearance_m = self.clearance_at(self._x, self._y, self.t)
+        self.min_clearance_m = self.clearance_m
+        self.steps = 0
+        self._on_grid = True  # every step so far was one default step: t = t0 + steps * dt
+        self._hooks: list[Callable[[float], None]] = []
+        self._hist: list[tuple] = []
+        self._hist_cap = int(math.ceil(params.pose_history_s * params.physics_rate_hz)) + 2
+        self._record()
+
+    # ---------------------------------------------------------------------------- truth access
+    @property
+    def pose(self) -> Pose2D:
+        return Pose2D(self._x, self._y, self._yaw)
+
+    @property
+    def body_twist(self) -> tuple[float, float, float]:
+        return self._vx, self._vy, self._wz
+
+    @property
+    def wheel_speeds_radps(self) -> list[float]:
+        return list(self._w)
+
+    def encoder_counts(self) -> list[int]:
+        """Cumulative encoder counts per wheel (WHEEL_ORDER), quantised to counts per revolution."""
+        cpr = self.robot.encoder_counts_per_rev
+        return [math.floor(a / TWO_PI * cpr) for a in self._angle]
+
+    def wheel_angles_rad(self) -> list[float]:
+        return list(self._angle)
+
+    def obstacle_states(self, t: float | None = None) -> np.ndarray:
+        """(M, 4) x, y, vx, vy of the moving obstacles."""
+        return self.obstacles.states(self.t if t is None else t)
+
+    # ---------------------------------------------------------------------------- commands
+    def set_wheel_command(self, wheel_speeds_radps) -> None:
+        """What the motor controller drives the wheels at (rad/s, WHEEL_ORDER)."""
+        self._cmd = [float(v) for v in wheel_speeds_radps]
+
+    @property
+    def wheel_command(self) -> list[float]:
+        return list(self._cmd)
+
+    def add_step_hook(self, fn: Callable[[float], None]) -> None:
+        """Call ``fn(t)`` after every physics step (simulated firmware: watchdogs, reports)."""
+        self._hooks.append(fn)
+
+    def remove_step_hook(self, fn: Callable[[float], None]) -> None:
+        if fn in self._hooks:
+            self._hooks.remove(fn)
+
+    # ---------------------------------------------------------------------------- geometry
+    def static_clearance(self, x: float, y: float) -> float:
+        """Distance (m) from a point to the nearest blocked cell's edge (<= 0 inside; outside = 0)."""
+        res = self._res
+        gx = (x - self._ox) / res + 0.5  # padded float coordinate of cell centres
+        gy = (y - self._oy) / res + 0.5
+        if not (0.0 <= gx < self._dist_cols - 1 and 0.0 <= gy < self._dist_rows - 1):
+            return -0.5 * res
+        x0, y0 = int(gx), int(gy)
+        tx, ty = gx - x0, gy - y0
+        r0, r1 = self._dist[y0], self._dist[y0 + 1]
+        v = ((r0[x0] * (1 - tx) + r0[x0 + 1] * tx) * (1 - ty)
+             + (r1[x0] * (1 - tx) + r1[x0 + 1] * tx) * ty)
+        return v - 0.5 * res
+
+    def clearance_at(self, x: float, y: float, t: float, step_index: int | None = None) -> float:
+        """Footprint edge to the nearest surface (static or moving), metres; < 0 = overlap.
+
+        ``step_index``: ``t`` is physics step number ``step_index`` (positions come from a cache).
+        """
+        c = self.static_clearance(x, y)
+        if self._obs:
+            if step_index is None:
+                c = min(c, self.obstacles.nearest(x, y, t)[0])
+            else:
+                c = min(c, self._moving_clearance(x, y, step_index))
+        return c - self.robot.footprint_radius_m
+
+    def _moving_clearance(self, x: float, y: float, n: int) -> float:
+        """Nearest moving-obstacle edge at physics step ``n``, from positions computed in chunks."""
+        k = n - self._cache_n0
+        if not 0 <= k < self._cache_len:
+            self._cache_n0 = n
+            times = self._t0 + (n + np.arange(self._cache_len)) * self.dt_s
+            self._cache = [tuple(c.tolist() for c in o.positions(times)) for o in self._obs]
+            k = 0
+        best = math.inf
+        for o, (xs, ys) in zip(self._obs, self._cache, strict=True):
+            dx, dy = x - xs[k], y - ys[k]
+            if o.shape == "circle":
+                d = math.sqrt(dx * dx + dy * dy) - o.radius_m
+            else:
+                qx, qy = abs(dx) - o.half_x_m, abs(dy) - o.half_y_m
+                d = math.hypot(max(qx, 0.0), max(qy, 0.0)) + min(max(qx, qy), 0.0)
+            if d < best:
+                best = d
+        return best
+
+    def _what(self, x: float, y: float, t: float) -> str:
+        r = self.robot.footprint_radius_m
+        cands = []
+        if len(self.obstacles):
+            d, i = self.obstacles.nearest(x, y, t)
+            cands.append((d, f"obstacle {i} ({self.obstacles.obstacles[i].shape})"))
+        for i, a in enumerate(self.additions):
+            cands.append((a.signed_distance(x, y, t), f"static_addition {i}"))
+        d_map = float(self.static_map.distance.distance_at(np.array([x, y]))) - 0.5 * self._res
+        cands.append((d_map, "map"))
+        d, what = min(cands, key=lambda c: c[0])
+        return what if d - r < 0.02 else "map"
+
+    def scan(self, times: np.ndarray, angles_laser: np.ndarray, mount: Pose2D,
+             max_range_m: float) -> np.ndarray:
+        """True ranges of beams cast from the laser at the robot's pose at each beam's time."""
+        x, y, yaw = self.poses_at(times)
+        c, s = np.cos(yaw), np.sin(yaw)
+        ox = x + c * mount.x - s * mount.y
+        oy = y + s * mount.x + c * mount.y
+        ang = yaw + mount.yaw + np.asarray(angles_laser, dtype=float)
+        r = self.caster.cast(np.stack([ox, oy], axis=-1), ang, max_range_m)
+        if len(self.obstacles):
+            r = np.minimum(r, self.obstacles.ray_ranges(ox, oy, ang, times))
+        return r
+
+    # ---------------------------------------------------------------------------- history
+    def _record(self) -> None:
+        h = self._hist
+        h.append((self.t, self._x, self._y, self._yaw, self._vx, self._vy, self._wz,
+                  self._ax, self._ay))
+        if len(h) > 2 * self._hist_cap:
+            del h[: len(h) - self._hist_cap]
+
+    def history(self, since: float) -> np.ndarray:
+        """(K, 9) rows t, x, y, yaw (unwrapped), vx, vy, wz, ax, ay from ``since`` (at least 2)."""
+        k = int(math.ceil((self.t - since) * self.params.physics_rate_hz)) + 3
+        k = max(2, min(k, len(self._hist)))
+        return np.array(self._hist[-k:])
+
+    def poses_at(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """True x, y, yaw (wrapped) at ``times`` (within the kept history), interpolated."""
+        times = np.asarray(times, dtype=float)
+        h = self.history(float(times.min()) if times.size else self.t)
+        x = np.interp(times, h[:, 0], h[:, 1])
+        y = np.interp(times, h[:, 0], h[:, 2])
+        yaw = wrap_angle(np.interp(times, h[:, 0], h[:, 3]))
+        return x, y, yaw
+
+    def motion_at(self, times) -> np.ndarray:
+        """(N, 6) true body vx, vy, wz, ax, ay and world yaw at ``times`` (for the IMU)."""
+        times = np.asarray(times, dtype=float)
+        h = self.history(float(times.min()) if times.size else self.t)
+        cols = [np.interp(times, h[:, 0], h[:, j]) for j in (4, 5, 6, 7, 8, 3)]
+        return np.stack(cols, axis=-1)
+
+    # ---------------------------------------------------------------------------- physics
+    def _slip_noise(self) -> np.ndarray:
+        if self._noise_i >= self._noise.shape[0]:
+            self._noise = self._rng.standard_normal((1024, 4))
+            self._noise_i = 0
+        row = self._noise[self._noise_i]
+        self._noise_i += 1
+        return row
+
+    def step(self, dt: float | None = None) -> None:
+        """Advance the physics by ``dt`` (default: one step at ``physics_rate_hz``)."""
+        on_grid = dt is None or dt == self.dt_s
+        dt = self.dt_s if dt is None else float(dt)
+        p = self.params
+        wmax = self.robot.max_wheel_speed_radps
+        dw_max = p.max_wheel_accel_radps2 * dt
+        gain = 1.0 if p.motor_time_constant_s <= 0 else 1.0 - math.exp(-dt / p.motor_time_constant_s)
+        a = math.exp(-dt / p.wheel_slip_corr_s)
+        b = p.wheel_slip_std * math.sqrt(max(0.0, 1.0 - a * a))
+        noise = self._slip_noise() if b > 0 else None
+        w, ang, slip, cmd = self._w, self._angle, self._slip, self._cmd
+        ground = [0.0] * 4
+        old_w = list(w)
+        for i in range(4):
+            target = min(max(cmd[i], -wmax), wmax)
+            dw = min(max((target - w[i]) * gain, -dw_max), dw_max)
+            wn = min(max(w[i] + dw, -wmax), wmax)
+            ang[i] += 0.5 * (w[i] + wn) * dt
+            if noise is not None:
+                slip[i] = a * slip[i] + b * float(noise[i])
+            ground[i] = 0.5 * (w[i] + wn) * (1.0 + slip[i])  # the same mean speed the encoder sees
+            w[i] = wn
+        f0, f1, f2 = self._fwd
+        vx = f0[0] * ground[0] + f0[1] * ground[1] + f0[2] * ground[2] + f0[3] * ground[3]
+        vy = f1[0] * ground[0] + f1[1] * ground[1] + f1[2] * ground[2] + f1[3] * ground[3]
+        wz = f2[0] * ground[0] + f2[1] * ground[1] + f2[2] * ground[2] + f2[3] * ground[3]
+        # exact arc for a constant body twist over dt
+        th = self._yaw
+        if abs(wz) < 1e-9:
+            bx, by = vx * dt, vy * dt
+        else:
+            sn, cs = math.sin(wz * dt), math.cos(wz * dt)
+            bx = (vx * sn - vy * (1.0 - cs)) / wz
+            by = (vx * (1.0 - cs) + vy * sn) / wz
+        ct, st = math.cos(th), math.sin(th)
+        nx, ny = self._x + ct * bx - st * by, self._y + st * bx + ct * by
+        n_new = self.steps + 1
+        on_grid = on_grid and self._on_grid
+        t_new = self._t0 + n_new * dt if on_grid else self.t + dt
+        self._on_grid = on_grid
+        sidx = n_new if on_grid else None
+        c_new = self.clearance_at(nx, ny, t_new, sidx)
+        if c_new < 0.0 and (bx != 0.0 or by != 0.0):
+            c_here = self.clearance_at(self._x, self._y, t_new, sidx)
+            refused = c_new < c_here
+        else:
+            refused = False
+        if refused:
+            # the body stops where it is, the wheels stall
+            for i in range(4):
+                ang[i] -= 0.5 * (old_w[i] + w[i]) * dt
+                w[i] = 0.0
+                slip[i] = 0.0
+            vx = vy = wz = 0.0
+            clearance = c_here
+        else:
+            self._x, self._y, self._yaw = nx, ny, th + wz * dt
+            clearance = c_new
+        # contact lasts until the robot is clear by CONTACT_RELEASE_M (one touch, one event)
+        contact = refused or clearance < 0.0 or (self.in_contact and clearance < CONTACT_RELEASE_M)
+        if contact and not self.in_contact:
+            self.collisions.append(CollisionEvent(t_new, self._x, self._y,
+                                                  self._what(nx, ny, t_new)))
+        self.in_contact = contact
+        self._ax = (vx - self._vx) / dt - wz * vy
+        self._ay = (vy - self._vy) / dt + wz * vx
+        self._vx, self._vy, self._wz = vx, vy, wz
+        self.t = t_new
+        self.clearance_m = clearance
+        low = min(clearance, 0.0) if contact else clearance
+        if low < self.min_clearance_m:
+            self.min_clearance_m = low
+        self.steps += 1
+        self._record()
+        for fn in self._hooks:
+            fn(t_new)
