@@ -20,8 +20,12 @@ COMMANDS = ("check_config", "plan", "sim", "run", "bench", "probe")
 log = logging.getLogger("robotnav")
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"],
+LOG_LEVELS = ["debug", "info", "warning", "error"]
+
+
+def _add_common(p: argparse.ArgumentParser, top: bool = False) -> None:
+    # given before or after the subcommand; a subcommand's absent option keeps the top-level value
+    p.add_argument("--log-level", choices=LOG_LEVELS, default="info" if top else argparse.SUPPRESS,
                    help="logging verbosity (default: info)")
 
 
@@ -29,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="robotnav", description="robotnav: improved A* + DWA navigation for a mecanum robot")
     parser.add_argument("--version", action="version", version=f"robotnav {__version__}")
-    _add_common(parser)
+    _add_common(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:

@@ -6,6 +6,7 @@ Each device family provides ``drivers/<family>/probe.py`` with ``add_arguments(p
 
 from __future__ import annotations
 
+import argparse
 import importlib
 
 FAMILIES = ("lidar", "imu", "motors")
@@ -22,7 +23,7 @@ def add_parser(sub):
                 continue
             raise
         fp = fam.add_parser(name, help=(module.__doc__ or "").strip().split("\n")[0])
-        fp.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
+        fp.add_argument("--log-level", default=argparse.SUPPRESS, choices=["debug", "info", "warning", "error"])
         module.add_arguments(fp)
         fp.set_defaults(_probe=module.run)
     return p

@@ -37,7 +37,7 @@ def run(args) -> int:
     from robotnav.maps.io import load_map
     from robotnav.runtime.loop import ControlLoop
     from robotnav.runtime.mission_file import load_mission
-    from robotnav.runtime.stack import Mission, goals_from
+    from robotnav.runtime.stack import MissionPlan, goals_from
     from robotnav.runtime.wiring import build_drivers, build_stack
     from robotnav.types import Pose2D
 
@@ -69,7 +69,7 @@ def run(args) -> int:
     drivers = build_drivers(cfg, clock, world=world, seed=0)
     drivers.open_all()
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
-                        mission=Mission(goals, loop), deterministic=False)
+                        mission=MissionPlan(goals, loop), deterministic=False)
     loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz)
 
     def on_signal(signum, _frame):

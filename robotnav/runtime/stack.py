@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
-class Mission:
+class MissionPlan:
     """Goals visited in order, once or in a loop."""
 
     goals: tuple[Goal, ...]
@@ -43,7 +43,7 @@ class CycleRecord:
 
 class Stack:
     def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
-                 mission: Mission, scan_timeout_s: float, wheel_timeout_s: float) -> None:
+                 mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer = localizer
         self.perception = perception

@@ -15,7 +15,7 @@ from robotnav.config import RobotConfig
 from robotnav.control.kinematics import kinematics_for
 from robotnav.control.safety import SafetyLayer
 from robotnav.navigation.navigator import Navigator
-from robotnav.runtime.stack import Mission, Stack
+from robotnav.runtime.stack import MissionPlan, Stack
 from robotnav.types import Pose2D
 
 log = logging.getLogger(__name__)
@@ -83,7 +83,7 @@ def make_plan_fn(cfg: RobotConfig, planner_name: str):
 
 
 def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2D, t0: float,
-                mission: Mission, deterministic: bool, mode: str | None = None) -> Stack:
+                mission: MissionPlan, deterministic: bool, mode: str | None = None) -> Stack:
     from robotnav.control.dwa import DWAController
     from robotnav.localization import Localizer
     from robotnav.perception import Perception
