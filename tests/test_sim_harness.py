@@ -7,7 +7,7 @@ import pytest
 
 from robotnav.cli import main
 from robotnav.config import load_config
-from robotnav.sim.harness import Mission, interim_stack_factory
+from robotnav.sim.harness import WALL_CLOCK_KEYS, Mission, interim_stack_factory
 from robotnav.sim.scenario import load_scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -48,7 +48,9 @@ def test_same_seed_same_result_figure_for_figure(tmp_path):
     _, a = _run(p)
     _, b = _run(p)
     _, c = _run(p, seed=99)
-    a.pop("wall_s"), b.pop("wall_s"), c.pop("wall_s")
+    for r in (a, b, c):
+        for k in WALL_CLOCK_KEYS:
+            r.pop(k, None)
     assert a == b
     assert a != c  # the seed matters (noise, slip)
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from robotnav.clock import PacedSimClock, SimClock
 from robotnav.maps.grid import OccupancyGrid
+from robotnav.runtime.loop import ControlLoop
 from robotnav.sim.params import SimParams
 from robotnav.sim.recorder import Recorder
 from robotnav.sim.scenario import Scenario
@@ -29,6 +30,9 @@ from robotnav.sim.world import RobotSpec, World
 from robotnav.types import Pose2D
 
 DEFAULT_GOAL_TOLERANCE_M = 0.15
+
+# figures measured on the wall clock: the only ones that differ between two runs of one seed
+WALL_CLOCK_KEYS = ("wall_s", "cycle_ms_p50", "cycle_ms_p99", "cycle_ms_max", "overruns", "stage_ms")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,39 +113,44 @@ class Mission:
             self.clock.sleep_until(self._t0 + self._n * self.dt_s)
             self.world.step(self.dt_s)
 
-    def run(self, stack_factory: Callable[[StackContext], Any], mode: str = "interim",
+    def run(self, stack_factory: Callable[[StackContext], Any], mode: str = "hybrid",
             progress: Callable[[Mission], None] | None = None,
             progress_every_s: float = 0.5) -> dict:
-        """Run to the stack's finish or the time limit; return the metrics (JSON-ready)."""
+        """Run to the stack's finish or the time limit; return the metrics (JSON-ready).
+
+        The stack runs inside the same fixed-rate ControlLoop as on the robot; its clock's
+        ``sleep_until`` steps the physics up to each deadline, so the run is deterministic and as
+        fast as the CPU allows."""
         wall0 = time.perf_counter()
         limit = self.world.t + self.scenario.time_limit_s
         for drv in (self.motors, self.imu, self.lidar):
             drv.open()
         try:
             self.stack = stack = stack_factory(self.context(mode))
-            k = 0
-            t_start = self.world.t
-            next_progress = t_start
-            while True:
-                now = self.clock.now()
-                stack.cycle()
-                self.recorder.on_cycle(now, stack)
-                if progress is not None and now >= next_progress:
-                    progress(self)
-                    next_progress = now + progress_every_s
-                if getattr(stack, "finished", False) or now >= limit - 1e-9:
-                    break
-                k += 1
-                self.advance_to(t_start + k * self.period_s)
+            body = _MissionBody(self, stack, limit, progress, progress_every_s)
+            self.loop = ControlLoop(_WorldClock(self), body, self.config.loop.rate_hz)
+            report = self.loop.run()
         finally:
+            close = getattr(self.stack, "close", None)
+            if close is not None:
+                close()
             for drv in (self.lidar, self.imu, self.motors):
                 drv.close()
         wall_s = time.perf_counter() - wall0
         out = {"scenario": self.scenario.name, "seed": self.seed, "mode": mode}
         out.update(self.recorder.result())
         out["stack_finished"] = bool(getattr(self.stack, "finished", False))
+        out["stack_outcome"] = str(getattr(self.stack, "outcome", ""))
         out["physics_steps"] = self.world.steps
         out["control_cycles"] = len(self.recorder.t)
+        out["cycle_ms_p50"] = round(report.cycle_ms_p50, 4)
+        out["cycle_ms_p99"] = round(report.cycle_ms_p99, 4)
+        out["cycle_ms_max"] = round(report.cycle_ms_max, 4)
+        out["overruns"] = report.overruns
+        out["stage_ms"] = {k: {q: round(v, 4) for q, v in d.items()} for k, d in report.stage_ms.items()}
+        extra = getattr(self.stack, "figures", None)
+        if extra is not None:
+            out.update(extra())
         out["wall_s"] = round(wall_s, 4)  # the mission itself, not the scoring afterwards
         return out
 
@@ -152,6 +161,36 @@ class Mission:
     def speed_mps(self) -> float:
         vx, vy, _ = self.world.body_twist
         return math.hypot(vx, vy)
+
+
+class _WorldClock:
+    """The mission's clock as the control loop sees it: sleeping steps the world."""
+
+    def __init__(self, mission: Mission) -> None:
+        self._m = mission
+
+    def now(self) -> float:
+        return self._m.clock.now()
+
+    def sleep_until(self, t: float) -> None:
+        self._m.advance_to(t)
+
+
+class _MissionBody:
+    """One loop cycle: the stack's cycle, then the ground-truth recorder and the progress line."""
+
+    def __init__(self, mission: Mission, stack, limit: float, progress, every_s: float) -> None:
+        self.m, self.stack, self.limit = mission, stack, limit
+        self.progress, self.every_s = progress, every_s
+        self._next_progress = -math.inf
+
+    def cycle(self, now: float, stages) -> bool:
+        keep = self.stack.cycle(now, stages)
+        self.m.recorder.on_cycle(now, self.stack)
+        if self.progress is not None and now >= self._next_progress:
+            self.progress(self.m)
+            self._next_progress = now + self.every_s
+        return keep is not False and not getattr(self.stack, "finished", False) and now < self.limit - 1e-9
 
 
 def interim_stack_factory(ctx: StackContext):

@@ -86,7 +86,7 @@ class InterimStack:
         self._cmd[:] = 0.0
         self.ctx.motors.command(np.zeros(4))
 
-    def cycle(self) -> None:
+    def cycle(self, now: float | None = None, stages=None) -> None:
         if self.finished:
             self.ctx.motors.stop()
             return
