@@ -1,0 +1,109 @@
+"""Clusters of scan points that the static map does not explain.
+
+Points are rasterised on a fine grid of cells ``link_m / 2`` and grouped by connected components
+(``scipy.ndimage.label``, 8-connected, after growing every cell by one cell toward +x and +y, so
+that cells up to two apart each way connect): points closer
+than ``link_m`` always share a cluster, points farther than ``1.5 * sqrt(2) * link_m`` never do.
+Explained points (on mapped walls) take part in the labelling: a component that touches one is a
+continuation of mapped structure (typically a wall seen through a slightly wrong pose estimate,
+whose error grows with range) and is not reported; objects standing free of the walls are.
+
+A lidar sees a round object from one side only, so the mean of its points lies in front of its
+centre: for beams evenly spread across a circle of radius R, by R*pi/4 toward the sensor. Each
+cluster's radius is estimated from its width across the line of sight (plus one beam spacing,
+since the outermost beams fall inside the edges), and its centre is pushed away from the sensor
+by R*pi/4.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy import ndimage
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Cluster:
+    """A free-standing group of unexplained points (map frame)."""
+
+    centre: np.ndarray      # estimated centre of the object (bias-corrected)
+    radius: float           # estimated radius (m)
+    count: int              # number of points
+    centroid: np.ndarray    # plain mean of the points
+    dt: float = 0.0         # mean time its points were measured, relative to the scan's t_ref
+    range_m: float = 0.0    # distance of its centre from the sensor
+
+    @property
+    def xy(self) -> np.ndarray:
+        return self.centre
+
+
+@dataclasses.dataclass(frozen=True)
+class ClusterResult:
+    clusters: list[Cluster]
+    attached: int           # components dropped because they touch mapped structure
+    small: int              # components dropped for having too few points
+
+
+def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.ndarray,
+                  angle_increment: float, link_m: float, min_points: int,
+                  dt: np.ndarray | None = None) -> ClusterResult:
+    """Cluster the ``unexplained`` subset of ``points`` (N, 2); see the module doc.
+
+    ``dt`` (N,) are the points' measurement times relative to the scan reference time.
+    """
+    if not unexplained.any():
+        return ClusterResult([], 0, 0)
+    cell_m = 0.5 * link_m
+    up = points[unexplained]
+    lo = up.min(axis=0) - 2.5 * cell_m
+    hi = up.max(axis=0) + 2.5 * cell_m
+    inside = np.all((points >= lo) & (points <= hi), axis=1)
+    pts = points[inside]
+    unx = unexplained[inside]
+    tdt = np.zeros(np.count_nonzero(unexplained)) if dt is None else dt[unexplained]
+    cells = np.floor((pts - lo) / cell_m).astype(np.intp)
+    shape = (int(cells[:, 1].max()) + 2, int(cells[:, 0].max()) + 2)
+    raster = np.zeros(shape, dtype=bool)
+    raster[cells[:, 1], cells[:, 0]] = True
+    raster[1:, :] |= raster[:-1, :].copy()  # grow by one cell toward +y, then +x
+    raster[:, 1:] |= raster[:, :-1].copy()
+    labels, nl = ndimage.label(raster, structure=_EIGHT)
+    lp = labels[cells[:, 1], cells[:, 0]]
+    attached = np.zeros(nl + 1, dtype=bool)
+    attached[lp[~unx]] = True
+
+    lu, pu = lp[unx], pts[unx]
+    count = np.bincount(lu, minlength=nl + 1)
+    present = count > 0
+    n_attached = int(np.count_nonzero(present & attached))
+    keep = present & ~attached & (count >= min_points)
+    n_small = int(np.count_nonzero(present & ~attached & (count < min_points)))
+    if not keep.any():
+        return ClusterResult([], n_attached, n_small)
+    sel = keep[lu]
+    lu, pu, tdt = lu[sel], pu[sel], tdt[sel]
+    cnt = np.maximum(count, 1)
+    mean = np.stack([np.bincount(lu, pu[:, 0], nl + 1), np.bincount(lu, pu[:, 1], nl + 1)], axis=-1)
+    mean /= cnt[:, None]
+    los = mean - np.asarray(sensor_xy, dtype=float)
+    dist = np.maximum(np.hypot(los[:, 0], los[:, 1]), 1e-6)
+    u = los / dist[:, None]
+    nrm = np.stack([-u[:, 1], u[:, 0]], axis=-1)
+    perp = np.einsum("ij,ij->i", pu - mean[lu], nrm[lu])
+    pmax = np.full(nl + 1, -np.inf)
+    pmin = np.full(nl + 1, np.inf)
+    np.maximum.at(pmax, lu, perp)
+    np.minimum.at(pmin, lu, perp)
+    ids = np.flatnonzero(keep)
+    radius = 0.5 * ((pmax[ids] - pmin[ids]) + dist[ids] * angle_increment)
+    centre = mean[ids] + u[ids] * (radius * (math.pi / 4))[:, None]
+    mdt = np.bincount(lu, tdt, nl + 1)[ids] / cnt[ids]
+    clusters = [Cluster(centre=centre[i], radius=float(radius[i]), count=int(count[j]),
+                        centroid=mean[j], dt=float(mdt[i]),
+                        range_m=float(dist[j])) for i, j in enumerate(ids)]
+    return ClusterResult(clusters, n_attached, n_small)

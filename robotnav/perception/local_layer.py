@@ -1,0 +1,198 @@
+"""The local obstacle layer: a rolling log-odds grid around the robot.
+
+The layer is an ``n x n`` window of a lattice aligned with the static map's frame (its origin and
+axes, spacing ``local_resolution_m``), re-centred on the robot before each update; cells that
+scroll out are forgotten. Each scan:
+
+* beam endpoints add ``hit_log_odds`` to their cell (one hit per cell per scan);
+* free space is carved along every valid beam. Free is the default state (the layer only holds
+  evidence of obstacles, log-odds in [0, ``max_log_odds``]), so only cells holding evidence need
+  the test: each is given the beam nearest to it in bearing (seen from the laser), and if it lies
+  closer than that beam's range minus ``clear_margin_m`` it loses ``miss_log_odds``. Cells in a
+  bearing gap wider than ``max_beam_gap_deg`` (behind invalid beams) are left alone. This is ray
+  tracing done per cell instead of per beam sample: vectorised over cells, no loop over beams;
+* everything decays toward free with time constant ``unseen_decay_s``.
+
+A cell is an obstacle while its log-odds exceed ``occupied_log_odds``: one hit makes an obstacle,
+and a cell seen free again is cleared after ``ceil((max - occupied) / miss)`` scans (3 scans =
+0.3 s at 10 Hz with the defaults).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robotnav.maps.grid import OccupancyGrid
+from robotnav.perception.params import PerceptionParams
+from robotnav.types import Pose2D
+
+
+class LocalLayer:
+    """Rolling obstacle layer; points are given in the map frame."""
+
+    def __init__(self, params: PerceptionParams, frame: Pose2D | None = None) -> None:
+        self.params = params
+        self.resolution = float(params.local_resolution_m)
+        self.n = max(4, int(round(params.local_size_m / self.resolution)))
+        frame = Pose2D() if frame is None else frame
+        self.frame = frame  # the static map's origin: the layer's lattice is aligned with it
+        self._from_map = frame.inverse()
+        self.log_odds = np.zeros((self.n, self.n))
+        self.g0 = np.array([0, 0], dtype=np.intp)  # lattice index of cell [0, 0] (x, y)
+        self._centred = False
+        self._stamp: float | None = None
+        self._occ = np.zeros((self.n, self.n), dtype=bool)
+        self.version = 0  # bumped whenever the set of obstacle cells (or its placement) changes
+
+    # geometry --------------------------------------------------------------------------------
+    def to_grid(self, xy_map: np.ndarray) -> np.ndarray:
+        """Map-frame points into the layer's (static map's) frame."""
+        if self.frame.x == 0.0 and self.frame.y == 0.0 and self.frame.yaw == 0.0:
+            return np.asarray(xy_map, dtype=float)
+        return self._from_map.transform_points(np.atleast_2d(xy_map))
+
+    @property
+    def corner(self) -> np.ndarray:
+        """The window's lower-left corner in the layer's frame."""
+        return self.g0 * self.resolution
+
+    def recenter(self, xy_grid: np.ndarray) -> None:
+        """Scroll the window so that ``xy_grid`` (layer frame) lies in its central cell."""
+        g0 = np.floor(np.asarray(xy_grid, dtype=float) / self.resolution).astype(np.intp) - self.n // 2
+        if not self._centred:
+            self.g0, self._centred = g0, True
+            return
+        d = g0 - self.g0
+        if not d.any():
+            return
+        dx, dy = int(d[0]), int(d[1])
+        n = self.n
+        new = np.zeros_like(self.log_odds)
+        if abs(dx) < n and abs(dy) < n:
+            new[max(0, -dy):n - max(0, dy), max(0, -dx):n - max(0, dx)] = \
+                self.log_odds[max(0, dy):n - max(0, -dy), max(0, dx):n - max(0, -dx)]
+        self.log_odds = new
+        self.g0 = g0
+        if self._occ.any():
+            self.version += 1
+        self._occ = self.log_odds > self.params.occupied_log_odds
+
+    # update ----------------------------------------------------------------------------------
+    def update(self, t: float, points_map: np.ndarray, mark: np.ndarray, sensor_map: np.ndarray,
+               angle_increment: float) -> None:
+        """Integrate one scan: ``points_map`` are all valid endpoints (they clear along their beam),
+        ``mark`` selects those that mark their cell; ``sensor_map`` is the laser position."""
+        p = self.params
+        pts = self.to_grid(points_map)
+        sensor = self.to_grid(np.asarray(sensor_map, dtype=float).reshape(1, 2))[0]
+        self.recenter(sensor)
+        n = self.n
+        L = self.log_odds.reshape(-1)  # a view
+        if p.unseen_decay_s > 0 and self._stamp is not None and t > self._stamp:
+            L *= math.exp(-(t - self._stamp) / p.unseen_decay_s)
+        self._stamp = t
+
+        hit = np.zeros(0, dtype=np.intp)
+        if mark.any():
+            ij = np.floor(pts[mark] / self.resolution).astype(np.intp) - self.g0
+            ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < n) & (ij[:, 1] < n)
+            hit = np.unique(ij[ok, 1] * n + ij[ok, 0])
+        # free space is the default: only cells holding obstacle evidence need clearing
+        cand = np.flatnonzero(L > 0.0)
+        if cand.size:
+            if hit.size:
+                hit_mask = np.zeros(L.size, dtype=bool)
+                hit_mask[hit] = True
+                cand = cand[~hit_mask[cand]]
+            cleared = cand[self._free_cells(cand, pts, sensor, angle_increment)]
+            L[cleared] = np.maximum(L[cleared] - p.miss_log_odds, 0.0)
+        if hit.size:
+            L[hit] = np.minimum(L[hit] + p.hit_log_odds, p.max_log_odds)
+        occ = self.log_odds > p.occupied_log_odds
+        if not np.array_equal(occ, self._occ):
+            self.version += 1
+        self._occ = occ
+
+    def _free_cells(self, cells: np.ndarray, pts: np.ndarray, sensor: np.ndarray,
+                    angle_increment: float) -> np.ndarray:
+        """Which of the flat ``cells`` lie on a beam short of its endpoint (vectorised)."""
+        if pts.shape[0] == 0:
+            return np.zeros(cells.shape, dtype=bool)
+        rel = pts - sensor
+        ba = np.arctan2(rel[:, 1], rel[:, 0])
+        br = np.hypot(rel[:, 0], rel[:, 1])
+        order = np.argsort(ba)
+        ba, br = ba[order], br[order]
+        # bearings padded by one beam each side so every cell has a neighbour below and above
+        A = np.concatenate(([ba[-1] - 2 * math.pi], ba, [ba[0] + 2 * math.pi]))
+        R = np.concatenate(([br[-1]], br, [br[0]]))
+        ox, oy = self.corner - sensor
+        iy, ix = np.divmod(cells, self.n)
+        cx = (ix + 0.5) * self.resolution + ox
+        cy = (iy + 0.5) * self.resolution + oy
+        ca = np.arctan2(cy, cx)
+        cr = np.hypot(cx, cy)
+        k = np.searchsorted(A, ca)
+        np.clip(k, 1, A.size - 1, out=k)
+        d_lo = ca - A[k - 1]
+        d_hi = A[k] - ca
+        lo = d_lo < d_hi
+        rng = np.where(lo, R[k - 1], R[k])
+        gap = np.where(lo, d_lo, d_hi)
+        max_gap = max(math.radians(self.params.max_beam_gap_deg), 0.75 * angle_increment)
+        return (gap <= max_gap) & (cr < rng - self.params.clear_margin_m)
+
+    # queries ---------------------------------------------------------------------------------
+    def occupied(self) -> np.ndarray:
+        """Obstacle cells of the window, ``[iy, ix]`` (read-only view)."""
+        v = self._occ.view()
+        v.setflags(write=False)
+        return v
+
+    def occupied_points(self) -> np.ndarray:
+        """Centres (map frame) of the obstacle cells."""
+        iy, ix = np.nonzero(self._occ)
+        pts = np.stack([(ix + self.g0[0] + 0.5) * self.resolution,
+                        (iy + self.g0[1] + 0.5) * self.resolution], axis=-1)
+        return self.frame.transform_points(pts) if pts.size else pts.reshape(0, 2)
+
+    def clear(self) -> None:
+        """Forget every mark (recovery behaviour)."""
+        if self._occ.any():
+            self.version += 1
+        self.log_odds[:] = 0.0
+        self._occ = np.zeros_like(self._occ)
+
+    def overlay(self, grid: OccupancyGrid) -> np.ndarray:
+        """``grid``-shaped mask of the grid's cells covered by an obstacle cell of the layer.
+
+        ``grid`` must share the layer's frame (the static map). A grid cell is covered if any of
+        its ``k x k`` sub-samples (``k = ceil(grid res / layer res)``) falls in an obstacle cell.
+        """
+        out = np.zeros(grid.shape, dtype=bool)
+        if not self._occ.any():
+            return out
+        sres, res, n = grid.resolution, self.resolution, self.n
+        x0, y0 = self.corner
+        ny, nx = grid.shape
+        ix_lo, ix_hi = max(0, int(math.floor(x0 / sres))), min(nx, int(math.ceil((x0 + n * res) / sres)))
+        iy_lo, iy_hi = max(0, int(math.floor(y0 / sres))), min(ny, int(math.ceil((y0 + n * res) / sres)))
+        if ix_lo >= ix_hi or iy_lo >= iy_hi:
+            return out
+        k = max(1, int(math.ceil(sres / res - 1e-9)))
+        sub = (np.arange(k) + 0.5) / k
+        xs = ((np.arange(ix_lo, ix_hi)[:, None] + sub[None, :]) * sres).ravel()
+        ys = ((np.arange(iy_lo, iy_hi)[:, None] + sub[None, :]) * sres).ravel()
+        jx = np.floor(xs / res + 1e-9).astype(np.intp) - self.g0[0]
+        jy = np.floor(ys / res + 1e-9).astype(np.intp) - self.g0[1]
+        okx, oky = (jx >= 0) & (jx < n), (jy >= 0) & (jy < n)
+        padded = np.zeros((n + 1, n + 1), dtype=bool)
+        padded[:n, :n] = self._occ
+        jx = np.where(okx, jx, n)
+        jy = np.where(oky, jy, n)
+        samples = padded[jy[:, None], jx[None, :]]  # [sub-row, sub-col]
+        h, w = iy_hi - iy_lo, ix_hi - ix_lo
+        out[iy_lo:iy_hi, ix_lo:ix_hi] = samples.reshape(h, k, w, k).any(axis=(1, 3))
+        return out

@@ -1,0 +1,131 @@
+"""Perception: one call per scan turns it into points, a costmap and tracks of moving obstacles.
+
+``update(scan, pose, twist)`` takes ``pose`` = the base pose estimate at the *end* of the scan
+(``scan.stamp + max(scan.time_offsets)``, :func:`reference_time`) and the body twist held during
+the revolution; construct with ``pose_at="start"`` to pass the pose at ``scan.stamp`` instead.
+
+Per scan: de-skewed points; points within ``footprint_radius_m`` of the base are self-hits and
+ignored; the local layer is updated (endpoints farther than ``layer_ignore_within_m +
+layer_ignore_per_m * range`` from mapped obstacles mark, every beam clears);
+points the static map does not explain (farther than ``dynamic_threshold_m +
+dynamic_threshold_per_m * range`` from it, even allowing ``heading_tolerance_deg`` of heading error:
+:mod:`robotnav.perception.explain`) are clustered and tracked.
+
+The costmap (static map ∪ local layer, with the static map's geometry) and its distance field are
+built lazily, only when asked for and only when the layer's obstacle cells changed since the last
+build, so the EDT runs at most at the rate of its consumers. Not thread-safe: call from the control
+loop and hand the returned (immutable) grid to a planner worker.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+
+from robotnav.maps.grid import DistanceField, OccupancyGrid
+from robotnav.perception import explain
+from robotnav.perception.clusters import Cluster, find_clusters
+from robotnav.perception.local_layer import LocalLayer
+from robotnav.perception.params import PerceptionParams
+from robotnav.perception.scan_points import scan_to_points
+from robotnav.perception.tracking import Track, Tracker
+from robotnav.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PerceptionOutput:
+    """What one scan produced. ``unexplained`` flags the rows of ``points_map`` off the map."""
+
+    stamp: float
+    points_map: np.ndarray
+    points_base: np.ndarray
+    invalid_count: int
+    clusters: list[Cluster]
+    unexplained: np.ndarray
+
+
+class Perception:
+    def __init__(self, params: PerceptionParams, static_grid: OccupancyGrid,
+                 footprint_radius_m: float, pose_at: Literal["end", "start"] = "end") -> None:
+        self.params = params
+        self.static_grid = static_grid
+        self.footprint_radius_m = float(footprint_radius_m)
+        self.pose_at = pose_at
+        self._static_field = static_grid.distance
+        self.layer = LocalLayer(params, static_grid.origin)
+        self.tracker = Tracker(params)
+        self._costmap = static_grid
+        self._costmap_version = self.layer.version
+        self._counters = {"scans": 0, "points_valid": 0, "points_invalid": 0, "points_self": 0,
+                          "points_unexplained": 0, "clusters": 0, "clusters_attached_to_map": 0,
+                          "clusters_too_few_points": 0, "costmap_rebuilds": 0, "local_clears": 0}
+
+    # per scan --------------------------------------------------------------------------------
+    def update(self, scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST) -> PerceptionOutput:
+        p = self.params
+        sp = scan_to_points(scan, pose, twist, self.pose_at)
+        pb, pm, r = sp.points_base, sp.points_map, sp.ranges
+        d_map = self._static_field.distance_at(pm)
+        real = np.hypot(pb[:, 0], pb[:, 1]) > self.footprint_radius_m
+        mark = real & (d_map > p.layer_ignore_within_m + p.layer_ignore_per_m * r)
+        self.layer.update(sp.t_ref, pm, mark, sp.sensor_map, sp.angle_increment)
+        near = real & (r <= p.tracking_range_m)
+        unexplained = near & explain.unexplained(
+            self._static_field, pm, sp.sensor_map, r, np.where(near, d_map, 0.0),
+            p.dynamic_threshold_m, p.dynamic_threshold_per_m, math.radians(p.heading_tolerance_deg))
+        res = find_clusters(pm[near], unexplained[near], sp.sensor_map, sp.angle_increment,
+                            p.cluster_link_m, p.min_cluster_points, sp.dt[near])
+        self.tracker.update(sp.t_ref, res.clusters)
+        c = self._counters
+        c["scans"] += 1
+        c["points_valid"] += int(r.size)
+        c["points_invalid"] += sp.invalid_count
+        c["points_self"] += int(r.size - np.count_nonzero(real))
+        c["points_unexplained"] += int(np.count_nonzero(unexplained))
+        c["clusters"] += len(res.clusters)
+        c["clusters_attached_to_map"] += res.attached
+        c["clusters_too_few_points"] += res.small
+        return PerceptionOutput(stamp=sp.t_ref, points_map=pm, points_base=pb,
+                                invalid_count=sp.invalid_count, clusters=res.clusters,
+                                unexplained=unexplained)
+
+    # what the navigator asks for ------------------------------------------------------------
+    def costmap(self) -> OccupancyGrid:
+        """Static map ∪ local obstacle layer, with the static map's geometry."""
+        if self._costmap_version != self.layer.version:
+            self._costmap_version = self.layer.version
+            occ = self.static_grid.occupied | self.layer.overlay(self.static_grid)
+            if not np.array_equal(occ, self._costmap.occupied):
+                if np.array_equal(occ, self.static_grid.occupied):
+                    self._costmap = self.static_grid
+                else:
+                    self._costmap = self.static_grid.with_occupied(occ)
+                self._counters["costmap_rebuilds"] += 1
+        return self._costmap
+
+    def costmap_field(self) -> DistanceField:
+        """Clearance field of :meth:`costmap` (computed once per costmap)."""
+        return self.costmap().distance
+
+    def moving_tracks(self, t: float) -> list[Track]:
+        """Confirmed moving tracks predicted to time ``t``."""
+        return self.tracker.moving_tracks(t)
+
+    def tracks(self) -> list[Track]:
+        """All current tracks (tentative, static and moving) at the last scan time."""
+        return self.tracker.tracks()
+
+    def clear_local(self) -> None:
+        """Recovery behaviour: forget the local obstacle layer."""
+        self.layer.clear()
+        self._counters["local_clears"] += 1
+
+    def stats(self) -> dict:
+        out = dict(self._counters)
+        out.update(self.tracker.counters)
+        out["tracks"] = len(self.tracker)
+        out["layer_obstacle_cells"] = int(np.count_nonzero(self.layer.occupied()))
+        return out

@@ -1,0 +1,78 @@
+"""Scoring tracks against ground truth (the simulator knows where the obstacles really are).
+
+Pure function of what perception reported and what was true, cycle by cycle; no simulator import.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from typing import Sequence
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+
+def score_tracks(tracks_per_cycle: Sequence[Sequence], truth_per_cycle: Sequence[Sequence],
+                 *, robot_xy_per_cycle: Sequence | None = None, dt_s: float = 0.1,
+                 gate_m: float = 0.5, near_m: float = 4.0,
+                 speed_range_mps: tuple[float, float] | None = None) -> dict:
+    """Track figures over a run.
+
+    ``tracks_per_cycle[k]``: the tracks reported at cycle ``k`` (objects with ``id``, ``position``,
+    ``velocity`` and optionally ``confirmed``; unconfirmed ones are ignored), normally
+    ``Perception.moving_tracks(t)``. ``truth_per_cycle[k]``: the true moving obstacles at the same
+    time, as ``(x, y, vx, vy, radius)``. Each cycle, tracks and obstacles are paired by the
+    assignment minimising total distance, pairs farther apart than ``gate_m`` dropped.
+
+    * ``track_pos_rmse_m`` / ``track_vel_rmse_mps``: over matched pairs (velocity only for
+      obstacles whose speed is inside ``speed_range_mps``, if given); ``None`` without pairs.
+    * ``missed_obstacle_s``: cycles x ``dt_s`` in which an obstacle within ``near_m`` of the robot
+      (``robot_xy_per_cycle[k]``; every obstacle if not given) had no matched track.
+    * ``false_tracks``: track ids unmatched in at least half the cycles they were reported in.
+    """
+    if len(tracks_per_cycle) != len(truth_per_cycle):
+        raise ValueError(f"{len(tracks_per_cycle)} cycles of tracks but {len(truth_per_cycle)} of truth")
+    if robot_xy_per_cycle is not None and len(robot_xy_per_cycle) != len(truth_per_cycle):
+        raise ValueError("robot_xy_per_cycle must have one position per cycle")
+    pos_sq: list[float] = []
+    vel_sq: list[float] = []
+    missed_cycles = 0
+    reported: dict = defaultdict(int)
+    matched_n: dict = defaultdict(int)
+    for k, (tracks, truth) in enumerate(zip(tracks_per_cycle, truth_per_cycle, strict=True)):
+        tracks = [t for t in tracks if getattr(t, "confirmed", True)]
+        truth = np.asarray(truth, dtype=float).reshape(-1, 5)
+        for t in tracks:
+            reported[t.id] += 1
+        matched = np.zeros(len(truth), dtype=bool)
+        if tracks and len(truth):
+            tp = np.array([t.position for t in tracks], dtype=float)
+            tv = np.array([t.velocity for t in tracks], dtype=float)
+            dist = np.hypot(tp[:, None, 0] - truth[None, :, 0], tp[:, None, 1] - truth[None, :, 1])
+            rows, cols = linear_sum_assignment(dist)
+            for r, c in zip(rows, cols, strict=True):
+                if dist[r, c] > gate_m:
+                    continue
+                matched[c] = True
+                matched_n[tracks[r].id] += 1
+                pos_sq.append(dist[r, c] ** 2)
+                speed = math.hypot(truth[c, 2], truth[c, 3])
+                if speed_range_mps is None or speed_range_mps[0] <= speed <= speed_range_mps[1]:
+                    vel_sq.append(float(np.sum((tv[r] - truth[c, 2:4]) ** 2)))
+        if len(truth):
+            if robot_xy_per_cycle is None:
+                near = np.ones(len(truth), dtype=bool)
+            else:
+                rx, ry = np.asarray(robot_xy_per_cycle[k], dtype=float)[:2]
+                near = np.hypot(truth[:, 0] - rx, truth[:, 1] - ry) <= near_m
+            if np.any(near & ~matched):
+                missed_cycles += 1
+    false = sum(1 for tid, n in reported.items() if matched_n.get(tid, 0) * 2 < n + 1)
+    return {
+        "track_pos_rmse_m": math.sqrt(sum(pos_sq) / len(pos_sq)) if pos_sq else None,
+        "track_vel_rmse_mps": math.sqrt(sum(vel_sq) / len(vel_sq)) if vel_sq else None,
+        "missed_obstacle_s": missed_cycles * dt_s,
+        "false_tracks": false,
+        "matched_samples": len(pos_sq),
+    }
