@@ -1,0 +1,203 @@
+"""The filter core: filterpy's ExtendedKalmanFilter with a mecanum motion model and a gate.
+
+State (``N_STATE`` = 7): map-frame pose x, y (m), yaw (rad), body twist vx, vy (m/s), wz (rad/s)
+and the gyro's z bias bg (rad/s). The motion model holds the body twist constant over a step and
+integrates the pose at the mid-step heading (exact for straight lines and in-place rotation,
+second order otherwise); the twist and bias follow random walks driven by white acceleration.
+
+Every measurement the localiser uses is linear in this state (odometry twist, gyro rate, yaw, a
+full pose), so each is a constant ``H`` with an optional wrapped-angle component, handed to
+filterpy's ``update`` through its ``HJacobian``/``Hx``/``residual`` hooks. The gate computes the
+innovation and its covariance first, and only a measurement that passes is given to filterpy,
+whose update is the Joseph form. After each step the covariance is symmetrised and, if a
+Cholesky factorisation fails, its eigenvalues are floored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.linalg.lapack import dpotrf
+
+X, Y, YAW, VX, VY, WZ, BG = range(7)
+N_STATE = 7
+EIG_FLOOR = 1e-12
+
+
+def _const_h(_x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    return h
+
+
+def _linear_hx(x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    return h @ x
+
+
+def _make_residual(angle_index: int | None):
+    if angle_index is None:
+        return np.subtract
+
+    def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        y = np.subtract(a, b)
+        y[angle_index] = math.remainder(float(y[angle_index]), 2.0 * math.pi)
+        return y
+
+    return residual
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A measurement ``z = H x`` whose component ``angle_index`` (if any) is an angle."""
+
+    name: str
+    H: np.ndarray
+    angle_index: int | None = None
+
+    def __post_init__(self) -> None:
+        self.H.setflags(write=False)
+        object.__setattr__(self, "residual", _make_residual(self.angle_index))
+
+    @property
+    def dim(self) -> int:
+        return self.H.shape[0]
+
+
+def _rows(*cols: tuple[int, ...]) -> np.ndarray:
+    h = np.zeros((len(cols), N_STATE))
+    for i, idx in enumerate(cols):
+        for j in idx:
+            h[i, j] = 1.0
+    return h
+
+
+ODOM = LinearModel("odom", _rows((VX,), (VY,), (WZ,)))
+GYRO = LinearModel("gyro", _rows((WZ, BG)))
+YAW_ONLY = LinearModel("mag", _rows((YAW,)), angle_index=0)
+POSE = LinearModel("pose", _rows((X,), (Y,), (YAW,)), angle_index=2)
+
+
+@dataclass(frozen=True)
+class ProcessNoise:
+    accel_std_mps2: float
+    alpha_std_radps2: float
+    gyro_bias_walk_radps: float
+    pose_walk_m: float
+    yaw_walk_rad: float
+
+
+def propagate(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The motion model: new state, its Jacobian F, and cos/sin of the mid-step heading."""
+    vx, vy, wz = x[VX], x[VY], x[WZ]
+    th_m = x[YAW] + 0.5 * wz * dt
+    c, s = math.cos(th_m), math.sin(th_m)
+    xn = x.copy()
+    xn[X] += dt * (c * vx - s * vy)
+    xn[Y] += dt * (s * vx + c * vy)
+    xn[YAW] = math.remainder(x[YAW] + wz * dt, 2.0 * math.pi)
+    dx_dth = -dt * (s * vx + c * vy)
+    dy_dth = dt * (c * vx - s * vy)
+    F = np.eye(N_STATE)
+    F[X, YAW] = dx_dth
+    F[X, VX] = dt * c
+    F[X, VY] = -dt * s
+    F[X, WZ] = 0.5 * dt * dx_dth
+    F[Y, YAW] = dy_dth
+    F[Y, VX] = dt * s
+    F[Y, VY] = dt * c
+    F[Y, WZ] = 0.5 * dt * dy_dth
+    F[YAW, WZ] = dt
+    return xn, F, c, s
+
+
+def process_noise(noise: ProcessNoise, dt: float, c: float, s: float) -> np.ndarray:
+    """Q for a step of ``dt``: a velocity kick spread over the step, plus small random walks.
+
+    ``Q = G diag(qa, qa, qw) G^T + walks``, where G maps a body-velocity kick to the state: the
+    velocity itself and half a step of its displacement (rotated by the mid-step heading c, s).
+    """
+    qa = noise.accel_std_mps2 ** 2 * dt
+    qw = noise.alpha_std_radps2 ** 2 * dt
+    h = 0.5 * dt
+    q = np.zeros((N_STATE, N_STATE))
+    pp = h * h * qa                       # position block: h^2 qa R R^T = h^2 qa I
+    q[X, X] = q[Y, Y] = pp + noise.pose_walk_m ** 2 * dt
+    q[YAW, YAW] = h * h * qw + noise.yaw_walk_rad ** 2 * dt
+    q[X, VX] = q[VX, X] = h * c * qa
+    q[X, VY] = q[VY, X] = -h * s * qa
+    q[Y, VX] = q[VX, Y] = h * s * qa
+    q[Y, VY] = q[VY, Y] = h * c * qa
+    q[YAW, WZ] = q[WZ, YAW] = h * qw
+    q[VX, VX] = q[VY, VY] = qa
+    q[WZ, WZ] = qw
+    q[BG, BG] = noise.gyro_bias_walk_radps ** 2 * dt
+    return q
+
+
+def repair_covariance(P: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Symmetrise ``P``; if it is not positive definite, floor its eigenvalues. Returns (P, repaired)."""
+    P = (P + P.T) * 0.5
+    if not np.isfinite(P).all():
+        raise np.linalg.LinAlgError("covariance is not finite")
+    if dpotrf(P, lower=1, clean=0)[1] == 0:  # LAPACK Cholesky succeeded: positive definite
+        return P, False
+    w, v = np.linalg.eigh(P)
+    floor = max(EIG_FLOOR, 1e-12 * float(np.max(np.abs(w))))
+    return (v * np.maximum(w, floor)) @ v.T, True
+
+
+class MecanumEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the mecanum process model (``predict_dt``) and a gated update."""
+
+    def __init__(self, noise: ProcessNoise) -> None:
+        super().__init__(dim_x=N_STATE, dim_z=3)
+        self.x = np.zeros(N_STATE)
+        self.noise = noise
+        self.repairs = 0
+        self._xn: np.ndarray | None = None
+
+    def predict_x(self, u=0) -> None:  # filterpy hook: the nonlinear state propagation
+        if self._xn is not None:
+            self.x = self._xn
+            self._xn = None
+
+    def predict_dt(self, dt: float) -> None:
+        """Propagate state and covariance over ``dt`` seconds (``dt`` > 0)."""
+        xn, F, c, s = propagate(self.x, dt)
+        self.F = F
+        self.Q = process_noise(self.noise, dt, c, s)
+        self._xn = xn
+        self.predict()
+        self.P, rep = repair_covariance(self.P)
+        self.repairs += rep
+
+    def innovation(self, z: np.ndarray, model: LinearModel, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """(y, S, d^2): residual, its covariance and squared Mahalanobis distance (no update)."""
+        H = model.H
+        y = model.residual(z, H @ self.x)
+        S = H @ self.P @ H.T + R
+        d2 = float(y @ np.linalg.solve(S, y))
+        return y, S, d2
+
+    def gated_update(self, z: np.ndarray, model: LinearModel, R: np.ndarray,
+                     threshold: float | None) -> tuple[bool, float]:
+        """Fuse ``z`` unless its Mahalanobis d^2 exceeds ``threshold``. Returns (fused, d^2).
+
+        filterpy's update runs first (Joseph form, wrapped residual through its ``residual``
+        hook) and leaves the innovation ``y`` and its covariance ``S``; a measurement outside the
+        gate is then undone, so the common case computes S once. Raises
+        ``np.linalg.LinAlgError`` if S is singular; the caller restores its snapshot.
+        """
+        x0, P0 = self.x, self.P
+        self.update(z, HJacobian=_const_h, Hx=_linear_hx, R=R, args=(model.H,), hx_args=(model.H,),
+                    residual=model.residual)
+        y, S = self.y, self.S
+        d2 = float(y[0] * y[0] / S[0, 0]) if len(y) == 1 else float(y @ np.linalg.solve(S, y))
+        if threshold is not None and not d2 <= threshold:
+            self.x, self.P = x0, P0
+            return False, d2
+        self.x[YAW] = math.remainder(float(self.x[YAW]), 2.0 * math.pi)
+        self.P, rep = repair_covariance(self.P)
+        self.repairs += rep
+        return True, d2
