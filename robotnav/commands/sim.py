@@ -29,15 +29,10 @@ def _stack_factory(mode: str):
 
     if mode == "interim":
         return interim_stack_factory, "interim"
-    try:
-        from robotnav.runtime.stack import build_stack  # the navigation stack (issue 8)
-    except ImportError:
-        if mode == "auto":
-            return interim_stack_factory, "interim"
-        raise UsageError(f"--mode {mode} needs the navigation stack (robotnav.runtime.stack), "
-                         "which is not built yet; use --mode interim") from None
+    from robotnav.runtime.wiring import build_sim_stack
+
     resolved = "hybrid" if mode == "auto" else mode
-    return build_stack, resolved
+    return build_sim_stack, resolved
 
 
 def run(args) -> int:

@@ -50,14 +50,35 @@ class Goal:
     yaw: float | None = None
 
 
-@dataclasses.dataclass
 class WorldView:
-    """What perception knows this cycle (all in the map frame)."""
+    """What perception knows this cycle (all in the map frame).
 
-    costmap: Any                          # OccupancyGrid: static map + local obstacle layer
-    field: Any                            # its DistanceField
-    scan_points_xy: np.ndarray | None     # latest scan endpoints
-    moving_obstacles: Sequence[tuple]     # (x, y, vx, vy, radius_m), predicted to now
+    ``static_field`` is the static map's clearance (free to read every cycle); the costmap (static
+    map + local obstacle layer) and its field are built only when asked for, since a distance
+    transform of the whole map is too dear for every cycle: the navigator reads them at the
+    planner's rate, and DWA sees unmapped things through the scan points instead.
+    """
+
+    def __init__(self, static_field, costmap_fn: Callable[[], Any], field_fn: Callable[[], Any],
+                 scan_points_xy: np.ndarray | None, moving_obstacles: Sequence[tuple]) -> None:
+        self.static_field = static_field
+        self._costmap_fn, self._field_fn = costmap_fn, field_fn
+        self.scan_points_xy = scan_points_xy
+        self.moving_obstacles = moving_obstacles  # (x, y, vx, vy, radius_m), predicted to now
+
+    @classmethod
+    def fixed(cls, costmap, scan_points_xy=None, moving_obstacles=()) -> WorldView:
+        """A view of an unchanging costmap (tests, tools)."""
+        return cls(costmap.distance, lambda: costmap, lambda: costmap.distance, scan_points_xy,
+                   moving_obstacles)
+
+    @property
+    def costmap(self):
+        return self._costmap_fn()
+
+    @property
+    def field(self):
+        return self._field_fn()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +96,7 @@ PlanFn = Callable[[Any, tuple[float, float], tuple[float, float], Sequence[tuple
 
 class Navigator:
     RECOVERY_STEPS = ("clear", "rotate", "backup", "replan")
+    BLOCKED_CHECK_PERIOD_S = 0.25  # the costmap check runs at 4 Hz, not every cycle
 
     def __init__(self, params: NavigationParams, *, plan_fn: PlanFn | None, static_grid,
                  controller, limits, footprint_radius_m: float, holonomic: bool,
@@ -99,6 +121,7 @@ class Navigator:
         self.status = Status.IDLE
         self.reason = ""
         self._last_plan_t = -math.inf
+        self._last_blocked_check_t = -math.inf
         self._recovery_index = 0
         self._recovery: dict | None = None
         self._progress_mark = 0.0
@@ -163,7 +186,7 @@ class Navigator:
         else:  # dwa: straight at the goal
             local = np.array([g.x, g.y])
         self.status = Status.DRIVING
-        res = self.controller.compute(pose, velocity, local, static_field=view.field,
+        res = self.controller.compute(pose, velocity, local, static_field=view.static_field,
                                       scan_points_xy=view.scan_points_xy,
                                       dynamic_obstacles=view.moving_obstacles,
                                       speed_limit_mps=self._speed_limit(d_goal))
@@ -256,12 +279,13 @@ class Navigator:
             return
         if self.selector.distance_from_path((pose.x, pose.y)) > self.p.replan_deviation_m:
             self._request_plan(now, pose, view, "strayed from the path")
-        elif self._path_blocked(view):
+        elif now - self._last_blocked_check_t >= self.BLOCKED_CHECK_PERIOD_S and self._path_blocked(now, view):
             self._request_plan(now, pose, view, "path blocked")
         elif self.p.planner_frequency_hz > 0 and now - self._last_plan_t >= 1.0 / self.p.planner_frequency_hz:
             self._request_plan(now, pose, view, "periodic")
 
-    def _path_blocked(self, view: WorldView) -> bool:
+    def _path_blocked(self, now: float, view: WorldView) -> bool:
+        self._last_blocked_check_t = now
         s0 = self.selector.progress_m()
         s = np.arange(s0 + 0.2, s0 + self.p.blocked_check_m, 0.1)
         if not len(s):

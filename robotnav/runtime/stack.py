@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from typing import Sequence
 
 import numpy as np
@@ -43,7 +42,8 @@ class CycleRecord:
 
 class Stack:
     def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
-                 mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float) -> None:
+                 mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float,
+                 static_grid) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer = localizer
         self.perception = perception
@@ -59,9 +59,34 @@ class Stack:
         self._scan: LaserScan | None = None
         self._points_map: np.ndarray | None = None
         self._imu_failed_logged = False
+        self.static_field = static_grid.distance
         self.records: list[CycleRecord] = []
+        self.current_tracks: list = []
         self.finished = False
         self.outcome = ""
+
+    # what the simulator's recorder and plots read ------------------------------------------------
+    @property
+    def estimated_pose(self) -> Pose2D | None:
+        return self.records[-1].pose if self.records else None
+
+    @property
+    def planned_path(self):
+        return self.navigator.path
+
+    def figures(self) -> dict:
+        """Counters of the run, for ``robotnav sim --json``."""
+        loc = self.localizer.stats()
+        return {"safety_stops": sum(self.safety.stop_counts().values()),
+                "safety_stop_causes": self.safety.stop_counts(),
+                "navigator": dict(self.navigator.counters),
+                "scan_match_rejected": int(loc.get("scan_match_rejected", 0)),
+                "gated_measurements": int(loc.get("gated_measurements", 0)),
+                "localization_stats": loc,
+                "perception_stats": self.perception.stats()}
+
+    def close(self) -> None:
+        self.navigator.close()
 
     # mission ---------------------------------------------------------------------------------
     def _next_goal(self, now: float, pose: Pose2D) -> bool:
@@ -99,8 +124,11 @@ class Stack:
                 self._scan, self._last_scan_stamp = scan, scan.stamp
                 self._points_map = out.points_map
             tracks = self.perception.moving_tracks(now)
-            view = WorldView(self.perception.costmap(), self.perception.costmap_field(), self._points_map,
-                             [(tr.x, tr.y, tr.vx, tr.vy, tr.radius) for tr in tracks])
+            self.current_tracks = tracks
+            view = WorldView(self.static_field, self.perception.costmap, self.perception.costmap_field,
+                             self._points_map,
+                             [(t.position[0], t.position[1], t.velocity[0], t.velocity[1], t.radius)
+                              for t in tracks])
         with stages("navigation"):
             if self._goal_index < 0 and not self._next_goal(now, est.pose):
                 self.finished, self.outcome = True, "empty mission"
@@ -151,6 +179,3 @@ class Stack:
 def goals_from(points: Sequence[Sequence[float]]) -> tuple[Goal, ...]:
     return tuple(Goal(float(p[0]), float(p[1]), float(p[2]) if len(p) > 2 else None) for p in points)
 
-
-def _finite(p: Pose2D) -> bool:
-    return all(math.isfinite(v) for v in (p.x, p.y, p.yaw))

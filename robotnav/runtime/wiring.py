@@ -68,15 +68,14 @@ def build_drivers(cfg: RobotConfig, clock, *, world=None, seed: int | None = Non
     return Drivers(**out)
 
 
-def inflation_radius_m(cfg: RobotConfig) -> float:
-    return cfg.geometry.footprint_radius_m + cfg.map.inflation_margin_m
-
-
 def make_plan_fn(cfg: RobotConfig, planner_name: str):
-    from robotnav.planning import make_planner
+    from robotnav.planning import inflation_radius_m, make_planner, warm_up
+
+    warm_up()  # load the compiled search loops now, not on the first replan
+    radius = inflation_radius_m(cfg)
 
     def plan(grid, start, goal, dynamic_obstacles):
-        planner = make_planner(planner_name, grid, cfg.planner, inflation_radius_m(cfg))
+        planner = make_planner(planner_name, grid, cfg.planner, radius)
         return planner.plan(start, goal, dynamic_obstacles=dynamic_obstacles)
 
     return plan
@@ -102,4 +101,16 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     safety = SafetyLayer(cfg.limits, g.footprint_radius_m, cfg.safety.stop_margin_m, period, kin.holonomic)
     return Stack(drivers=drivers, localizer=localizer, perception=perception, navigator=navigator,
                  safety=safety, kinematics=kin, mission=mission,
-                 scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s)
+                 scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s,
+                 static_grid=grid)
+
+
+def build_sim_stack(ctx) -> Stack:
+    """The full stack for the simulator's harness (``robotnav sim``): the robot's own wiring, with
+    the scenario's start as the initial estimate and deterministic planning latency."""
+    from robotnav.navigation.navigator import Goal
+
+    goal = Goal(float(ctx.goal_xy[0]), float(ctx.goal_xy[1]), ctx.goal_yaw)
+    return build_stack(ctx.config, ctx.map, Drivers(ctx.lidar, ctx.imu, ctx.motors),
+                       initial_pose=ctx.start, t0=ctx.clock.now(), mission=MissionPlan((goal,)),
+                       deterministic=True, mode=ctx.mode)
