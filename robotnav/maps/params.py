@@ -11,3 +11,7 @@ from robotnav.configschema import param
 class MapParams:
     unknown_is_occupied: bool = True  # unknown cells block planning unless switched off
     inflation_margin_m: float = param(0.05, ge=0, doc="safety margin added to the footprint radius")
+
+    def inflation_radius_m(self, footprint_radius_m: float) -> float:
+        """Inflation radius used by the planners: footprint radius + ``inflation_margin_m``."""
+        return float(footprint_radius_m) + self.inflation_margin_m

@@ -21,6 +21,15 @@ class PlannerParams:
     c: float = param(0.5, gt=0, lt=1, doc="self-adjusting constant")
     near_zone_m: float = param(0.3, gt=0)
     far_zone_m: float = param(0.6, gt=0)
+    # key points and cubic Bezier smoothing (eq. 5)
+    corner_merge_m: float = param(0.8, ge=0, doc="merge same-way key points closer than this (0: off)")
+    max_cut_m: float = param(0.8, gt=0, doc="a Bezier corner starts at most this far before its key point")
+    handle_ratio: float = param(0.5, gt=0, lt=1,
+                                doc="inner control points at (1 - handle_ratio) * cut from the corner")
+    path_spacing_m: float = param(0.05, gt=0, doc="spacing of the output path's points")
+    # metrics
+    turn_threshold_rad: float = param(0.1745, gt=0, lt=3.1416,
+                                      doc="a key-point heading change above this is a turning point")
 
     def check(self) -> None:
         if self.l_min_m > self.l_max_m:

@@ -1,0 +1,201 @@
+"""The improved A*: adaptive step (eqs. 3-4), key points, Bézier smoothing; never collides."""
+
+import math
+
+import numpy as np
+import pytest
+
+from robotnav.errors import NoPath
+from robotnav.maps.generate import random_free_pair, random_rectangles
+from robotnav.maps.grid import OccupancyGrid
+from robotnav.planning import make_planner
+from robotnav.planning.improved import step_length_m
+from robotnav.planning.metrics import densify, heading_changes
+from robotnav.planning.params import PlannerParams
+from robotnav.planning.prepared import PlanningGrid
+from robotnav.planning.smoothing import smooth
+
+R = 0.2
+
+
+def assert_collision_free(grid, pts, radius):
+    dense = densify(pts, grid.resolution / 10)
+    assert grid.contains(dense).all()
+    assert grid.distance.distance_at(dense).min() > radius
+    ix, iy = grid.world_to_cell(dense)
+    # no sample lies in a blocked cell either
+    assert not grid.blocked[iy, ix].any()
+
+
+def test_step_length_follows_eqs_3_and_4():
+    p = PlannerParams()  # l_min 0.1, l_max 0.2, k1 1.5, k2 0.75, c 0.5
+    assert step_length_m(0, 0, 0, p) == pytest.approx(0.2)  # f = 2: clamped to l_max
+    assert step_length_m(0, 1, 0, p) == pytest.approx(0.2 / 1.25)  # f = 0.8
+    assert step_length_m(1, 0, 0, p) == pytest.approx(0.1)  # f = 0.5
+    assert step_length_m(3, 3, 0, p) == pytest.approx(0.1)  # clamped to l_min
+    assert step_length_m(0, 0, 1, p) == pytest.approx(0.1)  # a dynamic obstacle: f = 1, l = l_min
+
+
+@pytest.mark.parametrize("smooth_on", [True, False])
+def test_output_never_collides_on_random_maps(smooth_on):
+    planned = no_path = 0
+    for seed in range(40):
+        grid = random_rectangles(seed, width_m=5, height_m=5, n_rects=16)
+        rng = np.random.default_rng(seed)
+        start, goal = random_free_pair(grid, R + 0.02, rng, min_separation_m=2.0)
+        improved = make_planner("improved", grid, None, R, smooth=smooth_on)
+        astar = make_planner("astar", grid, None, R)
+        try:
+            ref = astar.plan(start, goal)
+        except NoPath:
+            with pytest.raises(NoPath):
+                improved.plan(start, goal)
+            no_path += 1
+            continue
+        r = improved.plan(start, goal)  # complete: a path whenever astar finds one
+        pts = r.path.points
+        assert np.allclose(pts[0], start) and np.allclose(pts[-1], goal)
+        assert np.allclose(r.path.key_points[0], start) and np.allclose(r.path.key_points[-1], goal)
+        assert_collision_free(grid, pts, R)
+        assert r.metrics["min_clearance_m"] > R
+        assert r.smoothed == smooth_on
+        # no sample farther than the output spacing from the next
+        assert np.hypot(*np.diff(pts, axis=0).T).max() <= 0.05 + 1e-9
+        assert r.metrics["length_m"] <= 1.05 * ref.metrics["length_m"]
+        assert r.metrics["path_nodes"] < ref.metrics["path_nodes"]
+        planned += 1
+    assert planned >= 30
+
+
+def test_dynamic_obstacle_ahead_shortens_the_steps():
+    occ = np.zeros((60, 120), dtype=bool)  # 6 m x 3 m, open
+    grid = OccupancyGrid(occ, 0.05)
+    planner = make_planner("improved", grid, None, 0.1)
+    start, goal = (0.5, 1.5), (5.5, 1.5)
+    free_run = planner.plan(start, goal)
+    with_dyn = planner.plan(start, goal, dynamic_obstacles=[(3.0, 1.5, 0.0, 0.0, 0.1)])
+    legs = lambda r: np.hypot(*np.diff(r.raw_points, axis=0).T)  # noqa: E731
+    mids = lambda r: 0.5 * (r.raw_points[1:] + r.raw_points[:-1])  # noqa: E731
+    near = lambda r: (mids(r)[:, 0] > 2.4) & (mids(r)[:, 0] < 2.8)  # noqa: E731
+    assert legs(free_run)[near(free_run)] == pytest.approx(0.2)  # open space: l_max
+    assert legs(with_dyn)[near(with_dyn)] == pytest.approx(0.1)  # heading for it: l_min
+    assert with_dyn.metrics["path_nodes"] > free_run.metrics["path_nodes"]
+    # the same obstacle given as (x, y, r)
+    same = planner.plan(start, goal, dynamic_obstacles=[(3.0, 1.5, 0.1)])
+    assert np.array_equal(same.raw_points, with_dyn.raw_points)
+    with pytest.raises(ValueError, match="dynamic obstacle 0"):
+        planner.plan(start, goal, dynamic_obstacles=[(1.0, 2.0)])
+
+
+def test_static_obstacles_shorten_the_steps():
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[:, 70:72] = True  # a wall at x = 3.5 .. 3.6 with a 0.1 m gap at y = 1.45 .. 1.55
+    occ[29:31, 70:72] = False
+    grid = OccupancyGrid(occ, 0.05)
+    r = make_planner("improved", grid, None, 0.02).plan((0.525, 1.475), (5.525, 1.475))
+    legs = np.hypot(*np.diff(r.raw_points, axis=0).T)
+    mids = 0.5 * (r.raw_points[1:] + r.raw_points[:-1])
+    assert legs[mids[:, 0] < 2.5] == pytest.approx(0.2)  # open: l_max
+    before_wall = (mids[:, 0] > 3.2) & (mids[:, 0] < 3.5)
+    assert before_wall.sum() >= 2 and np.all(legs[before_wall] <= 0.1 + 1e-9)  # wall ahead: l_min
+
+
+def test_long_steps_never_jump_a_thin_wall():
+    occ = np.zeros((40, 80), dtype=bool)  # 4 m x 2 m
+    occ[5:40, 40] = True  # one cell thick, a gap at the bottom
+    grid = OccupancyGrid(occ, 0.05)
+    r = make_planner("improved", grid, None, 0.01).plan((1.0, 1.5), (3.0, 1.5))
+    assert_collision_free(grid, r.path.points, 0.01)
+    assert_collision_free(grid, r.raw_points, 0.01)
+    assert r.path.points[:, 1].min() < 0.25  # went round the wall's end
+
+
+@pytest.mark.parametrize("gap_col", [61, 60])
+def test_passage_narrower_than_the_lattice(gap_col):
+    """A passage one cell wide (after inflation), off (61) or on (60) the lattice through the start."""
+    res = 0.05
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[30:33, :] = True
+    # gap of 9 cells: with R = 0.2 (4 cells) only its middle cell is free
+    occ[30:33, gap_col - 4: gap_col + 5] = False
+    grid = OccupancyGrid(occ, res)
+    pg = PlanningGrid(grid, R)
+    assert pg.free[31, gap_col] and not pg.free[31, gap_col - 1] and not pg.free[31, gap_col + 1]
+    start = ((50 + 0.5) * res, (10 + 0.5) * res)
+    goal = ((70 + 0.5) * res, (50 + 0.5) * res)
+    a = make_planner("astar", grid, None, R).plan(start, goal)
+    r = make_planner("improved", grid, None, R).plan(start, goal)
+    assert not r.fallback  # the boundary band threads it
+    assert_collision_free(grid, r.path.points, R)
+    assert r.metrics["length_m"] <= a.metrics["length_m"] * 1.02
+
+
+def _l_corridor():
+    """An L-shaped corridor 5 cells wide: centre line (13..37, 23) then (37, 23..47), whose
+    clearance is 0.15 m; the inner corner is 0.21 m from the turn."""
+    occ = np.ones((60, 60), dtype=bool)
+    occ[21:26, 10:40] = False
+    occ[21:51, 35:40] = False
+    return OccupancyGrid(occ, 0.05)
+
+
+# radius 0.144: the legs have 6 mm to spare, no curve fits, the corner is kept;
+# radius 0.10: the first cuts reach the inner corner, a tighter one fits
+@pytest.mark.parametrize("radius, expect_kept", [(0.144, 1), (0.10, 0)])
+def test_corners_are_tightened_or_kept_never_colliding(radius, expect_kept):
+    grid = _l_corridor()
+    pg = PlanningGrid(grid, radius)
+    kp = np.array([[13.5, 23.5], [37.5, 23.5], [37.5, 47.5]])
+    pts_c, kept = smooth(kp, pg, handle_ratio=0.5, max_cut_m=0.8, spacing_m=0.05)
+    assert kept == expect_kept
+    pts = pg.to_world(pts_c)
+    assert_collision_free(grid, pts, radius)
+    turn = np.abs(heading_changes(pts))
+    if expect_kept:
+        assert turn.max() == pytest.approx(math.pi / 2)  # the corner itself
+    else:
+        assert turn.max() < math.radians(30)  # a (tight) curve
+    # end to end: the planner's output in this corridor
+    r = make_planner("improved", grid, None, radius).plan(pg.to_world(kp[0]), pg.to_world(kp[-1]))
+    assert_collision_free(grid, r.path.points, radius)
+    assert r.kept_corners == expect_kept
+
+
+def test_bezier_corners_have_continuous_tangents():
+    occ = np.zeros((100, 100), dtype=bool)  # 5 m x 5 m
+    occ[:70, 40:60] = True  # a block forcing one turn around its top
+    grid = OccupancyGrid(occ, 0.05)
+    start, goal = (1.0, 0.5), (4.0, 0.5)
+    smoothed = make_planner("improved", grid, None, R).plan(start, goal)
+    sharp = make_planner("improved", grid, None, R, smooth=False).plan(start, goal)
+    assert smoothed.kept_corners == 0
+    assert np.abs(heading_changes(sharp.path.points)).max() > math.radians(60)
+    # dense samples, no kinks: the heading changes little from one sample to the next
+    assert np.abs(heading_changes(smoothed.path.points)).max() < math.radians(20)
+    assert smoothed.metrics["max_curvature_inv_m"] < sharp.metrics["max_curvature_inv_m"]
+    assert smoothed.metrics["length_m"] < sharp.metrics["length_m"]
+    assert smoothed.metrics["turning_points"] == sharp.metrics["turning_points"] >= 1
+    assert_collision_free(grid, smoothed.path.points, R)
+
+
+def test_key_points_are_fewer_and_on_free_segments():
+    grid = random_rectangles(12, width_m=6, height_m=6, n_rects=20, keep_free=[(0.6, 0.6, 0.4), (5.4, 5.4, 0.4)])
+    a = make_planner("astar", grid, None, R).plan((0.6, 0.6), (5.4, 5.4))
+    r = make_planner("improved", grid, None, R, smooth=False).plan((0.6, 0.6), (5.4, 5.4))
+    assert len(r.path.key_points) < len(a.path.key_points)
+    assert_collision_free(grid, r.path.key_points, R)
+    assert r.metrics["turning_points"] <= len(r.path.key_points) - 2
+
+
+def test_planner_accepts_a_new_grid_cheaply_built():
+    grid = random_rectangles(2, width_m=5, height_m=5, n_rects=10, keep_free=[(0.6, 0.6, 0.4), (4.4, 4.4, 0.4)])
+    first = make_planner("improved", grid, None, R).plan((0.6, 0.6), (4.4, 4.4))
+    # a costmap update: an obstacle dropped on the old path
+    occ = grid.occupied.copy()
+    mid = first.path.points[len(first.path.points) // 2]
+    ix, iy = grid.world_to_cell(mid)
+    occ[iy - 3: iy + 4, ix - 3: ix + 4] = True
+    costmap = grid.with_occupied(occ)
+    second = make_planner("improved", costmap, None, R).plan((0.6, 0.6), (4.4, 4.4))
+    assert_collision_free(costmap, second.path.points, R)
+    assert np.min(np.hypot(*(second.path.points - mid).T)) > R
