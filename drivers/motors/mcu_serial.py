@@ -1,0 +1,96 @@
+"""The motor MCU over a UART / USB serial port (pyserial), with firmware_proto's COBS framing.
+
+``motors: {backend: mcu_serial, port: /dev/ttyACM0, baud: 115200}``. A pulled USB adapter makes
+the read fail at once: the link is reported down, and the driver reopens the port with backoff
+(use a stable path such as /dev/serial/by-id/... so the replugged adapter is found again).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import serial
+
+from drivers.motors.mcu_driver import McuDriver, McuLinkParams
+from firmware_proto.catalog import catalog
+from firmware_proto.framing import Deframer, encode_frame
+from firmware_proto.link import LinkDown, Transport
+from robotnav.configschema import param
+
+
+class SerialTransport(Transport):
+    """Frames to and from one serial port; bad frames are counted through ``count``."""
+
+    def __init__(self, port: str, baud: int, count=None) -> None:
+        self.port, self.baud = port, int(baud)
+        self.name = f"{port} @ {self.baud} baud"
+        self._count = count or (lambda name, n=1: None)
+        self._lengths = catalog().lengths
+        self._ser: serial.Serial | None = None
+        self._deframer = Deframer(self._lengths, on_error=lambda kind: self._count(f"{kind}_errors"))
+        self._seq = 0
+        self._lost_seen = 0
+
+    def connect(self) -> None:
+        self.disconnect()
+        try:
+            ser = serial.Serial(self.port, self.baud, timeout=0.01, write_timeout=0.1, exclusive=True)
+            ser.reset_input_buffer()  # what queued up while nobody listened is stale
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise LinkDown(f"cannot open {self.port}: {e}") from None
+        self._ser = ser
+        self._deframer.resync()
+        self._lost_seen = self._deframer.lost_frames
+
+    def disconnect(self) -> None:
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:  # a vanished device
+                pass
+
+    def send(self, messages: Sequence[tuple[int, bytes]]) -> None:
+        ser = self._ser
+        if ser is None:
+            raise LinkDown(f"{self.port} is not open")
+        wire = encode_frame(self._seq, messages, self._lengths)
+        self._seq = (self._seq + 1) & 0xFF
+        try:
+            ser.write(wire)
+        except serial.SerialTimeoutException:
+            raise LinkDown(f"{self.port}: write timed out (flow control stuck?)") from None
+        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+            raise LinkDown(f"{self.port}: write failed: {e}") from None
+
+    def receive(self, timeout_s: float) -> list[tuple[int, bytes]]:
+        ser = self._ser
+        if ser is None:
+            raise LinkDown(f"{self.port} is not open")
+        try:
+            if ser.timeout != timeout_s:
+                ser.timeout = timeout_s
+            data = ser.read(max(1, ser.in_waiting))
+        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+            raise LinkDown(f"{self.port}: read failed: {e}") from None
+        if not data:
+            return []
+        frames = self._deframer.feed(data)
+        lost = self._deframer.lost_frames - self._lost_seen
+        if lost:
+            self._lost_seen += lost
+            self._count("lost_frames", lost)
+        return [m for f in frames for m in f.messages]
+
+
+class McuSerial(McuDriver):
+    """The motor MCU on a serial port."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params(McuLinkParams):
+        port: str = "/dev/ttyACM0"
+        baud: int = param(115200, gt=0)
+
+    def _make_transport(self) -> Transport:
+        return SerialTransport(self.params.port, self.params.baud, count=self.count)

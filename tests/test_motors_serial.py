@@ -1,0 +1,231 @@
+"""Hardware-in-the-loop style: the real McuSerial driver against the MCU emulator on a pty.
+
+Waits are bounded polls on the wall clock (the emulator is real-time "hardware"). The bounds the
+issue sets (link down within 100 ms, motors stopped within 0.25 s of silence) are checked on the
+timestamps the driver and the emulator record, not on how long the test took.
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from drivers.motors.emulator import BoardConfig, McuFirmware, SerialEmulator
+from drivers.motors.mcu_serial import McuSerial
+from robotnav.clock import MonotonicClock
+from robotnav.configschema import Context, load_section
+from robotnav.errors import ConfigError, DeviceError, ProtocolVersionMismatch
+
+CPR = 1320
+
+
+def wait_for(pred, timeout_s=3.0, what="condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.002)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def emu():
+    e = SerialEmulator(McuFirmware(BoardConfig(counts_per_rev=CPR)), baud=1_000_000, seed=7)
+    with e:
+        yield e
+
+
+def make_driver(path, **kw):
+    return McuSerial(McuSerial.Params(port=path, **kw), clock=MonotonicClock(), counts_per_rev=CPR,
+                     max_wheel_speed_radps=30.0)
+
+
+def drive(d, speeds, duration_s, rate_hz=20.0):
+    t_end = time.monotonic() + duration_s
+    while time.monotonic() < t_end:
+        d.command(speeds)
+        time.sleep(1.0 / rate_hz)
+
+
+def test_commands_move_the_wheels_and_counts_are_consistent(emu):
+    with make_driver(emu.path) as d:
+        assert d.version().protocol == 1 and d.version().firmware == "1.0.0"
+        wait_for(lambda: d.health().ok, what="first wheel state")
+        first = d.latest_state()
+        target = np.array([2 * math.pi, -2 * math.pi, math.pi, 0.0])
+        drive(d, target, 0.6)
+        s = d.latest_state()
+        # measured speeds follow the command (the motor lag has settled)
+        np.testing.assert_allclose(s.wheel_speeds_radps, target, atol=0.1)
+        # the host's counts are exactly a sample the MCU produced, and agree with its speeds
+        mcu_counts = {c for _, _, c, _ in emu.firmware.samples}
+        assert tuple(s.encoder_counts) in mcu_counts
+        turned = (s.encoder_counts - first.encoder_counts) * 2 * math.pi / CPR
+        elapsed = s.stamp - first.stamp
+        assert elapsed > 0.5
+        np.testing.assert_allclose(turned / elapsed, target, atol=0.12 * 2 * math.pi)
+        assert s.stamp <= time.monotonic()
+        st = d.status()
+        assert st.mode == "driving" and not st.faults and st.battery_v == pytest.approx(12.0)
+        # the MCU received the parameters the host configured
+        assert emu.firmware.params["counts_per_rev"] == CPR and emu.firmware.params["watchdog_ms"] == 200
+        c = d.counters()
+        assert c["states"] > 40 and c.get("crc_errors", 0) == 0
+
+
+def test_watchdog_stops_the_motors_within_025_s_of_silence(emu):
+    with make_driver(emu.path) as d:
+        drive(d, [6.0, 6.0, -6.0, -6.0], 0.4)
+        fw = emu.firmware
+        emu.faults.deaf = True  # the host -> MCU wire is cut: no command, no heartbeat
+        t_cut = time.monotonic()
+        wait_for(lambda: fw.stopped_times and fw.stopped_times[-1] > t_cut, 2.0, "motors to stop")
+        last_heard = fw.last_feed  # the last valid frame (a command or a heartbeat)
+        # tripped 0.2 s after the last command, or after the last frame if that came later
+        assert fw.trip_times[-1] - fw.cmd_t <= 0.2 + 0.002
+        assert fw.trip_times[-1] - last_heard <= 0.2 + 0.002
+        assert fw.trip_times[-1] - last_heard >= 0.2 - 0.06  # a heartbeat is at most 50 ms later
+        assert fw.stopped_times[-1] - last_heard <= 0.25
+        assert np.all(np.abs(fw.snapshot()["omega"]) < 2.0)
+        wait_for(lambda: d.status() is not None and "watchdog" in d.status().faults, 2.0, "watchdog bit")
+
+
+def test_a_stalled_control_loop_stops_the_motors_despite_heartbeats(emu):
+    with make_driver(emu.path) as d:
+        drive(d, [5.0, 5.0, 5.0, 5.0], 0.3)
+        t_last_cmd = time.monotonic()
+        fw = emu.firmware
+        wait_for(lambda: fw.stopped_times and fw.stopped_times[-1] > t_last_cmd, 2.0, "motors to stop")
+        assert fw.last_feed > fw.cmd_t  # heartbeats kept arriving
+        assert fw.trip_times[-1] - fw.cmd_t == pytest.approx(0.2, abs=0.003)
+        assert fw.stopped_times[-1] - fw.cmd_t <= 0.25
+        assert d.health().ok  # the link itself is fine
+
+
+def test_disconnect_is_reported_within_100_ms_and_the_link_recovers(emu):
+    with make_driver(emu.path, reconnect_initial_s=0.02, reconnect_max_s=0.2) as d:
+        drive(d, [3.0] * 4, 0.3)
+        before = d.latest_state().encoder_counts.copy()
+        t_pull = emu.disconnect()
+        wait_for(lambda: not d.health().ok and [e for e in d.link_events() if e[1] == "down"], 1.0, "link down")
+        t_down = [t for t, kind, _ in d.link_events() if kind == "down"][-1]
+        assert t_down - t_pull <= 0.100
+        assert "link down" in d.health().status
+        d.command([3.0] * 4)  # refused while down, never queued for later
+        assert d.counters()["commands_while_down"] >= 1
+        time.sleep(0.2)
+        emu.reconnect(reboot=True)  # the MCU lost power too: its counts restart at 0
+        wait_for(lambda: d.counters().get("reconnects", 0) >= 1 and d.health().ok, 3.0, "link back up")
+        assert d.counters()["reconnects"] == 1
+        assert emu.firmware.params["counts_per_rev"] == CPR  # the handshake pushed the params again
+        drive(d, [3.0] * 4, 0.3)
+        assert emu.firmware.applied  # commands reach the rebooted MCU
+        after = d.latest_state().encoder_counts
+        assert np.all(after >= before)  # host counts continue; no jump back to 0
+        assert np.all(after - before < 3.0 * 0.8 / (2 * math.pi) * CPR)
+
+
+def test_one_percent_corrupted_bytes_no_corrupt_command_acted_on(emu):
+    emu.faults.flip_tx = emu.faults.flip_rx = 0.01
+    with make_driver(emu.path, handshake_timeout_s=2.0) as d:
+        sent = set()
+        t_end = time.monotonic() + 2.0
+        k = 0
+        while time.monotonic() < t_end:
+            w = np.array([k, -k, 2 * k, 100 - k], dtype=float) * 0.005  # distinct, on the wire grid
+            sent.add(tuple(np.round(w, 3)))
+            d.command(w)
+            k += 1
+            time.sleep(0.05)
+        c = d.counters()
+        applied = list(emu.firmware.applied)
+        mcu_counts = {cnt for _, _, cnt, _ in emu.firmware.samples}
+        state = d.latest_state()
+    assert emu.counters["rx_flipped_bytes"] > 0 and emu.counters["tx_flipped_bytes"] > 0
+    # corrupt frames were caught on both sides ...
+    assert c.get("crc_errors", 0) + c.get("cobs_errors", 0) + c.get("bad_length_errors", 0) > 0
+    assert c.get("mcu_rx_errors", 0) > 0
+    # ... and none was acted on: every applied command is one the host sent, exactly
+    assert applied and all(tuple(np.round(w, 3)) in sent for _, _, w in applied)
+    assert tuple(state.encoder_counts) in mcu_counts
+    # throughput degrades gracefully: most commands and most states still get through
+    assert len(applied) >= 0.6 * len(sent)
+    assert c["states"] >= 0.4 * 100 * 2.0
+
+
+def test_version_mismatch_is_refused_with_both_versions():
+    fw = McuFirmware(BoardConfig(protocol_version=2))
+    with SerialEmulator(fw, baud=1_000_000) as e:
+        d = make_driver(e.path)
+        with pytest.raises(ProtocolVersionMismatch) as ei:
+            d.open()
+        msg = str(ei.value)
+        assert "version 2" in msg and "speaks 1" in msg
+        assert not fw.applied
+        d.close()
+
+
+def test_estop_latches_until_cleared_and_latched_faults_are_reported(emu):
+    with make_driver(emu.path) as d:
+        drive(d, [4.0] * 4, 0.2)
+        assert d.estop()
+        wait_for(lambda: "estop" in d.health().status, 1.0, "e-stop reported")
+        assert not d.health().ok
+        n = len(emu.firmware.applied)
+        drive(d, [4.0] * 4, 0.2)
+        assert len(emu.firmware.applied) == n  # refused while latched
+        assert np.all(np.abs(emu.firmware.snapshot()["omega"]) < 0.5)
+        d.clear_faults(["estop"])
+        wait_for(lambda: d.health().ok, 1.0, "e-stop cleared")
+        drive(d, [4.0] * 4, 0.2)
+        assert len(emu.firmware.applied) > n
+        emu.firmware.inject_fault("overcurrent")
+        wait_for(lambda: "overcurrent" in d.health().status, 1.0, "latched fault reported")
+
+
+def test_a_silent_mcu_is_link_down_and_handshakes_again_when_it_talks(emu):
+    with make_driver(emu.path, reconnect_initial_s=0.02, reconnect_max_s=0.1) as d:
+        wait_for(lambda: d.health().ok, what="link up")
+        emu.faults.silent = True
+        wait_for(lambda: not d.health().ok, 1.0, "link down")
+        assert "no data" in d.health().status or "stale" in d.health().status
+        emu.faults.silent = False
+        wait_for(lambda: d.counters().get("reconnects", 0) >= 1 and d.health().ok, 3.0, "link back up")
+
+
+def test_set_param_round_trip_and_refusal(emu):
+    with make_driver(emu.path) as d:
+        assert d.set_param("pid_kp", 4000) == 4000
+        assert emu.firmware.params["pid_kp"] == 4000
+        with pytest.raises(DeviceError, match="out_of_range"):
+            d.set_param("watchdog_ms", 1)
+
+
+def test_open_fails_with_one_clear_line_when_nothing_is_there(tmp_path):
+    d = make_driver(str(tmp_path / "ttyNOPE"), handshake_timeout_s=0.1)
+    with pytest.raises(DeviceError) as ei:
+        d.open()
+    assert "ttyNOPE" in str(ei.value) and "\n" not in str(ei.value)
+
+
+def test_an_mcu_that_never_answers_fails_the_open(emu):
+    emu.faults.silent = True
+    d = make_driver(emu.path, handshake_timeout_s=0.2)
+    with pytest.raises(DeviceError, match="no answer"):
+        d.open()
+
+
+def test_params_validate_the_robot_config_and_reject_bad_values(repo_root):
+    import yaml
+
+    data = yaml.safe_load((repo_root / "config" / "robot.yaml").read_text())["drivers"]["motors"]
+    assert data.pop("backend") == "mcu_serial"
+    p = load_section(McuSerial.Params, data, Context("config/robot.yaml"), "drivers.motors")
+    assert p.port == "/dev/ttyACM0" and p.baud == 115200
+    with pytest.raises(ConfigError) as ei:
+        load_section(McuSerial.Params, {"heartbeat_hz": 2.0}, Context("robot.yaml"), "drivers.motors")
+    assert "drivers.motors.heartbeat_hz" in str(ei.value)
+    with pytest.raises(ConfigError, match="drivers.motors.baud"):
+        load_section(McuSerial.Params, {"baud": -1}, Context("robot.yaml"), "drivers.motors")
+
