@@ -35,6 +35,11 @@ class Recorder:
         self.true_pose: list[tuple[float, float, float]] = []
         self.est_pose: list[tuple[float, float, float] | None] = []
         self.obstacles: list[np.ndarray] = []
+        self.tracks: list[list] = []          # the stack's confirmed moving tracks per cycle
+        self.truth_moving: list[np.ndarray] = []  # visible true moving obstacles (x, y, vx, vy, r)
+        obs = list(getattr(world.obstacles, "obstacles", []))
+        self._radii = np.array([o.radius_m if o.shape == "circle" else max(o.half_x_m, o.half_y_m)
+                                for o in obs])
 
     def on_cycle(self, t: float, stack) -> None:
         p = self.world.pose
@@ -43,7 +48,48 @@ class Recorder:
         est = getattr(stack, "estimated_pose", None)
         self.est_pose.append((est.x, est.y, est.yaw) if isinstance(est, Pose2D) else None)
         if len(self.world.obstacles):
-            self.obstacles.append(self.world.obstacle_states(t))
+            states = self.world.obstacle_states(t)
+            self.obstacles.append(states)
+        else:
+            states = np.zeros((0, 4))
+        tracks = getattr(stack, "current_tracks", None)
+        if tracks is not None:
+            self.tracks.append(list(tracks))
+            self.truth_moving.append(self._visible_moving(p, states))
+
+    def _visible_moving(self, p: Pose2D, states: np.ndarray) -> np.ndarray:
+        """True obstacles that move and that the lidar can see (not hidden behind the static world)."""
+        if not len(states):
+            return np.zeros((0, 5))
+        moving = np.hypot(states[:, 2], states[:, 3]) > 0.05
+        dx, dy = states[:, 0] - p.x, states[:, 1] - p.y
+        dist = np.hypot(dx, dy)
+        wall = self.world.caster.cast(np.array([p.x, p.y]), np.arctan2(dy, dx), 12.0)
+        visible = wall > dist - self._radii
+        keep = moving & visible
+        return np.column_stack([states[keep], self._radii[keep]])
+
+    def perception_figures(self) -> dict:
+        """Tracking scored against truth: only when the stack reports tracks."""
+        if not self.tracks:
+            return {}
+        from robotnav.perception.scoring import score_tracks
+
+        xy = np.array(self.true_pose).reshape(-1, 3)[:, :2]
+        dt = float(np.median(np.diff(self.t))) if len(self.t) > 1 else 0.05
+        out = score_tracks(self.tracks, self.truth_moving, robot_xy_per_cycle=xy, dt_s=dt,
+                           speed_range_mps=(0.3, 1.2))
+        return {k: (None if v is None else round(float(v), 6)) for k, v in out.items()}
+
+    def localization_figures(self) -> dict:
+        est = [e for e in self.est_pose if e is not None]
+        if not est:
+            return {}
+        from robotnav.localization.metrics import localization_metrics
+
+        pairs = [(Pose2D(*e), Pose2D(*g)) for e, g in zip(self.est_pose, self.true_pose) if e is not None]
+        m = localization_metrics([a for a, _ in pairs], [b for _, b in pairs])
+        return {k: round(v, 6) for k, v in m.items()}
 
     def trace(self) -> dict:
         """Per-cycle arrays: t (K,), true_pose (K, 3), est_pose (K, 3; NaN when absent),
@@ -78,6 +124,8 @@ class Recorder:
         if est:
             e = self.est_pose[-1] or est[-1]
             out["end_estimate_error_m"] = round(math.hypot(e[0] - end.x, e[1] - end.y), 6)
+        out.update(self.localization_figures())
+        out.update(self.perception_figures())
         if out["turning_points"] is None:
             del out["turning_points"]  # the planning module's metric is not there yet
         return out
