@@ -76,13 +76,13 @@ def test_paper_grid_pocket_traps_the_straight_line():
     pts, clear = _straight_clearance(grid, start, goal)
     first_hit = pts[np.argmax(clear <= R)]
     # the first obstacle met heading straight for the goal is the pocket's back, reached
-    # through its opening (between the arms, below the back)
-    assert 3.8 < first_hit[0] < 8.2 and 4.0 < first_hit[1] < 7.0
-    opening = np.array([[x, 4.0 - 0.3] for x in np.linspace(4.2, 7.8, 10)])
+    # through its opening (between the short west arm and the long east arm, below the back)
+    assert 4.3 < first_hit[0] < 9.2 and 5.5 < first_hit[1] < 7.5
+    opening = np.array([[x, 5.5 - 0.3] for x in np.linspace(4.6, 8.8, 10)])
     assert grid.is_free(opening, R).all()
     r = make_planner("improved", grid, None, R).plan(start, goal)
-    inside = ((r.path.points[:, 0] > 3.8) & (r.path.points[:, 0] < 8.2)
-              & (r.path.points[:, 1] > 4.0) & (r.path.points[:, 1] < 7.0))
+    inside = ((r.path.points[:, 0] > 4.3) & (r.path.points[:, 0] < 9.2)
+              & (r.path.points[:, 1] > 5.5) & (r.path.points[:, 1] < 7.5))
     assert not inside.any()  # the global plan goes around the pocket
 
 

@@ -6,7 +6,7 @@ import json
 import pathlib
 import sys
 
-MODES = ("auto", "interim", "hybrid", "astar", "improved", "dwa")
+MODES = ("hybrid", "astar", "improved", "dwa")
 
 
 def add_parser(sub):
@@ -17,22 +17,9 @@ def add_parser(sub):
     p.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
     p.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="plot map, obstacle tracks, path, trajectory")
-    p.add_argument("--mode", choices=MODES, default="auto",
-                   help="navigation mode; auto = the full stack when built, else the interim controller")
+    p.add_argument("--mode", choices=MODES, default=None,
+                   help="navigation mode (default: navigation.mode of the config, hybrid)")
     return p
-
-
-def _stack_factory(mode: str):
-    """The stack builder for a mode: the full stack (issue 8) when present, else the interim one."""
-    from robotnav.errors import UsageError
-    from robotnav.sim.harness import interim_stack_factory
-
-    if mode == "interim":
-        return interim_stack_factory, "interim"
-    from robotnav.runtime.wiring import build_sim_stack
-
-    resolved = "hybrid" if mode == "auto" else mode
-    return build_sim_stack, resolved
 
 
 def run(args) -> int:
@@ -46,7 +33,9 @@ def run(args) -> int:
     cfg = load_config(args.config)
     scenario = load_scenario(args.scenario, cfg.geometry.footprint_radius_m,
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
-    factory, mode = _stack_factory(args.mode)
+    from robotnav.runtime.wiring import build_sim_stack
+
+    factory, mode = build_sim_stack, args.mode or cfg.navigation.mode
     mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime)
     tty = sys.stdout.isatty()
 

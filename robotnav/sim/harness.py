@@ -48,7 +48,7 @@ class StackContext:
     lidar: Any
     imu: Any
     motors: Any
-    mode: str = "interim"
+    mode: str = "hybrid"
 
 
 def _sim_params(config) -> SimParams:
@@ -100,7 +100,7 @@ class Mission:
         self._n = 0  # physics steps taken
         self._t0 = self.world.t
 
-    def context(self, mode: str = "interim") -> StackContext:
+    def context(self, mode: str = "hybrid") -> StackContext:
         s = self.scenario
         return StackContext(self.config, s.map, s.start, s.goal_xy, s.goal_yaw, self.clock,
                             self.lidar, self.imu, self.motors, mode)
@@ -138,6 +138,8 @@ class Mission:
                 drv.close()
         wall_s = time.perf_counter() - wall0
         out = {"scenario": self.scenario.name, "seed": self.seed, "mode": mode}
+        # reached = the stack says so (when it reports an outcome) and the truth agrees
+        self.recorder.stack_outcome = getattr(self.stack, "outcome", None)
         out.update(self.recorder.result())
         out["stack_finished"] = bool(getattr(self.stack, "finished", False))
         out["stack_outcome"] = str(getattr(self.stack, "outcome", ""))
@@ -191,9 +193,3 @@ class _MissionBody:
             self.progress(self.m)
             self._next_progress = now + self.every_s
         return keep is not False and not getattr(self.stack, "finished", False) and now < self.limit - 1e-9
-
-
-def interim_stack_factory(ctx: StackContext):
-    from robotnav.sim.interim_stack import InterimStack
-
-    return InterimStack(ctx)

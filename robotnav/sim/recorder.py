@@ -15,15 +15,16 @@ import numpy as np
 from robotnav.types import Pose2D
 
 
-def turning_points(xy: np.ndarray, distance_field) -> int | None:
-    """Turning points of a driven path, by the planning module's metric (None until it exists)."""
-    try:
-        from robotnav.planning.metrics import trajectory_metrics
-    except ImportError:
-        return None
+def driven_path_metrics(xy: np.ndarray, distance_field) -> dict:
+    """Turning points, total turn and max curvature of a driven path (the planning module's
+    trajectory metrics: Douglas-Peucker simplification, then heading changes)."""
+    from robotnav.planning.metrics import trajectory_metrics
+
+    if len(xy) < 2:
+        return {"turning_points": 0, "total_turn_rad": 0.0, "max_curvature_inv_m": 0.0}
     m = trajectory_metrics(xy, distance_field)
-    tp = m.get("turning_points") if isinstance(m, dict) else getattr(m, "turning_points", None)
-    return None if tp is None else int(tp)
+    return {"turning_points": int(m["turning_points"]), "total_turn_rad": round(float(m["total_turn_rad"]), 6),
+            "max_curvature_inv_m": round(float(m["max_curvature_inv_m"]), 6)}
 
 
 class Recorder:
@@ -31,6 +32,7 @@ class Recorder:
         self.world = world
         self.goal = (float(goal_xy[0]), float(goal_xy[1]))
         self.goal_tolerance_m = float(goal_tolerance_m)
+        self.stack_outcome: str | None = None  # set by the harness when the stack reports one
         self.t: list[float] = []
         self.true_pose: list[tuple[float, float, float]] = []
         self.est_pose: list[tuple[float, float, float] | None] = []
@@ -87,7 +89,7 @@ class Recorder:
             return {}
         from robotnav.localization.metrics import localization_metrics
 
-        pairs = [(Pose2D(*e), Pose2D(*g)) for e, g in zip(self.est_pose, self.true_pose) if e is not None]
+        pairs = [(Pose2D(*e), Pose2D(*g)) for e, g in zip(self.est_pose, self.true_pose, strict=True) if e is not None]
         m = localization_metrics([a for a, _ in pairs], [b for _, b in pairs])
         return {k: round(v, 6) for k, v in m.items()}
 
@@ -109,11 +111,13 @@ class Recorder:
         end_err = math.hypot(end.x - self.goal[0], end.y - self.goal[1])
         world = self.world
         est = [e for e in self.est_pose if e is not None]
+        outcome = self.stack_outcome
+        reached = end_err <= self.goal_tolerance_m and (outcome is None or outcome == "reached")
         out = {
-            "reached": bool(end_err <= self.goal_tolerance_m),
+            "reached": bool(reached),
             "time_s": round(self.t[-1] if self.t else world.t, 6),
             "path_length_m": round(float(seg.sum()), 6),
-            "turning_points": turning_points(xy, world.static_map.distance) if len(xy) > 1 else 0,
+            **driven_path_metrics(xy, world.static_map.distance),
             "collisions": len(world.collisions),
             "collision_events": [c.as_dict() for c in world.collisions],
             "min_clearance_m": round(float(world.min_clearance_m), 6),
@@ -126,6 +130,4 @@ class Recorder:
             out["end_estimate_error_m"] = round(math.hypot(e[0] - end.x, e[1] - end.y), 6)
         out.update(self.localization_figures())
         out.update(self.perception_figures())
-        if out["turning_points"] is None:
-            del out["turning_points"]  # the planning module's metric is not there yet
         return out
