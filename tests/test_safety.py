@@ -52,7 +52,7 @@ def test_stale_inputs_stop_and_are_counted_by_cause():
     d = s.filter(Twist2D(0.3, 0, 0), scan=None, inputs_fault="lidar stale: no scan for 0.6 s")
     assert d.stopped and d.twist.is_zero()
     s.filter(Twist2D(0.3, 0, 0), scan=None, inputs_fault="lidar stale: no scan for 0.7 s")
-    assert s.stop_counts() == {"lidar stale": 1} or sum(s.stop_counts().values()) == 2
+    assert s.stop_counts() == {"lidar stale": 1}  # one episode, however its details change
     d = s.filter(Twist2D(0.3, 0, 0), scan=None)
     assert not d.stopped and d.twist.vx == 0.05  # resumes, ramping from zero
     assert not s.filter(Twist2D(math.nan, 0, 0), scan=None).twist.vx

@@ -93,10 +93,11 @@ class SafetyLayer:
         return SafetyDecision(out, False)
 
     def _stop(self, cause: str) -> SafetyDecision:
-        if cause != self._active_cause:
+        # one stop per episode of a cause: the details (ages, distances) change every cycle
+        if _cause_key(cause) != _cause_key(self._active_cause):
             log.warning("safety stop: %s", cause)
             self.stops[_cause_key(cause)] += 1
-            self._active_cause = cause
+        self._active_cause = cause
         self._last = ZERO_TWIST
         return SafetyDecision(ZERO_TWIST, True, cause)
 

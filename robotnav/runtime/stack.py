@@ -15,6 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
+from robotnav.control.safety import SafetyDecision
 from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
 from robotnav.types import ZERO_TWIST, LaserScan, Pose2D
 
@@ -59,6 +60,7 @@ class Stack:
         self._scan: LaserScan | None = None
         self._points_map: np.ndarray | None = None
         self._imu_failed_logged = False
+        self._t_start: float | None = None
         self.static_field = static_grid.distance
         self.records: list[CycleRecord] = []
         self.current_tracks: list = []
@@ -141,13 +143,24 @@ class Stack:
             elif cmd.status is Status.FAILED:
                 self.finished, self.outcome = True, f"failed: {cmd.reason}"
         with stages("safety"):
+            if self._t_start is None:
+                self._t_start = now
             fault = self._input_fault(now, est)
             twist = ZERO_TWIST if self.finished else cmd.twist
-            decision = self.safety.filter(twist, scan=self._scan if not fault else None, inputs_fault=fault)
+            if fault and self._starting_up(now):
+                decision = SafetyDecision(ZERO_TWIST, True, "waiting for first sensor data")
+            else:
+                decision = self.safety.filter(twist, scan=self._scan if not fault else None, inputs_fault=fault)
         with stages("motors"):
             self.motors.command(self.kinematics.inverse(decision.twist))
         self.records.append(CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal))
         return not self.finished
+
+    def _starting_up(self, now: float) -> bool:
+        """Within the first timeout after start, before the lidar and the motor controller have
+        both delivered once: holding still then is start-up, not a fault to count."""
+        never = self.lidar.health().age_s is None or self.motors.link_health().age_s is None
+        return never and now - self._t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
 
     def _input_fault(self, now: float, est) -> str:
         h = self.lidar.health()

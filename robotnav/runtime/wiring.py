@@ -61,7 +61,7 @@ def build_drivers(cfg: RobotConfig, clock, *, world=None, seed: int | None = Non
             ("imu", {}),
             ("motors", {"stale_after_s": cfg.safety.wheel_timeout_s,
                         "max_wheel_speed_radps": cfg.limits.max_wheel_speed_radps,
-                        "counts_per_rev": cfg.geometry.encoder_counts_per_rev})), seeds):
+                        "counts_per_rev": cfg.geometry.encoder_counts_per_rev})), seeds, strict=True):
         dc = getattr(cfg.drivers, fam)
         cls = registry(fam).load(dc.backend, source=cfg.source, key=f"drivers.{fam}.backend")
         out[fam] = _construct(cls, dc.params, clock=clock, world=world, rng=np.random.default_rng(ss), **extra)

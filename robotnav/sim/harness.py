@@ -24,6 +24,7 @@ from robotnav.clock import PacedSimClock, SimClock
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.runtime.loop import ControlLoop
 from robotnav.sim.params import SimParams
+from robotnav.sim.realtime import WorldClock
 from robotnav.sim.recorder import Recorder
 from robotnav.sim.scenario import Scenario
 from robotnav.sim.world import RobotSpec, World
@@ -97,8 +98,7 @@ class Mission:
         self.dt_s = 1.0 / params.physics_rate_hz
         self.period_s = 1.0 / config.loop.rate_hz
         self.stack = None
-        self._n = 0  # physics steps taken
-        self._t0 = self.world.t
+        self.world_clock = WorldClock(self.world, self.clock)
 
     def context(self, mode: str = "hybrid") -> StackContext:
         s = self.scenario
@@ -107,11 +107,7 @@ class Mission:
 
     def advance_to(self, t: float) -> None:
         """Step the physics (and the clock with it) to the first physics step at or after ``t``."""
-        n_target = math.ceil((t - self._t0) / self.dt_s - 1e-9)
-        while self._n < n_target:
-            self._n += 1
-            self.clock.sleep_until(self._t0 + self._n * self.dt_s)
-            self.world.step(self.dt_s)
+        self.world_clock.sleep_until(t)
 
     def run(self, stack_factory: Callable[[StackContext], Any], mode: str = "hybrid",
             progress: Callable[[Mission], None] | None = None,
@@ -128,7 +124,7 @@ class Mission:
         try:
             self.stack = stack = stack_factory(self.context(mode))
             body = _MissionBody(self, stack, limit, progress, progress_every_s)
-            self.loop = ControlLoop(_WorldClock(self), body, self.config.loop.rate_hz)
+            self.loop = ControlLoop(self.world_clock, body, self.config.loop.rate_hz)
             report = self.loop.run()
         finally:
             close = getattr(self.stack, "close", None)
@@ -163,19 +159,6 @@ class Mission:
     def speed_mps(self) -> float:
         vx, vy, _ = self.world.body_twist
         return math.hypot(vx, vy)
-
-
-class _WorldClock:
-    """The mission's clock as the control loop sees it: sleeping steps the world."""
-
-    def __init__(self, mission: Mission) -> None:
-        self._m = mission
-
-    def now(self) -> float:
-        return self._m.clock.now()
-
-    def sleep_until(self, t: float) -> None:
-        self._m.advance_to(t)
 
 
 class _MissionBody:

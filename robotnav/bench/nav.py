@@ -1,0 +1,165 @@
+"""The paper's Table 3 on our benchmark: every bundled scenario in all four modes over 10 seeds.
+
+Prints reached fraction, collisions, turning points of the driven path, smoothness (max
+curvature), path length, time, min clearance and end error per scenario and mode, the loop's
+timing, and checks the issue's targets. Writes ``out/bench_nav.json`` and one plot per scenario
+comparing the modes' driven paths (like the paper's Fig. 15).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import pathlib
+import statistics
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SCENARIOS = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "unmapped_box")
+MODES = ("astar", "improved", "dwa", "hybrid")
+OUT = ROOT / "out"
+
+
+def _one(job: tuple[str, str, int]) -> dict:
+    scenario, mode, seed = job
+    import logging
+
+    logging.disable(logging.CRITICAL)  # a benchmark run prints its table, not its log
+    from robotnav.config import load_config
+    from robotnav.runtime.wiring import build_sim_stack
+    from robotnav.sim.harness import Mission
+    from robotnav.sim.scenario import load_scenario
+
+    cfg = load_config(ROOT / "config/sim.yaml")
+    sc = load_scenario(ROOT / f"config/scenarios/{scenario}.yaml", cfg.geometry.footprint_radius_m)
+    m = Mission(cfg, sc, seed=seed)
+    r = m.run(build_sim_stack, mode=mode)
+    keep = ("scenario", "mode", "seed", "reached", "collisions", "turning_points", "max_curvature_inv_m",
+            "path_length_m", "time_s", "min_clearance_m", "end_error_m", "cycle_ms_p50", "cycle_ms_p99",
+            "overruns", "wall_s", "safety_stops", "stack_outcome", "loc_rmse_m")
+    out = {k: r.get(k) for k in keep}
+    out["xy"] = m.recorder.driven_xy()[::5].round(3).tolist()
+    return out
+
+
+def _mean(v):
+    v = [x for x in v if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return statistics.fmean(v) if v else float("nan")
+
+
+def summarise(runs: list[dict]) -> dict:
+    table = {}
+    for sc in SCENARIOS:
+        for mode in MODES:
+            rs = [r for r in runs if r["scenario"] == sc and r["mode"] == mode]
+            if not rs:
+                continue
+            ok = [r for r in rs if r["reached"]]
+            table[f"{sc}/{mode}"] = {
+                "runs": len(rs), "reached": len(ok) / len(rs),
+                "collisions": sum(r["collisions"] for r in rs),
+                "turning_points": _mean([r["turning_points"] for r in ok]),
+                "max_curvature_inv_m": _mean([r["max_curvature_inv_m"] for r in ok]),
+                "path_length_m": _mean([r["path_length_m"] for r in ok]),
+                "time_s": _mean([r["time_s"] for r in ok]),
+                "min_clearance_m": min(r["min_clearance_m"] for r in rs),
+                "end_error_m": _mean([r["end_error_m"] for r in ok]),
+                "cycle_ms_p50": _mean([r["cycle_ms_p50"] for r in rs]),
+                "cycle_ms_p99_max": max(r["cycle_ms_p99"] for r in rs),
+                "overruns": sum(r["overruns"] for r in rs),
+            }
+    return table
+
+
+def targets(table: dict) -> dict:
+    checks = {}
+    for sc in SCENARIOS:
+        h = table.get(f"{sc}/hybrid")
+        a = table.get(f"{sc}/astar")
+        if h is None:
+            continue
+        checks[f"{sc}: hybrid reaches 100%, 0 collisions"] = h["reached"] == 1.0 and h["collisions"] == 0
+        if a and a["reached"] > 0 and h["reached"] > 0:
+            checks[f"{sc}: hybrid turning points <= 50% of astar"] = h["turning_points"] <= 0.5 * a["turning_points"]
+            checks[f"{sc}: hybrid path no longer than astar"] = h["path_length_m"] <= a["path_length_m"]
+    d = table.get("paper_trap/dwa")
+    if d is not None:
+        checks["paper_trap: dwa fails, hybrid succeeds"] = d["reached"] == 0.0 and table["paper_trap/hybrid"]["reached"] == 1.0
+    return checks
+
+
+def _fmt(v, spec=".2f"):
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def print_table(table: dict) -> None:
+    print("| scenario | mode | reached | collisions | turning points | smooth (max curvature 1/m) "
+          "| path length (m) | time (s) | min clearance (m) | end error (cm) | cycle p50 / p99 (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for key, r in table.items():
+        sc, mode = key.split("/")
+        print(f"| {sc} | {mode} | {r['reached'] * 100:.0f}% | {r['collisions']} | {_fmt(r['turning_points'], '.1f')} "
+              f"| {_fmt(r['max_curvature_inv_m'], '.1f')} | {_fmt(r['path_length_m'])} | {_fmt(r['time_s'], '.1f')} "
+              f"| {_fmt(r['min_clearance_m'], '.3f')} | {_fmt(r['end_error_m'] * 100, '.1f')} "
+              f"| {_fmt(r['cycle_ms_p50'])} / {_fmt(r['cycle_ms_p99_max'])} |")
+
+
+def plot(runs: list[dict], scenario: str, out: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from robotnav.config import load_config
+    from robotnav.sim.scenario import load_scenario
+
+    cfg = load_config(ROOT / "config/sim.yaml")
+    sc = load_scenario(ROOT / f"config/scenarios/{scenario}.yaml", cfg.geometry.footprint_radius_m)
+    g = sc.map
+    o = g.origin
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.imshow(np.where(g.blocked, 0.15, 1.0), origin="lower", cmap="gray", vmin=0, vmax=1,
+              extent=(o.x, o.x + g.width_m, o.y, o.y + g.height_m), interpolation="nearest")
+    colours = {"astar": "tab:orange", "improved": "tab:green", "dwa": "tab:purple", "hybrid": "tab:red"}
+    for mode in MODES:
+        rs = [r for r in runs if r["scenario"] == scenario and r["mode"] == mode]
+        if rs:
+            xy = np.array(min(rs, key=lambda r: r["seed"])["xy"])
+            ax.plot(xy[:, 0], xy[:, 1], color=colours[mode], lw=2 if mode == "hybrid" else 1.3, label=mode)
+    ax.plot(*sc.start.as_array()[:2], "ko", label="start")
+    ax.plot(*sc.goal_xy, "y*", ms=14, mec="k", label="goal")
+    ax.set_title(f"{scenario}: driven paths by mode")
+    ax.set_aspect("equal")
+    ax.legend(loc="best", fontsize=8)
+    fig.savefig(out, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+
+
+def run(quick: bool = False) -> dict:
+    from robotnav.sim.scenario import load_scenario  # noqa: F401  (fail early on a broken install)
+
+    seeds = 2 if quick else 10
+    base = {}
+    import yaml
+
+    for sc in SCENARIOS:
+        base[sc] = int(yaml.safe_load((ROOT / f"config/scenarios/{sc}.yaml").read_text()).get("seed", 0))
+    jobs = [(sc, mode, base[sc] + i) for sc in SCENARIOS for mode in MODES for i in range(seeds)]
+    # the longest runs first, so the two workers finish together
+    jobs.sort(key=lambda j: (j[1] != "dwa", j[1] in ("astar", "improved")))
+    with mp.get_context("spawn").Pool(2) as pool:
+        runs = pool.map(_one, jobs, chunksize=1)
+    table = summarise(runs)
+    print_table(table)
+    checks = targets(table)
+    for name, ok in checks.items():
+        print(f"  [{'met' if ok else 'MISSED'}] {name}")
+    OUT.mkdir(exist_ok=True)
+    for sc in SCENARIOS:
+        plot(runs, sc, OUT / f"bench_nav_{sc}.png")
+    (OUT / "bench_nav.json").write_text(json.dumps({"table": table, "targets": checks,
+                                                    "runs": [{k: v for k, v in r.items() if k != "xy"} for r in runs]},
+                                                   indent=1))
+    print(f"wrote {OUT / 'bench_nav.json'} and {OUT}/bench_nav_<scenario>.png")
+    return {"table": table, "targets": checks}
