@@ -32,7 +32,7 @@ class NoParams:
     """A backend with no configuration keys."""
 
 
-class Driver(ABC):
+class Driver:
     """Lifecycle, counters, failure state and staleness shared by every driver."""
 
     Params: type = NoParams
@@ -203,7 +203,7 @@ class Imu(Driver):
         return True
 
 
-class MotorController(Driver):
+class MotorController(Driver, ABC):
     """The motor MCU: four wheel-speed commands in, wheel state (encoders, speeds) out."""
 
     family = "motors"

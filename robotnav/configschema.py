@@ -129,7 +129,7 @@ def convert(tp: Any, value: Any, ctx: Context, key: str, meta: Mapping[str, Any]
             if len(value) != len(args):
                 raise ConfigError(ctx.source, key, f"a list of {len(args)} ({_tuple_desc(args)})",
                                   _show(list(value)))
-        return tuple(convert(t, v, ctx, f"{key}[{i}]", meta) for i, (t, v) in enumerate(zip(elem_types, value)))
+        return tuple(convert(t, v, ctx, f"{key}[{i}]", meta) for i, (t, v) in enumerate(zip(elem_types, value, strict=True)))
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(ctx.source, key, "a mapping", _show(value))

@@ -1,5 +1,7 @@
 import itertools
 
+import pytest
+
 from robotnav.clock import SimClock
 from robotnav.runtime.loop import ControlLoop
 
@@ -21,8 +23,7 @@ def test_fixed_rate_absolute_deadlines_on_sim_clock():
     clock = SimClock(10.0)
     body = Body(clock)
     rep = ControlLoop(clock, body, rate_hz=20, timer=itertools.count(0, 0.001).__next__).run(max_cycles=5)
-    assert body.times == [10.0, 10.05, 10.1, 10.15, 10.2] or all(
-        abs(a - b) < 1e-9 for a, b in zip(body.times, [10.0, 10.05, 10.1, 10.15, 10.2]))
+    assert body.times == pytest.approx([10.0, 10.05, 10.1, 10.15, 10.2], abs=1e-9)
     assert rep.cycles == 5 and rep.overruns == 0 and "work" in rep.stage_ms
 
 

@@ -23,7 +23,7 @@ def test_clamps_velocity_and_acceleration():
     s = SafetyLayer(LIM, 0.18, 0.05, control_period_s=0.05)
     out = [s.filter(Twist2D(2.0, -2.0, 5.0), scan=None).twist for _ in range(30)]
     assert (out[0].vx, out[0].vy, out[0].wz) == pytest.approx((0.05, -0.05, 0.15))  # a * dt per cycle
-    for a, b in zip(out, out[1:]):
+    for a, b in zip(out, out[1:], strict=False):
         assert abs(b.vx - a.vx) <= 0.05 + 1e-12 and abs(b.wz - a.wz) <= 0.15 + 1e-12
     assert out[-1].vx == 0.5 and out[-1].vy == -0.4 and out[-1].wz == 1.5
 
