@@ -91,7 +91,7 @@ class DriversConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SafetyParams:
-    stop_margin_m: float = param(0.05, ge=0, doc="stop zone = footprint radius + this, along the motion")
+    stop_margin_m: float = param(0.02, ge=0, doc="stop zone = footprint radius + this (+ braking distance), along the motion; keep it below map.inflation_margin_m so a robot on its path is not stopped")
     scan_timeout_s: float = param(0.5, gt=0)
     wheel_timeout_s: float = param(0.2, gt=0)
 

@@ -47,10 +47,11 @@ def build_paper_grid() -> OccupancyGrid:
     c = Canvas(11.0, 11.0, 0.05, origin_xy=(-0.5, -0.5)).border(WALL_M)
     # the U-shaped pocket, open towards the start (south-west): the straight line to the goal
     # enters it between the short west arm and the long east arm and meets its back, so a robot
-    # heading straight for the goal ends in the north-east inner corner, 4.5 m deep
+    # heading straight for the goal ends in the north-east inner corner, 4.5 m deep; the way
+    # out is back west, away from the goal
     c.rect(4.0, 7.5, 9.5, 7.8)      # its back, across the straight line to the goal
     c.rect(4.0, 5.5, 4.3, 7.8)      # short west arm
-    c.rect(9.2, 3.0, 9.5, 7.8)      # long east arm; 0.9 m of corridor to the east wall
+    c.rect(9.2, -0.5, 9.5, 7.8)     # long east arm, down to the south wall: no way round east
     # scattered static obstacles
     c.box(6.0, 1.5, 1.0, 0.6)
     c.box(1.5, 4.5, 0.6, 1.0)
