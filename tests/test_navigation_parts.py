@@ -2,6 +2,7 @@ import math
 import threading
 
 import numpy as np
+import pytest
 
 from robotnav.navigation.local_goal import LocalGoalSelector
 from robotnav.navigation.plan_worker import PlanWorker
@@ -72,4 +73,9 @@ def test_plan_worker_deterministic_latency_and_errors():
 def test_pure_pursuit_follows_path_holonomic():
     pp = PurePursuit(LocalGoalSelector(l_path(), 1.0, 0.3), 0.4, 0.5, 1.5, holonomic=True)
     tw = pp.command(Pose2D(1.0, 0.2, 0.0))
-    assert tw.vx > 0.4 and tw.vy < 0  # forward and back towards the path (right = -y)
+    assert tw.vx > 0.3 and tw.vy < -0.2  # forward and back towards the path (right = -y)
+    assert math.hypot(tw.vx, tw.vy) <= 0.5 + 1e-9
+    on_path = pp.command(Pose2D(1.5, 0.0, 0.0))
+    assert on_path.vx == pytest.approx(0.5) and abs(on_path.vy) < 1e-9  # straight: full speed
+    corner = pp.command(Pose2D(3.7, 0.0, 0.0))
+    assert math.hypot(corner.vx, corner.vy) < 0.2  # slows for the right-angle turn ahead
