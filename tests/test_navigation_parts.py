@@ -1,10 +1,14 @@
 import math
+import os
 import threading
 
 import numpy as np
 import pytest
 
+from robotnav.errors import NoPath
+from robotnav.maps.grid import OccupancyGrid
 from robotnav.navigation.local_goal import LocalGoalSelector
+from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
 from robotnav.navigation.plan_worker import PlanWorker
 from robotnav.navigation.progress import OscillationDamper, ProgressChecker
 from robotnav.navigation.tracker import PurePursuit
@@ -79,3 +83,47 @@ def test_pure_pursuit_follows_path_holonomic():
     assert on_path.vx == pytest.approx(0.5) and abs(on_path.vy) < 1e-9  # straight: full speed
     corner = pp.command(Pose2D(3.7, 0.0, 0.0))
     assert math.hypot(corner.vx, corner.vy) < 0.2  # slows for the right-angle turn ahead
+
+
+def _count_plan(grid, start, goal, dyn):
+    """A stand-in planner: what it was given, as a value (or the planner's typed failures)."""
+    if goal == (9.0, 9.0):
+        raise NoPath("no way through")
+    if goal == (6.0, 6.0):
+        os._exit(3)  # the planner process dies
+    return int(grid.occupied.sum()), int(grid.unknown.sum()), start, goal, dyn, os.getpid()
+
+
+@pytest.mark.skipif(not fork_available(), reason="needs fork")
+def test_process_plan_worker_latency_results_errors_and_a_dead_child():
+    occ = np.zeros((30, 20), bool)
+    occ[3, 4] = occ[10, 11] = True
+    unk = np.zeros_like(occ)
+    unk[0, :5] = True
+    grid = OccupancyGrid(occ, 0.05, unknown=unk)
+    w = ProcessPlanWorker(deterministic=True, latency_s=0.1, plan_fn=_count_plan)
+    try:
+        assert w.submit_plan(0.0, grid, (0.1, 0.2), (0.5, 0.6), ((1.0, 1.0, 0.2),), tag="new goal")
+        assert w.busy and not w.submit_plan(0.0, grid, (0, 0), (1, 1), ())  # one at a time
+        assert w.poll(0.05) is None  # not due yet in sim time
+        out, tag = w.poll(0.1)
+        assert tag == "new goal" and out[:5] == (2, 5, (0.1, 0.2), (0.5, 0.6), ((1.0, 1.0, 0.2),))
+        assert out[5] != os.getpid()  # planned in another process
+        w.submit_plan(1.0, grid, (0, 0), (9.0, 9.0), ())
+        out, _ = w.poll(1.1)
+        assert isinstance(out, NoPath) and "no way through" in str(out)
+        w.submit_plan(2.0, grid, (0, 0), (6.0, 6.0), ())
+        out, _ = w.poll(2.1)
+        assert isinstance(out, RuntimeError) and "exit code 3" in str(out)
+        w.submit_plan(3.0, grid, (0, 0), (0.5, 0.5), ())  # a new child takes over
+        out, _ = w.poll(3.1)
+        assert out[:2] == (2, 5)
+    finally:
+        w.close()
+    assert not w.busy
+
+
+def test_points_at_matches_point_at():
+    sel = LocalGoalSelector(l_path(), lookahead_m=1.0, reached_m=0.3)
+    s = np.concatenate([np.linspace(-1.0, 9.0, 97), [0.0, 4.0, 8.0]])
+    assert np.array_equal(sel.points_at(s), np.array([sel.point_at(v) for v in s]))

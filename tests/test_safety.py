@@ -56,3 +56,15 @@ def test_stale_inputs_stop_and_are_counted_by_cause():
     d = s.filter(Twist2D(0.3, 0, 0), scan=None)
     assert not d.stopped and d.twist.vx == 0.05  # resumes, ramping from zero
     assert not s.filter(Twist2D(math.nan, 0, 0), scan=None).twist.vx
+
+
+def test_stop_zone_follows_each_new_scan_and_its_beam_angles():
+    s = SafetyLayer(LIM, 0.18, 0.05, control_period_s=0.05)
+    ahead, clear = scan_with_point_at(0.22, 0.0), scan_with_point_at(3.0, 0.0)
+    go = Twist2D(0.3, 0.0, 0.0)
+    assert s.obstacle_in_stop_zone(go, ahead) and s.obstacle_in_stop_zone(go, ahead)  # same scan twice
+    assert not s.obstacle_in_stop_zone(go, clear)
+    # the same ranges with the beams turned by 180 degrees: the point is now behind the robot
+    turned = LaserScan(1.0, np.angle(np.exp(1j * (ahead.angles + math.pi))), ahead.ranges, np.zeros(len(ahead)))
+    assert not s.obstacle_in_stop_zone(go, turned)
+    assert s.obstacle_in_stop_zone(Twist2D(-0.15, 0.0, 0.0), turned)

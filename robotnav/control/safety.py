@@ -43,6 +43,8 @@ class SafetyLayer:
         self._last = ZERO_TWIST
         self._active_cause = ""
         self.stops: collections.Counter[str] = collections.Counter()
+        self._scan_cache: tuple[LaserScan, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def last_command(self) -> Twist2D:
@@ -64,18 +66,39 @@ class SafetyLayer:
         speed = math.hypot(twist.vx, twist.vy)
         if scan is None or speed < 1e-3:
             return False  # rotating in place cannot hit anything with a circular footprint
-        pts = scan.points_base()
-        if not len(pts):
+        px, py, dist = self._scan_points(scan)
+        if not len(px):
             return False
         a = max(self.limits.max_ax_mps2, 1e-6)
         zone = self.footprint_radius_m + self.stop_margin_m + speed * speed / (2 * a)
+        # only points inside the zone can stop the robot (a few of the 720, usually none)
+        near = np.flatnonzero(dist < zone)
+        if not len(near):
+            return False
+        px, py = px[near], py[near]
         ux, uy = twist.vx / speed, twist.vy / speed
-        along = pts[:, 0] * ux + pts[:, 1] * uy
-        dist = np.hypot(pts[:, 0], pts[:, 1])
+        along = px * ux + py * uy
         # in front of the motion and inside the zone; the lateral extent is the footprint's
-        lateral = np.abs(-pts[:, 0] * uy + pts[:, 1] * ux)
-        hit = (along > 0) & (dist < zone) & (lateral < self.footprint_radius_m + self.stop_margin_m)
+        lateral = np.abs(-px * uy + py * ux)
+        hit = (along > 0) & (lateral < self.footprint_radius_m + self.stop_margin_m)
         return bool(np.any(hit))
+
+    def _scan_points(self, scan: LaserScan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, y (base_link) and distance of the scan's valid endpoints (``scan.points_base()``),
+        computed once per scan (the loop runs twice as fast as the lidar), with the beams' cos/sin
+        reused while the beam angles stay the same."""
+        c = self._scan_cache
+        if c is not None and c[0] is scan:
+            return c[1], c[2], c[3]
+        trig = self._trig
+        if trig is None or trig[0].shape != scan.angles.shape or not np.array_equal(trig[0], scan.angles):
+            trig = self._trig = (scan.angles, np.cos(scan.angles), np.sin(scan.angles))
+        m = scan.valid_mask()
+        r = scan.ranges[m]
+        pts = scan.mount.transform_points(np.stack([r * trig[1][m], r * trig[2][m]], axis=-1))
+        px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        self._scan_cache = (scan, px, py, np.hypot(px, py))
+        return px, py, self._scan_cache[3]
 
     def filter(self, twist: Twist2D, *, scan: LaserScan | None, inputs_fault: str = "") -> SafetyDecision:
         """The twist to send this cycle. ``inputs_fault`` names a stale/failed input ('' if none)."""

@@ -66,6 +66,16 @@ class LocalGoalSelector:
         t = (s - self._cum[i]) / max(self._seg_len[i], 1e-12)
         return self.points[i] + (self.points[i + 1] - self.points[i]) * min(max(t, 0.0), 1.0)
 
+    def points_at(self, s: np.ndarray) -> np.ndarray:
+        """:meth:`point_at` of every arc length in ``s`` (1-D), as one (N, 2) array."""
+        s = np.clip(np.asarray(s, dtype=float), 0.0, float(self._cum[-1]))
+        if len(self.points) == 1:
+            return np.repeat(self.points[:1], len(s), axis=0)
+        i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self.points) - 2)
+        t = (s - self._cum[i]) / np.maximum(self._seg_len[i], 1e-12)
+        t = np.clip(t, 0.0, 1.0)
+        return self.points[i] + (self.points[i + 1] - self.points[i]) * t[:, None]
+
     def update(self, xy) -> np.ndarray:
         """Advance with the robot at ``xy`` and return the current local goal (x, y)."""
         xy = np.asarray(xy, dtype=float)

@@ -25,6 +25,7 @@ import numpy as np
 from robotnav.errors import NoPath, PlanningError
 from robotnav.navigation.local_goal import LocalGoalSelector
 from robotnav.navigation.params import NavigationParams
+from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
 from robotnav.navigation.plan_worker import PlanWorker
 from robotnav.navigation.progress import OscillationDamper, ProgressChecker
 from robotnav.navigation.tracker import PurePursuit
@@ -94,6 +95,14 @@ PlanFn = Callable[[Any, tuple[float, float], tuple[float, float], Sequence[tuple
 """plan_fn(grid, start_xy, goal_xy, dynamic_obstacles) -> result with ``.path`` (Path)."""
 
 
+def _make_worker(params: NavigationParams, plan_fn: PlanFn | None, deterministic: bool):
+    """The planner's worker: a child process (no lock shared with the loop) where the platform
+    forks and ``plan_in_process`` is on, else a thread."""
+    if plan_fn is not None and params.mode != "dwa" and params.plan_in_process and fork_available():
+        return ProcessPlanWorker(deterministic, params.plan_latency_s, plan_fn)
+    return PlanWorker(deterministic, params.plan_latency_s, plan_fn)
+
+
 class Navigator:
     RECOVERY_STEPS = ("clear", "rotate", "backup", "replan")
     BLOCKED_CHECK_PERIOD_S = 0.25  # the costmap check runs at 4 Hz, not every cycle
@@ -109,7 +118,7 @@ class Navigator:
         self.limits = limits
         self.footprint_radius_m = footprint_radius_m
         self.holonomic = holonomic
-        self.worker = PlanWorker(deterministic, params.plan_latency_s)
+        self.worker = _make_worker(params, plan_fn, deterministic)
         self.progress = ProgressChecker(params.progress_window_s, params.progress_min_m)
         self.damper = OscillationDamper(params.oscillation_window_s, params.oscillation_flips,
                                         params.oscillation_hold_s)
@@ -237,7 +246,7 @@ class Navigator:
         grid = self._planning_grid(view)
         start, goal = (pose.x, pose.y), (self.goal.x, self.goal.y)
         dyn = tuple((o[0], o[1], o[-1]) for o in view.moving_obstacles) if self.mode == "hybrid" else ()
-        if self.worker.submit(now, lambda: self.plan_fn(grid, start, goal, dyn), tag=why):
+        if self.worker.submit_plan(now, grid, start, goal, dyn, tag=why):
             self._last_plan_t = now
             log.debug("navigator: replan (%s)", why)
 
@@ -290,7 +299,7 @@ class Navigator:
         s = np.arange(s0 + 0.2, s0 + self.p.blocked_check_m, 0.1)
         if not len(s):
             return False
-        pts = np.array([self.selector.point_at(v) for v in s])
+        pts = self.selector.points_at(s)
         return bool(np.any(view.field.distance_at(pts) < self.footprint_radius_m))
 
     # recovery ----------------------------------------------------------------------------------

@@ -14,6 +14,8 @@ class NavigationParams:
     # replanning
     planner_frequency_hz: float = param(1.0, ge=0, doc="periodic replans; 0 = only on triggers")
     plan_latency_s: float = param(0.1, ge=0, doc="simulated planning latency (deterministic sim)")
+    plan_in_process: bool = param(True, doc="plan in a forked child process (no interpreter lock "
+                                  "shared with the control loop); false: in a thread")
     replan_deviation_m: float = param(0.5, gt=0, doc="replan when farther than this from the path")
     blocked_check_m: float = param(2.5, gt=0, doc="how far ahead the path is checked for blockage")
     # local goal (paper Fig. 14)

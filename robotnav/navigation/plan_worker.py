@@ -1,7 +1,8 @@
 """Global planning beside the control loop, in a worker thread.
 
 A replan never delays a control cycle: the loop submits a request and keeps following the last
-good path. On the robot a result is applied as soon as the worker finishes. In simulation the
+good path. (The navigator uses :mod:`robotnav.navigation.plan_process` where it can: a thread
+shares the interpreter lock with the loop.) On the robot a result is applied as soon as the worker finishes. In simulation the
 result is applied exactly ``latency_s`` of simulated time after the request (waiting for the worker
 if it is slower), so runs stay deterministic whatever the machine's speed.
 """
@@ -13,10 +14,13 @@ from typing import Any, Callable
 
 
 class PlanWorker:
-    def __init__(self, deterministic: bool, latency_s: float) -> None:
+    def __init__(self, deterministic: bool, latency_s: float,
+                 plan_fn: Callable[[Any, tuple, tuple, tuple], Any] | None = None) -> None:
         self.deterministic = deterministic
         self.latency_s = latency_s
+        self._plan_fn = plan_fn
         self._pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        self._pool.submit(int)  # start the thread now, not inside the first replan's cycle
         self._pending: tuple[float, cf.Future, Any] | None = None
 
     @property
@@ -29,6 +33,12 @@ class PlanWorker:
             return False
         self._pending = (now, self._pool.submit(_capture, fn), tag)
         return True
+
+    def submit_plan(self, now: float, grid, start, goal, dynamic_obstacles, tag: Any = None) -> bool:
+        """``submit`` of ``plan_fn(grid, start, goal, dynamic_obstacles)`` (the interface of
+        :class:`robotnav.navigation.plan_process.ProcessPlanWorker`)."""
+        fn = self._plan_fn
+        return self.submit(now, lambda: fn(grid, start, goal, dynamic_obstacles), tag=tag)
 
     def poll(self, now: float) -> tuple[Any, Any] | None:
         """``(outcome, tag)`` once the result is due, else None. ``outcome`` is the planner's

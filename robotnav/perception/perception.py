@@ -13,7 +13,7 @@ dynamic_threshold_per_m * range`` from it, even allowing ``heading_tolerance_deg
 
 The costmap (static map ∪ local layer, with the static map's geometry) and its distance field are
 built lazily, only when asked for and only when the layer's obstacle cells changed since the last
-build, so the EDT runs at most at the rate of its consumers. Not thread-safe: call from the control
+build; the field is the static one updated around the layer's cells only (a small EDT). Not thread-safe: call from the control
 loop and hand the returned (immutable) grid to a planner worker.
 """
 
@@ -30,8 +30,9 @@ from robotnav.perception import explain
 from robotnav.perception.clusters import Cluster, find_clusters
 from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
-from robotnav.perception.scan_points import scan_to_points
+from robotnav.perception.scan_points import BeamTrig, scan_to_points
 from robotnav.perception.tracking import Track, Tracker
+from robotnav.perception.union_field import with_union_distance
 from robotnav.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 
 
@@ -55,6 +56,7 @@ class Perception:
         self.footprint_radius_m = float(footprint_radius_m)
         self.pose_at = pose_at
         self._static_field = static_grid.distance
+        self._beam_trig = BeamTrig()
         self.layer = LocalLayer(params, static_grid.origin)
         self.tracker = Tracker(params)
         self._costmap = static_grid
@@ -66,7 +68,7 @@ class Perception:
     # per scan --------------------------------------------------------------------------------
     def update(self, scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST) -> PerceptionOutput:
         p = self.params
-        sp = scan_to_points(scan, pose, twist, self.pose_at)
+        sp = scan_to_points(scan, pose, twist, self.pose_at, self._beam_trig)
         pb, pm, r = sp.points_base, sp.points_map, sp.ranges
         d_map = self._static_field.distance_at(pm)
         real = np.hypot(pb[:, 0], pb[:, 1]) > self.footprint_radius_m
@@ -94,15 +96,18 @@ class Perception:
 
     # what the navigator asks for ------------------------------------------------------------
     def costmap(self) -> OccupancyGrid:
-        """Static map ∪ local obstacle layer, with the static map's geometry."""
+        """Static map ∪ local obstacle layer, with the static map's geometry; its ``distance``
+        is filled in (:mod:`robotnav.perception.union_field`: a windowed update of the static
+        field, identical to a whole-map EDT), so neither this loop nor a planner worker pays for a
+        whole-map distance transform."""
         if self._costmap_version != self.layer.version:
             self._costmap_version = self.layer.version
             occ = self.static_grid.occupied | self.layer.overlay(self.static_grid)
             if not np.array_equal(occ, self._costmap.occupied):
                 if np.array_equal(occ, self.static_grid.occupied):
                     self._costmap = self.static_grid
-                else:
-                    self._costmap = self.static_grid.with_occupied(occ)
+                else:  # its clearance field from the static one, updated near the layer only
+                    self._costmap = with_union_distance(self.static_grid, occ)
                 self._counters["costmap_rebuilds"] += 1
         return self._costmap
 

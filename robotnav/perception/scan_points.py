@@ -24,13 +24,35 @@ def arc_deltas(twist: Twist2D, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
     The exact arc of a constant body twist (same model as ``control.kinematics.integrate_twist``).
     """
+    return _arc(twist, dt)[:3]
+
+
+def _arc(twist: Twist2D, dt: np.ndarray):
+    """``arc_deltas`` and the cos and sin of dyaw (computed for it anyway)."""
     dt = np.asarray(dt, dtype=float)
     vx, vy, wz = twist.vx, twist.vy, twist.wz
     dth = wz * dt
+    s, c = np.sin(dth), np.cos(dth)
     if abs(wz) < 1e-9:
-        return vx * dt, vy * dt, dth
-    s, c1 = np.sin(dth), 1.0 - np.cos(dth)
-    return (vx * s - vy * c1) / wz, (vx * c1 + vy * s) / wz, dth
+        return vx * dt, vy * dt, dth, c, s
+    c1 = 1.0 - c
+    return (vx * s - vy * c1) / wz, (vx * c1 + vy * s) / wz, dth, c, s
+
+
+class BeamTrig:
+    """cos and sin of a scan's beam angles, computed again only when the angles change (a lidar's
+    beam angles are usually the same from one revolution to the next)."""
+
+    def __init__(self) -> None:
+        self._angles: np.ndarray | None = None
+        self._cs: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+
+    def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = self._angles
+        if a is None or a.shape != angles.shape or not np.array_equal(a, angles):
+            self._angles = np.array(angles, dtype=float)
+            self._cs = (np.cos(self._angles), np.sin(self._angles))
+        return self._cs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -62,26 +84,30 @@ def reference_time(scan: LaserScan, pose_at: Literal["end", "start"] = "end") ->
 
 
 def scan_to_points(scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST,
-                   pose_at: Literal["end", "start"] = "end") -> ScanPoints:
+                   pose_at: Literal["end", "start"] = "end", beam_trig: BeamTrig | None = None) -> ScanPoints:
     """De-skewed valid endpoints of ``scan``; ``pose`` is the base pose at ``reference_time``.
 
     Invalid beams (NaN, inf, 0, outside [range_min, range_max]) are dropped and counted.
+    ``beam_trig`` (optional) keeps the beams' cos/sin from one scan to the next.
     """
     mask = scan.valid_mask()
     idx = np.flatnonzero(mask)
     r = scan.ranges[idx]
-    a = scan.angles[idx]
     t_ref = reference_time(scan, pose_at)
     # beam endpoint in the laser frame, then base_link at the beam's own time
     m = scan.mount
     cm, sm = math.cos(m.yaw), math.sin(m.yaw)
-    lx, ly = r * np.cos(a), r * np.sin(a)
+    if beam_trig is None:
+        a = scan.angles[idx]
+        lx, ly = r * np.cos(a), r * np.sin(a)
+    else:
+        ca, sa = beam_trig(scan.angles)
+        lx, ly = r * ca[idx], r * sa[idx]
     bx = m.x + cm * lx - sm * ly
     by = m.y + sm * lx + cm * ly
     # base pose at the beam time, relative to the reference base pose
     dt = (scan.stamp + scan.time_offsets[idx]) - t_ref
-    dx, dy, dth = arc_deltas(twist, dt)
-    c, s = np.cos(dth), np.sin(dth)
+    dx, dy, dth, c, s = _arc(twist, dt)
     pb = np.empty((idx.size, 2))
     pb[:, 0] = dx + c * bx - s * by
     pb[:, 1] = dy + s * bx + c * by

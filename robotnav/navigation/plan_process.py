@@ -1,0 +1,175 @@
+"""Global planning in a child process, so that a replan takes no time from the control loop.
+
+The planner's search loops are compiled and release the GIL, but preparing a grid and turning the
+search into a smoothed path with its metrics is Python: in a worker *thread* that part (1-3 ms
+per plan on the development machine, ten times that on a Raspberry Pi) holds the interpreter lock
+while the loop needs it, and shows as 2-5 ms spikes in whichever stage runs meanwhile. A child
+process has its own interpreter.
+
+The child is forked when the worker is made (the planner is already loaded and compiled by then, so
+it starts in milliseconds and the plan function needs no pickling). A request carries the grid's
+cells (bit-packed) and the plan's arguments, the answer the planner's result or the exception it
+raised. The child runs niced (:data:`NICENESS`). Same interface and the same timing rules as :class:`PlanWorker` (results due
+``latency_s`` of sim time after the request when ``deterministic``). If the child dies, the
+pending plan's outcome is a RuntimeError and the next request forks a new one.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import multiprocessing.connection
+import os
+from typing import Any, Callable
+
+import numpy as np
+
+from robotnav.maps.grid import OccupancyGrid
+
+log = logging.getLogger(__name__)
+
+NICENESS = 10
+"""The child runs at this niceness. At 0, a request's wake-up makes the kernel switch to the child
+on the loop's own core (it has slept, so it is owed CPU), holding the loop up by a time slice
+(4-9 ms measured on the loaded 2-core machine); at 10 it waits for a free core instead."""
+
+
+def fork_available() -> bool:
+    return "fork" in multiprocessing.get_all_start_methods()
+
+
+class ProcessPlanWorker:
+    def __init__(self, deterministic: bool, latency_s: float,
+                 plan_fn: Callable[[Any, tuple, tuple, tuple], Any], niceness: int = NICENESS) -> None:
+        self.deterministic = deterministic
+        self.niceness = int(niceness)
+        self.latency_s = latency_s
+        self._plan_fn = plan_fn
+        self._ctx = multiprocessing.get_context("fork")
+        self._proc = None
+        self._conn: multiprocessing.connection.Connection | None = None
+        self._pending: tuple[float, Any] | None = None
+        self._start()
+
+    def _start(self) -> None:
+        parent, child = self._ctx.Pipe(duplex=True)
+        proc = self._ctx.Process(target=_serve, args=(child, self._plan_fn, self.niceness), name="planner",
+                                 daemon=True)
+        proc.start()
+        child.close()
+        self._proc, self._conn = proc, parent
+
+    @property
+    def busy(self) -> bool:
+        return self._pending is not None
+
+    def submit_plan(self, now: float, grid: OccupancyGrid, start, goal, dynamic_obstacles,
+                    tag: Any = None) -> bool:
+        """Start a plan unless one is already running; returns whether it was started."""
+        if self._pending is not None:
+            return False
+        if self._proc is None or not self._proc.is_alive():
+            self._stop_child()
+            self._start()
+        try:
+            self._conn.send((_pack_grid(grid), tuple(start), tuple(goal), tuple(dynamic_obstacles)))
+        except (OSError, EOFError) as e:  # the child went away; report it as this plan's outcome
+            self._pending = (now, tag, RuntimeError(f"planner process unavailable: {e!r}"))
+            return True
+        self._pending = (now, tag, None)
+        return True
+
+    def poll(self, now: float) -> tuple[Any, Any] | None:
+        """``(outcome, tag)`` once the result is due, else None (see :class:`PlanWorker`)."""
+        if self._pending is None:
+            return None
+        t_req, tag, failed = self._pending
+        if failed is not None:
+            if self.deterministic and now < t_req + self.latency_s:
+                return None
+            self._pending = None
+            return failed, tag
+        if self.deterministic:
+            if now < t_req + self.latency_s:
+                return None
+            outcome = self._receive(block=True)
+        else:
+            outcome = self._receive(block=False)
+            if outcome is _NOT_YET:
+                return None
+        self._pending = None
+        return outcome, tag
+
+    def _receive(self, block: bool):
+        conn, proc = self._conn, self._proc
+        try:
+            while not conn.poll(0.5 if block else 0.0):
+                if not block:
+                    return _NOT_YET
+                if not proc.is_alive():
+                    raise EOFError
+            return conn.recv()
+        except (EOFError, OSError):
+            proc.join(timeout=1.0)
+            code = proc.exitcode
+            self._stop_child()
+            return RuntimeError(f"planner process exited (exit code {code})")
+
+    def _stop_child(self) -> None:
+        conn, proc = self._conn, self._proc
+        self._conn = self._proc = None
+        if conn is not None:
+            try:
+                conn.send(None)
+            except (OSError, EOFError, ValueError):
+                pass
+            conn.close()
+        if proc is not None:
+            proc.join(timeout=2.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=2.0)
+
+    def close(self) -> None:
+        self._stop_child()
+        self._pending = None
+
+
+_NOT_YET = object()
+
+
+def _pack_grid(grid: OccupancyGrid) -> tuple:
+    """The grid's defining fields, cells bit-packed (its cached fields are left behind)."""
+    return (grid.occupied.shape, np.packbits(grid.occupied), np.packbits(grid.unknown), grid.resolution,
+            grid.origin, grid.unknown_is_occupied, grid.name)
+
+
+def _unpack_grid(packed: tuple) -> OccupancyGrid:
+    shape, occ, unk, res, origin, unknown_is_occupied, name = packed
+    n = int(np.prod(shape))
+    return OccupancyGrid(np.unpackbits(occ, count=n).reshape(shape).astype(bool), res, origin,
+                         np.unpackbits(unk, count=n).reshape(shape).astype(bool), unknown_is_occupied, name)
+
+
+def _serve(conn, plan_fn, niceness: int = 0) -> None:
+    """The child: answer plan requests until told to stop (None) or the parent goes away."""
+    if niceness:
+        os.nice(niceness)
+    while True:
+        try:
+            req = conn.recv()
+        except (EOFError, OSError):
+            return
+        if req is None:
+            return
+        packed, start, goal, dyn = req
+        try:
+            out = plan_fn(_unpack_grid(packed), start, goal, dyn)
+        except Exception as e:  # handed to the navigator as a value: NoPath, StartOccupied, ...
+            out = e
+        try:
+            conn.send(out)
+        except (EOFError, OSError):
+            return
+        except Exception as e:  # the result does not pickle: say so instead of hanging the parent
+            conn.send(RuntimeError(f"planner result could not be sent back: {e!r}"))
