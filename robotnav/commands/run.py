@@ -67,9 +67,14 @@ def run(args) -> int:
     else:
         clock, world = MonotonicClock(), None
     drivers = build_drivers(cfg, clock, world=world, seed=0)
-    drivers.open_all()
+    # the stack first: its planner process is forked before any driver thread exists
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
                         mission=MissionPlan(goals, loop), deterministic=False)
+    try:
+        drivers.open_all()
+    except BaseException:
+        stack.navigator.close()
+        raise
     loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz)
 
     def on_signal(signum, _frame):
