@@ -27,6 +27,12 @@ from robotnav.types import DeviceHealth, DeviceInfo, ImuSample, LaserScan, Wheel
 log = logging.getLogger(__name__)
 
 
+def _finite(small: np.ndarray) -> bool:
+    """Every element of a small vector (IMU axes, wheels) finite: per element, without numpy's
+    per-call overhead (several microseconds for np.all(np.isfinite(v)), at 100s of samples/s)."""
+    return all(map(math.isfinite, small.tolist()))
+
+
 @dataclasses.dataclass(frozen=True)
 class NoParams:
     """A backend with no configuration keys."""
@@ -188,8 +194,8 @@ class Imu(Driver):
         return DeviceInfo(model=type(self).__name__)
 
     def _publish_sample(self, sample: ImuSample) -> bool:
-        ok = np.all(np.isfinite(sample.accel)) and np.all(np.isfinite(sample.gyro)) and math.isfinite(sample.stamp)
-        if ok and sample.mag is not None and not np.all(np.isfinite(sample.mag)):
+        ok = _finite(sample.accel) and _finite(sample.gyro) and math.isfinite(sample.stamp)
+        if ok and sample.mag is not None and not _finite(sample.mag):
             sample = dataclasses.replace(sample, mag=None)
             self.count("bad_mag")
         if not ok:
@@ -242,7 +248,7 @@ class MotorController(Driver, ABC):
         return self.health()
 
     def _publish_state(self, state: WheelState) -> bool:
-        if not np.all(np.isfinite(state.wheel_speeds_radps)) or not math.isfinite(state.stamp):
+        if not _finite(state.wheel_speeds_radps) or not math.isfinite(state.stamp):
             self.count("bad_states")
             return False
         with self._lock:

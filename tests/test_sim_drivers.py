@@ -147,3 +147,73 @@ def test_imu_sees_the_robot_turn():
         last = imu.read_samples()[-1]
     wz = world.body_twist[2]
     assert wz > 0.5 and last.gyro[2] == pytest.approx(wz + SimImu.Params().gyro_bias_radps[2], abs=0.01)
+
+
+def _moving(params=None):
+    """A world whose robot drives and turns (so motion skews scans and shows on the IMU)."""
+    grid = Canvas(6.0, 4.0, 0.05).border(0.1).grid()
+    world = World(grid, SPEC, Pose2D(2.0, 2.0, 0.3), params=params or SimParams(wheel_slip_std=0.0),
+                  rng=np.random.default_rng(0))
+    world.set_wheel_command([4.0, 9.0, 4.0, 9.0])
+    return SimClock(), world
+
+
+def test_lidar_measures_beside_the_loop_and_publishes_each_revolution_when_complete():
+    clock, world = _moving()
+    p = SimLidar.Params(beams=360, range_noise_frac=0.0, dropout_prob=0.0)
+    lidar = SimLidar(p, clock=clock, world=world)
+    with lidar:
+        _run(clock, world, 0.29)  # nobody asks for a scan: the driver measures anyway
+        assert lidar.counters()["scans"] == 2
+        _run(clock, world, 0.01)  # the third revolution completes at t = 0.3
+        assert lidar.counters()["scans"] == 3
+        scan = lidar.latest_scan()
+        assert lidar.latest_scan() is scan  # the getter only picks up what is there
+        assert lidar.health().ok
+    assert scan.stamp == pytest.approx(0.2)
+    # every beam was cast from the true pose at its own time, as the steps passed
+    times = scan.stamp + scan.time_offsets
+    truth = world.scan(times, scan.angles, scan.mount, p.range_max_m)
+    np.testing.assert_allclose(scan.ranges, truth, rtol=0, atol=1e-9)
+    unskewed = world.scan(np.full(len(scan), scan.stamp), scan.angles, scan.mount, p.range_max_m)
+    assert np.nanmax(np.abs(scan.ranges - unskewed)) > 0.05  # the robot moved during the scan
+
+
+def test_imu_publishes_each_sample_at_its_time_from_the_physics_steps():
+    clock, world = _moving(SimParams(wheel_slip_std=0.0, physics_rate_hz=300.0))
+    p = SimImu.Params(rate_hz=70.0, gyro_noise_radps=0.0, accel_noise_mps2=0.0, mag_noise_t=0.0)
+    imu = SimImu(p, clock=clock, world=world)
+    with imu:
+        _run(clock, world, 0.5)
+        assert imu.counters()["samples"] == 36  # k = 0 .. 35 at 70 Hz, nobody reading
+        samples = imu.read_samples()
+        assert imu.read_samples() == []
+    stamps = np.array([s.stamp for s in samples])
+    np.testing.assert_allclose(stamps, np.arange(36) / 70.0, atol=1e-12)
+    # between physics steps, the truth is interpolated like the world's own history
+    m = world.motion_at(stamps)  # vx, vy, wz, ax, ay, yaw
+    assert np.ptp(m[:, 2]) > 0.5 and np.ptp(m[:, 3]) > 0.5  # it turned and accelerated
+    gyro = np.array([s.gyro for s in samples])
+    acc = np.array([s.accel for s in samples])
+    mag = np.array([s.mag for s in samples])
+    np.testing.assert_allclose(gyro[:, 2], m[:, 2] + p.gyro_bias_radps[2], atol=1e-12)
+    np.testing.assert_allclose(acc[:, :2], m[:, 3:5] + np.array(p.accel_bias_mps2[:2]), atol=1e-9)
+    fx, fy, fz = p.mag_field_t
+    c, s = np.cos(m[:, 5]), np.sin(m[:, 5])
+    body = np.stack([c * fx + s * fy, -s * fx + c * fy, np.full(len(c), fz)], axis=-1)
+    expected = body @ np.array(p.mag_soft_iron).reshape(3, 3).T + np.array(p.mag_hard_iron_t)
+    np.testing.assert_allclose(mag, expected, atol=1e-15)
+
+
+def test_imu_noise_is_deterministic_for_a_seed():
+    def one(seed):
+        clock, world = _moving()
+        imu = SimImu(SimImu.Params(), clock=clock, world=world, rng=np.random.default_rng(seed))
+        with imu:
+            _run(clock, world, 3.0)  # more samples than one noise block
+            return np.array([np.concatenate([s.gyro, s.accel, s.mag]) for s in imu.read_samples()])
+
+    a = one(1)
+    assert a.shape == (256, 9)  # the queue keeps the newest 256
+    np.testing.assert_array_equal(a, one(1))
+    assert not np.array_equal(a, one(2))

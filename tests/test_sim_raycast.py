@@ -7,7 +7,11 @@ import pytest
 
 from robotnav.maps.generate import Canvas
 from robotnav.maps.grid import OccupancyGrid
+from robotnav.sim.obstacles import Obstacle, ObstacleSet
+from robotnav.sim.params import SimParams
 from robotnav.sim.raycast import RayCaster, ray_boxes, ray_circles, raycast, reference_ranges
+from robotnav.sim.world import RobotSpec, World
+from robotnav.types import Pose2D
 
 RES = 0.05
 
@@ -101,3 +105,38 @@ def test_ray_circles_and_boxes_match_brute_force():
 
     ref = _brute_shapes(ox, oy, ang, in_boxes)
     _assert_agrees(got, ref, 2e-3)
+
+
+def test_world_scan_casts_each_beam_from_its_own_pose_at_its_own_time():
+    """The compiled scan = pose history + static cast + every moving shape, beam by beam."""
+    shapes = [Obstacle("circle", [[3.0, 4.0], [5.0, 5.0]], radius_m=0.3, speed_mps=0.8, mode="pingpong"),
+              Obstacle("box", [[5.0, 2.0], [5.5, 3.0], [4.5, 3.5]], half_x_m=0.3, half_y_m=0.2,
+                       speed_mps=1.0, mode="loop", start_delay_s=0.5),
+              Obstacle("circle", [[1.0, 7.5], [2.0, 5.5]], radius_m=0.25, speed_mps=0.3, mode="once"),
+              Obstacle("box", [[2.0, 8.5]], half_x_m=0.4, half_y_m=0.3)]
+    spec = RobotSpec(0.18, "mecanum", 0.0485, 0.095, 0.105, 30.0, 1320)
+    w = World(_room(), spec, Pose2D(1.5, 4.5, 0.3), obstacles=shapes,
+              params=SimParams(pose_history_s=5.0), rng=np.random.default_rng(2))
+    rng = np.random.default_rng(4)
+    mount = Pose2D(0.07, -0.03, 0.4)
+    near = np.zeros(len(shapes), dtype=int)
+    for k in range(1200):  # 12 s: pingpong turns, the loop wraps, "once" arrives
+        if k % 40 == 0:
+            w.set_wheel_command(rng.uniform(-8.0, 12.0, 4))
+        w.step()
+        if k % 100 != 99:
+            continue
+        times = rng.uniform(w.t - 0.3, w.t, 500)  # unsorted on purpose
+        ang = rng.uniform(-math.pi, math.pi, 500)
+        got = w.scan(times, ang, mount, 12.0)
+        x, y, yaw = w.poses_at(times)
+        ox = x + np.cos(yaw) * mount.x - np.sin(yaw) * mount.y
+        oy = y + np.sin(yaw) * mount.x + np.cos(yaw) * mount.y
+        a = yaw + mount.yaw + ang
+        static = w.caster.cast(np.stack([ox, oy], axis=-1), a, 12.0)
+        ref = np.minimum(static, w.obstacles.ray_ranges_all(ox, oy, a, times))
+        ref[ref > 12.0] = np.inf
+        _assert_agrees(got, ref, 1e-9)
+        for j, o in enumerate(shapes):
+            near[j] += int(np.sum(ObstacleSet([o]).ray_ranges_all(ox, oy, a, times) < static))
+    assert np.all(near > 20)  # every shape was really in the beams

@@ -5,6 +5,11 @@ constant bias and white noise. Accelerometer: true body-frame acceleration (incl
 centripetal term) plus gravity on z, bias and noise. Magnetometer: the earth field (world frame)
 rotated into the body, then distorted as a real one is by the robot's iron and motors:
 ``m = soft_iron @ m_body + hard_iron + noise`` (soft iron row-major, 3 x 3).
+
+Like the real driver's reader thread, sampling happens beside the control loop: after every
+physics step (a world step hook) the samples whose time has come are taken from the world's true
+motion (interpolated between the last two physics steps) and published; ``read_samples()`` only
+picks them up. Bias and noise are drawn a block of samples at a time (one generator call).
 """
 
 from __future__ import annotations
@@ -50,40 +55,64 @@ class SimImu(Imu):
         self._next_k: int | None = None
         self._t0 = 0.0
         self._soft = np.array(params.mag_soft_iron, dtype=float).reshape(3, 3)
+        self._block: list[list[float]] = []  # bias + noise of the coming samples, 9 per sample
+        self._block_i = 0
+        fx, fy, fz = params.mag_field_t
+        # the earth field in the body is (c fx + s fy, -s fx + c fy, fz) with c, s of the yaw,
+        # so the mean reading is A c + B s + C
+        soft = self._soft
+        self._mag_cos = (soft @ np.array([fx, fy, 0.0])).tolist()
+        self._mag_sin = (soft @ np.array([fy, -fx, 0.0])).tolist()
+        self._mag_const = (soft @ np.array([0.0, 0.0, fz]) + np.array(params.mag_hard_iron_t)).tolist()
 
     def _open(self) -> None:
         self._t0 = self.clock.now()
         self._next_k = 0
+        self.world.add_step_hook(self._on_step)
 
-    def _poll(self) -> None:
-        if not self._opened or self._next_k is None:
+    def _close(self) -> None:
+        self.world.remove_step_hook(self._on_step)
+        self._next_k = None
+
+    def _offsets(self) -> list[float]:
+        """Bias plus white noise of the next sample (gyro, accel, mag), drawn in blocks."""
+        if self._block_i >= len(self._block):
+            p = self.params
+            scale = np.repeat([p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_t], 3)
+            bias = np.concatenate([p.gyro_bias_radps, p.accel_bias_mps2, np.zeros(3)])
+            self._block = (bias + scale * self.rng.standard_normal((256, 9))).tolist()
+            self._block_i = 0
+        row = self._block[self._block_i]
+        self._block_i += 1
+        return row
+
+    def _on_step(self, t: float) -> None:
+        """After a physics step at ``t``: publish the samples due by ``t``."""
+        if self._next_k is None:
             return
-        now = self.clock.now()
-        last_k = math.floor((now - self._t0) / self._dt + 1e-9)
+        last_k = math.floor((t - self._t0) / self._dt + 1e-9)
         if last_k < self._next_k:
             return
         # a real IMU's FIFO holds about a second; older samples are gone
         first_k = max(self._next_k, last_k - int(self.params.rate_hz))
-        ks = np.arange(first_k, last_k + 1)
         self._next_k = last_k + 1
-        times = self._t0 + ks * self._dt
-        m = self.world.motion_at(times)  # vx, vy, wz, ax, ay, yaw
-        p = self.params
-        n = times.size
-        noise = self.rng.standard_normal((n, 9))
-        gyro = np.zeros((n, 3))
-        gyro[:, 2] = m[:, 2]
-        gyro += np.asarray(p.gyro_bias_radps) + p.gyro_noise_radps * noise[:, 0:3]
-        acc = np.zeros((n, 3))
-        acc[:, 0], acc[:, 1], acc[:, 2] = m[:, 3], m[:, 4], GRAVITY_MPS2
-        acc += np.asarray(p.accel_bias_mps2) + p.accel_noise_mps2 * noise[:, 3:6]
-        fx, fy, fz = p.mag_field_t
-        c, s = np.cos(m[:, 5]), np.sin(m[:, 5])
-        mb = np.stack([c * fx + s * fy, -s * fx + c * fy, np.full(n, fz)], axis=-1)
-        mag = mb @ self._soft.T + np.asarray(p.mag_hard_iron_t) + p.mag_noise_t * noise[:, 6:9]
-        for i in range(n):  # a handful of samples per poll, each a value object
-            self._publish_sample(ImuSample(stamp=float(times[i]), accel=acc[i], gyro=gyro[i],
-                                           mag=mag[i]))
+        a, b = self.world.recent_states(2)
+        mc, ms, m0 = self._mag_cos, self._mag_sin, self._mag_const
+        for k in range(first_k, last_k + 1):  # one sample per step at the usual rates
+            ts = self._t0 + k * self._dt
+            if a[0] <= ts <= b[0] and a[0] < b[0]:  # within the last physics step: interpolate
+                f = (ts - a[0]) / (b[0] - a[0])
+                wz, ax, ay = a[6] + f * (b[6] - a[6]), a[7] + f * (b[7] - a[7]), a[8] + f * (b[8] - a[8])
+                yaw = a[3] + f * (b[3] - a[3])
+            else:  # an unusual step size: look further back in the pose history
+                _, _, wz, ax, ay, yaw = self.world.motion_at([ts])[0].tolist()
+            o = self._offsets()
+            c, s = math.cos(yaw), math.sin(yaw)
+            gyro = np.array((o[0], o[1], wz + o[2]))
+            acc = np.array((ax + o[3], ay + o[4], GRAVITY_MPS2 + o[5]))
+            mag = np.array((mc[0] * c + ms[0] * s + m0[0] + o[6], mc[1] * c + ms[1] * s + m0[1] + o[7],
+                            mc[2] * c + ms[2] * s + m0[2] + o[8]))
+            self._publish_sample(ImuSample(stamp=ts, accel=acc, gyro=gyro, mag=mag))
 
     def _identity(self) -> DeviceInfo:
         return DeviceInfo(model="simulated imu", firmware="sim", hardware="sim", serial="SIM")

@@ -5,9 +5,13 @@ round (counter-clockwise in the laser frame), cast from the robot's true pose *a
 so motion skews a scan exactly as on the real sensor. Ranges get Gaussian noise of
 ``range_noise_frac`` of the range (plus ``range_noise_floor_m``); a beam drops out (NaN) with
 probability ``dropout_prob``; nothing within ``range_max_m`` reads ``inf``, closer than
-``range_min_m`` reads 0 (the sensor reports no distance). A scan is produced from the clock in
-``_poll()`` once its revolution is complete; if several revolutions completed since the last
-poll, only the newest is produced (the older ones count as ``missed_scans``).
+``range_min_m`` reads 0 (the sensor reports no distance).
+
+Like the real driver's reader thread, the work happens beside the control loop, in a world step
+hook: as the physics steps pass, the beams whose time has come are cast (a fifth of a revolution
+at a time, each beam from the pose history at its own time, so the batching changes nothing but
+the cost), and when the revolution is complete it is published. ``latest_scan()`` only picks up
+the newest revolution.
 """
 
 from __future__ import annotations
@@ -54,27 +58,49 @@ class SimLidar(Lidar):
         self._offsets = np.arange(n) * (self.period_s / n)
         self.mount = Pose2D(params.mount_x_m, params.mount_y_m, params.mount_yaw_rad)
         self._start: float | None = None  # start time of the revolution in progress
+        self._next = 0  # its next beam to cast
+        self._true = np.empty(n)  # its true ranges so far
+        self._chunk = max(1, n // 5)  # beams cast together (from the pose history at their times)
 
     def _open(self) -> None:
         self._start = self.clock.now()
+        self._next = 0
+        self.world.add_step_hook(self._on_step)
 
-    def _poll(self) -> None:
-        if not self._opened or self._start is None:
-            return
-        now = self.clock.now()
-        done = math.floor((now - self._start) / self.period_s + 1e-9)
-        if done < 1:
-            return
-        if done > 1:
-            self.count("missed_scans", done - 1)
-        t0 = self._start + (done - 1) * self.period_s
-        self._start += done * self.period_s
-        self._publish_scan(self._measure(t0))
+    def _close(self) -> None:
+        self.world.remove_step_hook(self._on_step)
+        self._start = None
+
+    def _on_step(self, t: float) -> None:
+        """After a physics step at ``t``: cast the beams due; publish a completed revolution."""
+        n = self.params.beams
+        while self._start is not None:
+            # beams measured before t (a beam at t itself is cast with the next step)
+            due = min(n, math.ceil((t - self._start) / self.period_s * n - 1e-6))
+            if due > self._next and due >= min(n, self._next + self._chunk):
+                self._cast(self._next, due)
+                self._next = due
+            if self._next < n or t + 1e-9 < self._start + self.period_s:
+                return
+            t0 = self._start
+            self._start += self.period_s
+            self._next = 0
+            self._publish_scan(self._finish(t0, self._true))
+
+    def _cast(self, i0: int, i1: int) -> None:
+        times = self._start + self._offsets[i0:i1]
+        self._true[i0:i1] = self.world.scan(times, self._angles[i0:i1], self.mount,
+                                            self.params.range_max_m)
 
     def _measure(self, t0: float) -> LaserScan:
-        p = self.params
+        """A whole revolution starting at ``t0`` at once (within the world's pose history)."""
         times = t0 + self._offsets
-        r = self.world.scan(times, self._angles, self.mount, p.range_max_m)
+        r = self.world.scan(times, self._angles, self.mount, self.params.range_max_m)
+        return self._finish(t0, r)
+
+    def _finish(self, t0: float, r: np.ndarray) -> LaserScan:
+        """The revolution as measured: true ranges ``r`` with noise, dropouts and range limits."""
+        p = self.params
         n = r.size
         hit = np.isfinite(r)
         noise = self.rng.standard_normal(n)

@@ -121,6 +121,9 @@ class Obstacle:
         return outside + min(max(qx, qy), 0.0)
 
 
+_MODES = {"once": 0, "loop": 1, "pingpong": 2}
+
+
 class ObstacleSet:
     """The world's obstacles, with ray intersections vectorised over beams x obstacles."""
 
@@ -131,9 +134,33 @@ class ObstacleSet:
         self._radius = np.array([o.radius_m for o in self._circles])
         self._hx = np.array([o.half_x_m for o in self._boxes])
         self._hy = np.array([o.half_y_m for o in self._boxes])
+        self._packed: tuple | None = None
 
     def __len__(self) -> int:
         return len(self.obstacles)
+
+    def packed(self) -> tuple:
+        """The shapes as flat arrays for the compiled scan (:func:`robotnav.sim.raycast.scan_kernel`).
+
+        ``kind`` (0 circle, 1 box), ``mode`` (0 once, 1 loop, 2 pingpong), ``par`` rows (a, b,
+        speed, start delay, extent) with a = radius or half x and b = half y, then each shape's
+        ``first`` index and ``count`` of waypoints in the concatenated ``cum`` (arc length at each
+        waypoint), ``xs`` and ``ys``.
+        """
+        if self._packed is None:
+            obs = self.obstacles
+            kind = np.array([0 if o.shape == "circle" else 1 for o in obs], dtype=np.int64)
+            mode = np.array([_MODES[o.mode] for o in obs], dtype=np.int64)
+            par = np.array([[o.radius_m if o.shape == "circle" else o.half_x_m, o.half_y_m,
+                             o.speed_mps, o.start_delay_s, o.extent_m] for o in obs],
+                           dtype=float).reshape(-1, 5)
+            count = np.array([len(o._cum) for o in obs], dtype=np.int64)
+            first = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64) if obs else count
+            cum = np.array([v for o in obs for v in o._cum], dtype=float)
+            xs = np.array([v for o in obs for v in o._xs], dtype=float)
+            ys = np.array([v for o in obs for v in o._ys], dtype=float)
+            self._packed = (kind, mode, np.ascontiguousarray(par), first, count, cum, xs, ys)
+        return self._packed
 
     def states(self, t: float) -> np.ndarray:
         """(M, 4) rows of x, y, vx, vy at time ``t``, in the order of ``obstacles``."""

@@ -15,6 +15,10 @@ static additions, moving obstacles, the outside of the map) is refused: the robo
 it is, the wheels stall, and a :class:`CollisionEvent` records the time, the place and what was
 hit. A moving obstacle that runs into the robot is a collision too. Clearance is measured from
 the footprint's edge to the nearest surface (a blocked cell's edge, or a shape's edge).
+
+The simulated drivers do their work in step hooks (``add_step_hook``), as a real driver's reader
+thread does beside the control loop: the motor firmware, the IMU's samples and the lidar's beams
+are produced as the physics steps pass, from the true state and the pose history.
 """
 
 from __future__ import annotations
@@ -112,6 +116,7 @@ class World:
         self.dt_s = 1.0 / params.physics_rate_hz
         self._t0 = float(t0)
         self._obs = self.obstacles.obstacles
+        self._packed_obstacles = self.obstacles.packed()
         self._cache_len = 1000
         self._cache_n0 = -10 ** 9
         self._cache: list = []
@@ -131,8 +136,9 @@ class World:
         self._w = [0.0] * 4
         self._angle = [0.0] * 4
         self._slip = [0.0] * 4
-        self._noise = np.zeros((0, 4))
+        self._noise: list[list[float]] = []
         self._noise_i = 0
+        self._consts: tuple[float, float, float, float] | None = None
         self.collisions: list[CollisionEvent] = []
         self.in_contact = False
         self.clearance_m = self.clearance_at(self._x, self._y, self.t)
@@ -142,6 +148,9 @@ class World:
         self._hooks: list[Callable[[float], None]] = []
         self._hist: list[tuple] = []
         self._hist_cap = int(math.ceil(params.pose_history_s * params.physics_rate_hz)) + 2
+        # the same history's t, x, y, yaw as rows of an array, for the compiled scan (no copies)
+        self._poses = np.empty((2 * self._hist_cap + 1, 4))
+        self._poses_n = 0
         self._record()
 
     # ---------------------------------------------------------------------------- truth access
@@ -249,16 +258,15 @@ class World:
 
     def scan(self, times: np.ndarray, angles_laser: np.ndarray, mount: Pose2D,
              max_range_m: float) -> np.ndarray:
-        """True ranges of beams cast from the laser at the robot's pose at each beam's time."""
-        x, y, yaw = self.poses_at(times)
-        c, s = np.cos(yaw), np.sin(yaw)
-        ox = x + c * mount.x - s * mount.y
-        oy = y + s * mount.x + c * mount.y
-        ang = yaw + mount.yaw + np.asarray(angles_laser, dtype=float)
-        r = self.caster.cast(np.stack([ox, oy], axis=-1), ang, max_range_m)
-        if len(self.obstacles):
-            r = np.minimum(r, self.obstacles.ray_ranges(ox, oy, ang, times))
-        return r
+        """True ranges of beams cast from the laser at the robot's pose at each beam's time.
+
+        One compiled pass (:meth:`RayCaster.scan`): the pose at each beam's time from the pose
+        history, the static world, and the moving obstacles at that time.
+        """
+        times = np.asarray(times, dtype=float)
+        return self.caster.scan(self._history_rows(float(times.min()) if times.size else self.t),
+                                times, angles_laser, (mount.x, mount.y, mount.yaw), max_range_m,
+                                self._packed_obstacles)
 
     # ---------------------------------------------------------------------------- history
     def _record(self) -> None:
@@ -267,12 +275,30 @@ class World:
                   self._ax, self._ay))
         if len(h) > 2 * self._hist_cap:
             del h[: len(h) - self._hist_cap]
+        n, poses = self._poses_n, self._poses
+        if n == poses.shape[0]:
+            poses[: self._hist_cap] = poses[n - self._hist_cap:]
+            n = self._hist_cap
+        poses[n] = (self.t, self._x, self._y, self._yaw)
+        self._poses_n = n + 1
 
     def history(self, since: float) -> np.ndarray:
         """(K, 9) rows t, x, y, yaw (unwrapped), vx, vy, wz, ax, ay from ``since`` (at least 2)."""
         k = int(math.ceil((self.t - since) * self.params.physics_rate_hz)) + 3
         k = max(2, min(k, len(self._hist)))
         return np.array(self._hist[-k:])
+
+    def _history_rows(self, since: float) -> np.ndarray:
+        """(K, 4) t, x, y, yaw: the fewest last history rows reaching back to ``since`` (a view)."""
+        h, n = self._hist, self._poses_n
+        k, kmax = 2, min(len(h), n)
+        while k < kmax and h[-k][0] > since:
+            k += 1
+        return self._poses[n - min(k, kmax): n]
+
+    def recent_states(self, k: int = 2) -> list[tuple]:
+        """The last ``k`` history rows (t, x, y, yaw, vx, vy, wz, ax, ay) as tuples of floats."""
+        return self._hist[-k:]
 
     def poses_at(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """True x, y, yaw (wrapped) at ``times`` (within the kept history), interpolated."""
@@ -291,24 +317,32 @@ class World:
         return np.stack(cols, axis=-1)
 
     # ---------------------------------------------------------------------------- physics
-    def _slip_noise(self) -> np.ndarray:
-        if self._noise_i >= self._noise.shape[0]:
-            self._noise = self._rng.standard_normal((1024, 4))
+    def _slip_noise(self) -> list[float]:
+        if self._noise_i >= len(self._noise):
+            self._noise = self._rng.standard_normal((1024, 4)).tolist()
             self._noise_i = 0
         row = self._noise[self._noise_i]
         self._noise_i += 1
         return row
 
+    def _step_constants(self, dt: float) -> tuple[float, float, float, float]:
+        """For a step of ``dt``: wheel speed change limit, motor lag gain, slip AR(1) a and b."""
+        if dt == self.dt_s and self._consts is not None:  # the usual step: computed once
+            return self._consts
+        p = self.params
+        gain = 1.0 if p.motor_time_constant_s <= 0 else 1.0 - math.exp(-dt / p.motor_time_constant_s)
+        a = math.exp(-dt / p.wheel_slip_corr_s)
+        c = (p.max_wheel_accel_radps2 * dt, gain, a, p.wheel_slip_std * math.sqrt(max(0.0, 1.0 - a * a)))
+        if dt == self.dt_s:
+            self._consts = c
+        return c
+
     def step(self, dt: float | None = None) -> None:
         """Advance the physics by ``dt`` (default: one step at ``physics_rate_hz``)."""
         on_grid = dt is None or dt == self.dt_s
         dt = self.dt_s if dt is None else float(dt)
-        p = self.params
         wmax = self.robot.max_wheel_speed_radps
-        dw_max = p.max_wheel_accel_radps2 * dt
-        gain = 1.0 if p.motor_time_constant_s <= 0 else 1.0 - math.exp(-dt / p.motor_time_constant_s)
-        a = math.exp(-dt / p.wheel_slip_corr_s)
-        b = p.wheel_slip_std * math.sqrt(max(0.0, 1.0 - a * a))
+        dw_max, gain, a, b = self._step_constants(dt)
         noise = self._slip_noise() if b > 0 else None
         w, ang, slip, cmd = self._w, self._angle, self._slip, self._cmd
         ground = [0.0] * 4
@@ -319,7 +353,7 @@ class World:
             wn = min(max(w[i] + dw, -wmax), wmax)
             ang[i] += 0.5 * (w[i] + wn) * dt
             if noise is not None:
-                slip[i] = a * slip[i] + b * float(noise[i])
+                slip[i] = a * slip[i] + b * noise[i]
             ground[i] = 0.5 * (w[i] + wn) * (1.0 + slip[i])  # the same mean speed the encoder sees
             w[i] = wn
         f0, f1, f2 = self._fwd
