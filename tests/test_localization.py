@@ -183,6 +183,38 @@ def test_out_of_order_within_the_window_equals_in_order():
     np.testing.assert_allclose(b.cov, a.cov, atol=1e-12)
 
 
+def test_the_result_does_not_depend_on_when_the_estimate_is_asked_for():
+    # measurements are queued and fused in stamp order when the estimate is asked for, the gyro
+    # samples in groups: asking after every message or only at the end gives the same filter
+    run = SyntheticRun(lab_grid(), TwistProfile(Pose2D(2.0, 2.0, 0.3), (0.3, 0.1, 0.5), 0.5, 1.5),
+                       KIN, SensorSpec(), duration_s=3.0, seed=4)
+    msgs = [(k, m) for _, k, m in run.events() if k != "scan"]
+    often = Localizer(_params(), KIN, None, Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
+    rarely = Localizer(_params(), KIN, None, Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
+    for kind, m in msgs:
+        (often.on_wheel_state if kind == "wheel" else often.on_imu)(m)
+        often.estimate()
+        (rarely.on_wheel_state if kind == "wheel" else rarely.on_imu)(m)
+    a, b = often.estimate(3.0), rarely.estimate(3.0)
+    assert often.stats()["gyro_fused"] == rarely.stats()["gyro_fused"] > 250
+    np.testing.assert_allclose(b.pose.as_array(), a.pose.as_array(), atol=1e-9)
+    np.testing.assert_allclose(b.cov, a.cov, atol=1e-12)
+    assert a.pose.distance_to(run.truth(3.0)) < 0.02
+
+
+def test_grouped_gyro_samples_track_a_turn_as_well_as_single_samples():
+    traj = TwistProfile(Pose2D(2.0, 2.0, 0.0), (0.2, 0.0, 1.2), 0.7, 2.0)
+    run = SyntheticRun(lab_grid(), traj, KIN, SensorSpec(), duration_s=4.0, seed=6)
+    yaw_err = {}
+    for width in (0.0, 0.05):
+        loc = Localizer(_params(gyro_batch_s=width), KIN, None, traj.start, 0.0, CPR)
+        out = run_localizer(run, loc)
+        yaw_err[width] = max(abs(math.remainder(e.pose.yaw - t.yaw, 2 * math.pi))
+                             for e, t in zip(out["estimates"], out["truths"], strict=True))
+    assert yaw_err[0.05] < 0.02  # (noisy gyro and odometry, no scans: mostly the bias settling)
+    assert yaw_err[0.05] < yaw_err[0.0] + 2 * COUNT_YAW_RAD
+
+
 def test_measurements_older_than_the_window_are_dropped_and_counted():
     loc = Localizer(_params(history_s=0.3), KIN, None, Pose2D(), 0.0, CPR)
     t = _settled(loc, 2.0)

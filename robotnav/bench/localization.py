@@ -3,8 +3,10 @@
 Speed, each against a baseline measured in the same run:
 - one EKF predict + update (7 states, 3-D odometry measurement): our filter core (mecanum
   model, gate, covariance repair) against filterpy's stock ``predict()`` + ``update()`` with a
-  constant F; and the whole ``Localizer.on_imu`` / ``on_wheel_state`` path (window bookkeeping,
-  re-filtering of the half-interval-late odometry);
+  constant F;
+- the localisation stage of a 20 Hz control cycle as the stack drives it (the newest wheel
+  report, ~5 IMU samples, a 720-beam scan every other cycle, then ``estimate``), per cycle over a
+  patrol: gyro samples fused in groups (the default) against each sample fused on its own;
 - one scan match of a 720-beam scan on the lab map from a tracking prior (3 cm, 2 cm, 1 deg
   off): our vectorised Gauss-Newton against ``scipy.optimize.least_squares`` (Cauchy loss, same
   residuals and analytic Jacobian); and the coarse search used on an uncertain prior.
@@ -41,7 +43,7 @@ from robotnav.localization.synthetic import (
     lab_grid,
     run_localizer,
 )
-from robotnav.types import ImuSample, Pose2D, WheelState
+from robotnav.types import Pose2D
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320
@@ -86,34 +88,59 @@ def _bench_ekf(repeat: int) -> dict:
     ekf_ms = median_ms(ours_step, repeat, warmup=50)
     stock_ms = median_ms(stock_step, repeat, warmup=50)
 
-    # the whole Localizer path, in order: gyro at 100 Hz, wheels at 50 Hz (each odometry twist is
-    # stamped half an interval back, so it re-filters the gyro samples after it)
-    loc = Localizer(LocalizationParams(scan_matching=False), KIN, None, Pose2D(), 0.0, CPR)
-    n = repeat + 60
-    wheel = KIN.inverse_array(np.array([0.3, 0.1, 0.2]))
-    imus = iter([ImuSample(0.01 * (k + 1), np.zeros(3), np.array([0, 0, 0.2])) for k in range(2 * n)])
-    wheels = iter([WheelState(0.02 * (k + 1),
-                              np.floor(wheel * 0.02 * (k + 1) * CPR / (2 * math.pi)).astype(np.int64),
-                              wheel) for k in range(n)])
-
-    imu_ms = []
-    wheel_ms = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        loc.on_imu(next(imus))
-        t1 = time.perf_counter()
-        loc.on_imu(next(imus))
-        t2 = time.perf_counter()
-        loc.on_wheel_state(next(wheels))
-        t3 = time.perf_counter()
-        imu_ms += [(t1 - t0) * 1e3, (t2 - t1) * 1e3]
-        wheel_ms.append((t3 - t2) * 1e3)
-    est_ms = median_ms(lambda: loc.estimate(loc.estimate().stamp + 0.01), repeat, warmup=5)
     return {"ekf_predict_update_ms": ekf_ms, "filterpy_stock_predict_update_ms": stock_ms,
-            "ekf_vs_stock_ratio": ekf_ms / stock_ms,
-            "localizer_on_imu_ms": float(np.median(imu_ms[120:])),
-            "localizer_on_wheel_state_ms": float(np.median(wheel_ms[60:])),
-            "localizer_estimate_ms": est_ms}
+            "ekf_vs_stock_ratio": ekf_ms / stock_ms}
+
+
+def _stack_cycles(grid, duration_s: float, seed: int = 11) -> list[tuple[float, list]]:
+    """A patrol's messages as the control loop hands them over at 20 Hz: per cycle the newest
+    wheel report, every IMU sample and the newest scan that arrived during the cycle."""
+    run = SyntheticRun(add_boxes(grid, CLUTTER), EllipsePatrol(), KIN, SensorSpec(),
+                       duration_s=duration_s, seed=seed, people=PEOPLE)
+    cycles, cur, t_next = [], {"wheel": None, "imu": [], "scan": None}, 0.05
+    for arrival, kind, msg in run.events():
+        while arrival > t_next:
+            msgs = ([("wheel", cur["wheel"])] if cur["wheel"] is not None else []) + \
+                   [("imu", m) for m in cur["imu"]] + \
+                   ([("scan", cur["scan"])] if cur["scan"] is not None else [])
+            cycles.append((t_next, msgs))
+            cur, t_next = {"wheel": None, "imu": [], "scan": None}, t_next + 0.05
+        if kind == "imu":
+            cur["imu"].append(msg)
+        else:
+            cur[kind] = msg
+    return cycles
+
+
+def _bench_cycle(grid, duration_s: float, repeat: int) -> dict:
+    """The localisation stage of one control cycle (wheel report, ~5 IMU samples, a scan every
+    other cycle, then ``estimate``), per cycle over a patrol; the baseline is the same filter
+    with every gyro sample fused on its own (``gyro_batch_s: 0``)."""
+    cycles = _stack_cycles(grid, duration_s)
+    out = {}
+    for label, batch in (("cycle", LocalizationParams().gyro_batch_s), ("cycle_per_sample_gyro", 0.0)):
+        per = []
+        for _ in range(repeat):
+            loc = Localizer(LocalizationParams(gyro_batch_s=batch), KIN, grid, EllipsePatrol().start,
+                            0.0, CPR)
+            h = {"wheel": loc.on_wheel_state, "imu": loc.on_imu, "scan": loc.on_scan}
+            ms = []
+            for t, msgs in cycles:
+                t0 = time.perf_counter()
+                for kind, m in msgs:
+                    h[kind](m)
+                loc.estimate(t)
+                ms.append((time.perf_counter() - t0) * 1e3)
+            per.append(ms)
+        ms = np.median(np.array(per), axis=0)[20:]  # per cycle, median over the repeats
+        scan = np.array([any(k == "scan" for k, _ in msgs) for _, msgs in cycles])[20:]
+        out[f"localization_{label}_p50_ms"] = float(np.percentile(ms, 50))
+        out[f"localization_{label}_p99_ms"] = float(np.percentile(ms, 99))
+        out[f"localization_{label}_scan_p50_ms"] = float(np.median(ms[scan]))
+        out[f"localization_{label}_noscan_p50_ms"] = float(np.median(ms[~scan]))
+    out["localization_cycle_speedup_p50"] = (out["localization_cycle_per_sample_gyro_p50_ms"]
+                                             / out["localization_cycle_p50_ms"])
+    return out
 
 
 def _scan_at(grid, pose: Pose2D, seed: int = 3):
@@ -189,13 +216,14 @@ class _Timed:
 
     def __getattr__(self, name):
         fn = getattr(self.loc, name)
-        if not name.startswith("on_"):
+        if not (name.startswith("on_") or name == "estimate"):  # (the queue is fused at estimate)
             return fn
 
-        def timed(msg):
+        def timed(*args):
             t0 = time.perf_counter()
-            fn(msg)
+            out = fn(*args)
             self.seconds += time.perf_counter() - t0
+            return out
         return timed
 
 
@@ -226,14 +254,17 @@ def run(quick: bool = False) -> dict:
     repeat = 300 if quick else 3000
     out = {"map": grid.name or str(LAB_YAML)}
     out.update(_bench_ekf(repeat))
+    out.update(_bench_cycle(grid, 15.0 if quick else 60.0, 3 if quick else 5))
     out.update(_bench_scan_match(grid, 30 if quick else 200))
     print(f"map {out['map']}")
     print(f"  EKF predict+update     median {out['ekf_predict_update_ms'] * 1e3:7.1f} us   "
           f"filterpy stock {out['filterpy_stock_predict_update_ms'] * 1e3:7.1f} us   "
           f"ratio {out['ekf_vs_stock_ratio']:.2f}")
-    print(f"  Localizer.on_imu       median {out['localizer_on_imu_ms'] * 1e3:7.1f} us   "
-          f"on_wheel_state {out['localizer_on_wheel_state_ms'] * 1e3:7.1f} us   "
-          f"estimate {out['localizer_estimate_ms'] * 1e3:7.1f} us")
+    for label, name in (("cycle", "gyro in groups"), ("cycle_per_sample_gyro", "gyro per sample")):
+        print(f"  control cycle, {name:15s} p50 {out[f'localization_{label}_p50_ms']:6.3f} ms  p99 "
+              f"{out[f'localization_{label}_p99_ms']:6.3f} ms  (with a scan {out[f'localization_{label}_scan_p50_ms']:6.3f}"
+              f", without {out[f'localization_{label}_noscan_p50_ms']:6.3f})")
+    print(f"  control cycle speed-up of the gyro groups: {out['localization_cycle_speedup_p50']:.2f}x (p50)")
     print(f"  scan match {out['scan_points']} pts median {out['scan_match_ms']:7.3f} ms   "
           f"least_squares {out['scan_match_baseline_ms']:7.3f} ms   speedup "
           f"{out['scan_match_speedup']:.1f}x   error {out['scan_match_error_m'] * 1e3:.1f} mm "

@@ -9,8 +9,9 @@ Every measurement the localiser uses is linear in this state (odometry twist, gy
 full pose), so each is a constant ``H`` with an optional wrapped-angle component, handed to
 filterpy's ``update`` through its ``HJacobian``/``Hx``/``residual`` hooks. The gate computes the
 innovation and its covariance first, and only a measurement that passes is given to filterpy,
-whose update is the Joseph form. After each step the covariance is symmetrised and, if a
-Cholesky factorisation fails, its eigenvalues are floored.
+whose update is the Joseph form. After each update the covariance is symmetrised and, if a
+Cholesky factorisation fails, its eigenvalues are floored; a prediction (``F P F^T + Q``) keeps it
+positive definite, so it is only symmetrised and checked for overflow.
 """
 
 from __future__ import annotations
@@ -169,8 +170,13 @@ class MecanumEKF(ExtendedKalmanFilter):
         self.Q = process_noise(self.noise, dt, c, s)
         self._xn = xn
         self.predict()
-        self.P, rep = repair_covariance(self.P)
-        self.repairs += rep
+        # F P F^T + Q stays positive definite when P is (it is repaired after every update):
+        # symmetrise and check for overflow only
+        P = self.P
+        P = (P + P.T) * 0.5
+        if not np.isfinite(P).all():
+            raise np.linalg.LinAlgError("covariance is not finite")
+        self.P = P
 
     def innovation(self, z: np.ndarray, model: LinearModel, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """(y, S, d^2): residual, its covariance and squared Mahalanobis distance (no update)."""

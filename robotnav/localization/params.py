@@ -94,6 +94,9 @@ class LocalizationParams:
     odom_std_wz_radps: float = param(0.05, gt=0)
     odom_rel_std: float = param(0.05, ge=0, doc="extra odometry std per unit of measured speed (slip)")
     gyro_z_std_radps: float = param(0.01, gt=0)
+    gyro_batch_s: float = param(0.05, ge=0, le=0.2,
+                                doc="gyro samples are fused as the mean rate of groups spanning at most "
+                                    "this (the first after each odometry twist alone); 0 = each on its own")
     standstill_s: float = param(0.2, ge=0, doc="no encoder count for this long: fuse a zero twist "
                                                "bounded by one count per wheel (0 = off)")
     # process noise (white random acceleration; bias random walk)

@@ -17,8 +17,8 @@ A coarse exhaustive search over a small pose window runs first when the prior is
 variance, inflated by ``cov_scale`` (neighbouring residuals are correlated) plus a floor.
 
 A match is rejected (``ok`` False, ``reason`` set) with too few points or inliers, a high inlier
-RMS, or a weak direction in ``J^T W J`` (a corridor, a single wall). All work is vectorised over
-points (and over candidate poses in the search).
+RMS, or a weak direction in ``J^T W J`` (a corridor, a single wall). The per-point work of an
+iteration is one compiled pass (``_kernels``); the search is vectorised over candidate poses.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotnav.localization import _kernels
 from robotnav.localization.params import ScanMatchParams
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.types import Pose2D
@@ -38,7 +39,7 @@ class MatchResult:
     ok: bool
     pose: Pose2D                  # base_link in the map frame
     cov: np.ndarray               # (3, 3) over (x, y, yaw)
-    reason: str = ""              # why it was rejected: few_points, few_inliers, high_residual, degenerate
+    reason: str = ""              # why it was rejected: few_points, bad_prior, few_inliers, high_residual, degenerate
     n_points: int = 0
     inliers: int = 0
     inlier_fraction: float = 0.0
@@ -60,28 +61,28 @@ class LikelihoodField:
         self.origin_inv = grid.origin.inverse()
         vals = np.minimum(np.asarray(grid.distance.values, dtype=float), field_max_m)
         padded = np.pad(vals, 1, mode="constant", constant_values=0.0)  # outside = blocked
-        self._flat = np.ascontiguousarray(padded).ravel()
-        self._wp = padded.shape[1]
-        self._hp = padded.shape[0]
-        self._w_m = vals.shape[1] * self.resolution
-        self._h_m = vals.shape[0] * self.resolution
+        self.flat = np.ascontiguousarray(padded).ravel()  # (the compiled kernel reads these too)
+        self.wp = padded.shape[1]
+        self.hp = padded.shape[0]
+        self.width_m = vals.shape[1] * self.resolution
+        self.height_m = vals.shape[0] * self.resolution
         self.offset_m = surface_offset_cells * self.resolution
 
     def lookup(self, qx: np.ndarray, qy: np.ndarray):
         """(residual, d/dx, d/dy, inside) at grid-frame points; residual = D - surface offset."""
         inv = 1.0 / self.resolution
-        gx = np.clip(qx * inv + 0.5, 0.0, self._wp - 1.000001)
-        gy = np.clip(qy * inv + 0.5, 0.0, self._hp - 1.000001)
+        gx = np.clip(qx * inv + 0.5, 0.0, self.wp - 1.000001)
+        gy = np.clip(qy * inv + 0.5, 0.0, self.hp - 1.000001)
         x0 = gx.astype(np.intp)
         y0 = gy.astype(np.intp)
         tx = gx - x0
         ty = gy - y0
-        idx = y0 * self._wp + x0
-        f = self._flat
+        idx = y0 * self.wp + x0
+        f = self.flat
         v00 = f.take(idx)
         v10 = f.take(idx + 1)
-        v01 = f.take(idx + self._wp)
-        v11 = f.take(idx + (self._wp + 1))
+        v01 = f.take(idx + self.wp)
+        v11 = f.take(idx + (self.wp + 1))
         dx0 = v10 - v00
         dx1 = v11 - v01
         a = v00 + tx * dx0
@@ -89,7 +90,7 @@ class LikelihoodField:
         d = a + ty * (b - a)
         ddx = (dx0 + ty * (dx1 - dx0)) * inv
         ddy = (b - a) * inv
-        inside = (qx >= 0.0) & (qy >= 0.0) & (qx < self._w_m) & (qy < self._h_m)
+        inside = (qx >= 0.0) & (qy >= 0.0) & (qx < self.width_m) & (qy < self.height_m)
         return d - self.offset_m, ddx, ddy, inside
 
 
@@ -104,6 +105,7 @@ class ScanMatcher:
     def __init__(self, grid: OccupancyGrid, params: ScanMatchParams) -> None:
         self.p = params
         self.field = LikelihoodField(grid, params.field_max_m, params.surface_offset_cells)
+        _kernels.warm_up()
 
     # ------------------------------------------------------------------------------------------
     def match(self, points_base: np.ndarray, prior: Pose2D, prior_std_m: float = 0.0,
@@ -114,6 +116,8 @@ class ScanMatcher:
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) < p.min_inliers:
             return MatchResult(False, prior, np.eye(3), "few_points", n_points=len(pts))
+        if not np.isfinite(prior.as_array()).all():
+            return MatchResult(False, prior, np.eye(3), "bad_prior", n_points=len(pts))
         pts = pts[_stride(len(pts), p.max_points)]
         px, py = pts[:, 0].copy(), pts[:, 1].copy()
 
@@ -126,63 +130,28 @@ class ScanMatcher:
         k0 = min(max(3.0 * prior_std_m, p.robust_scale_m), p.initial_scale_m)
         if searched:
             k0 = max(k0, 2.0 * p.search_step_m)
-        it = 0
-        for it in range(1, p.max_iterations + 1):
-            k = max(p.robust_scale_m, k0 * 0.5 ** (it - 1))
-            H, g, _ = self._normal_equations(px, py, x, y, th, k)
-            lam = 1e-9 * (H[0, 0] + H[1, 1] + H[2, 2]) + 1e-12
-            try:
-                step = -np.linalg.solve(H + lam * np.eye(3), g)
-            except np.linalg.LinAlgError:
-                break
-            if not np.all(np.isfinite(step)):
-                break
-            nxy = math.hypot(step[0], step[1])
-            if nxy > 0.2:  # trust region: never jump more than 20 cm / 0.2 rad in one step
-                step[:2] *= 0.2 / nxy
-            step[2] = min(max(step[2], -0.2), 0.2)
-            x, y, th = x + step[0], y + step[1], th + step[2]
-            if k == p.robust_scale_m and nxy < p.converge_m and abs(step[2]) < p.converge_rad:
-                break
+        f = self.field
+        x, y, th, it = _kernels.gauss_newton(
+            px, py, x, y, th, f.flat, f.wp, f.hp, 1.0 / f.resolution, f.width_m, f.height_m, f.offset_m,
+            p.loss == "cauchy", p.outlier_m, p.inlier_m, k0, p.robust_scale_m, p.max_iterations,
+            p.converge_m, p.converge_rad)
         return self._assess(px, py, x, y, th, it, searched)
 
     # ------------------------------------------------------------------------------------------
-    def _residuals(self, px, py, x, y, th):
-        c, s = math.cos(th), math.sin(th)
-        qx = x + c * px - s * py
-        qy = y + s * px + c * py
-        r, gx, gy, inside = self.field.lookup(qx, qy)
-        return qx, qy, r, gx, gy, inside
-
-    def _weights(self, r, inside, k):
-        ar = np.abs(r)
-        if self.p.loss == "cauchy":
-            u = ar * (1.0 / k)
-            w = 1.0 / (1.0 + u * u)
-        else:
-            w = k / np.maximum(ar, k)  # Huber: 1 inside k, k/|r| beyond
-        w[(ar > self.p.outlier_m) | ~inside] = 0.0
-        return w
-
     def _normal_equations(self, px, py, x, y, th, k):
-        qx, qy, r, gx, gy, inside = self._residuals(px, py, x, y, th)
-        w = self._weights(r, inside, k)
-        J = np.empty((len(r), 3))
-        J[:, 0] = gx
-        J[:, 1] = gy
-        J[:, 2] = gy * (qx - x) - gx * (qy - y)
-        JW = J * w[:, None]
-        return JW.T @ J, JW.T @ r, (r, w, inside)
+        """(J^T W J, J^T W r, sum w, sum w r^2, inliers, sum of inliers' r^2) at a grid-frame pose."""
+        p, f = self.p, self.field
+        return _kernels.normal_equations(px, py, x, y, th, f.flat, f.wp, f.hp, 1.0 / f.resolution,
+                                         f.width_m, f.height_m, f.offset_m, k, p.loss == "cauchy",
+                                         p.outlier_m, p.inlier_m)
 
     def _assess(self, px, py, x, y, th, iterations, searched) -> MatchResult:
         p = self.p
-        H, _, (r, w, inside) = self._normal_equations(px, py, x, y, th, p.robust_scale_m)
+        H, _, sw, swrr, n_in, sr2_in = self._normal_equations(px, py, x, y, th, p.robust_scale_m)
         pose = self.field.origin.compose(Pose2D(x, y, th))
-        n = len(r)
-        inl = inside & (np.abs(r) <= p.inlier_m)
-        n_in = int(np.count_nonzero(inl))
+        n = len(px)
         frac = n_in / n if n else 0.0
-        rms = float(np.sqrt(np.mean(r[inl] ** 2))) if n_in else math.inf
+        rms = math.sqrt(sr2_in / n_in) if n_in else math.inf
         info = float(np.linalg.eigvalsh(H)[0]) if np.all(np.isfinite(H)) else 0.0
         common = dict(n_points=n, inliers=n_in, inlier_fraction=frac, rms_m=rms, iterations=iterations,
                       searched=searched, information=info)
@@ -192,8 +161,7 @@ class ScanMatcher:
             return MatchResult(False, pose, np.eye(3), "high_residual", **common)
         if not info >= p.min_information:
             return MatchResult(False, pose, np.eye(3), "degenerate", **common)
-        sw = float(np.sum(w))
-        s2 = float(np.sum(w * r * r)) / max(sw - 3.0, 1.0)
+        s2 = swrr / max(sw - 3.0, 1.0)
         cov = p.cov_scale * s2 * np.linalg.inv(H)
         cov = 0.5 * (cov + cov.T) + np.diag([p.min_std_m ** 2, p.min_std_m ** 2, p.min_std_rad ** 2])
         oy = self.field.origin.yaw
