@@ -82,6 +82,15 @@ def targets(table: dict) -> dict:
         if a and a["reached"] > 0 and h["reached"] > 0:
             checks[f"{sc}: hybrid turning points <= 50% of astar"] = h["turning_points"] <= 0.5 * a["turning_points"]
             checks[f"{sc}: hybrid path no longer than astar"] = h["path_length_m"] <= a["path_length_m"]
+    both = [sc for sc in SCENARIOS if table.get(f"{sc}/astar", {}).get("reached", 0) > 0
+            and table.get(f"{sc}/hybrid", {}).get("reached", 0) > 0]
+    if both:
+        tp_h = sum(table[f"{sc}/hybrid"]["turning_points"] for sc in both)
+        tp_a = sum(table[f"{sc}/astar"]["turning_points"] for sc in both)
+        len_h = sum(table[f"{sc}/hybrid"]["path_length_m"] for sc in both)
+        len_a = sum(table[f"{sc}/astar"]["path_length_m"] for sc in both)
+        checks[f"all scenarios: hybrid turning points {tp_h:.1f} <= 50% of astar {tp_a:.1f}"] = tp_h <= 0.5 * tp_a
+        checks[f"all scenarios: hybrid length {len_h:.2f} m <= astar {len_a:.2f} m"] = len_h <= len_a
     d = table.get("paper_trap/dwa")
     if d is not None:
         checks["paper_trap: dwa fails, hybrid succeeds"] = d["reached"] == 0.0 and table["paper_trap/hybrid"]["reached"] == 1.0
