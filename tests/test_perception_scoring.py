@@ -83,3 +83,22 @@ def test_bad_input_is_rejected():
         score_tracks([[]], [[]], robot_xy_per_cycle=[])
     assert score_tracks([], [])["track_pos_rmse_m"] is None
     assert score_tracks([[]], [np.zeros((0, 5))])["missed_obstacle_s"] == 0.0
+
+
+def test_samples_just_after_a_true_velocity_jump_are_left_out_of_the_steady_figure():
+    # a walker at 1 m/s turns round at cycle 10 (dt 0.1 s); the track follows it 3 cycles late
+    truth, tracks = [], []
+    x = 0.0
+    for k in range(30):
+        v = 1.0 if k < 10 else -1.0
+        x += 0.1 * v
+        truth.append([(x, 0.0, v, 0.0, 0.2)])
+        v_est = 1.0 if k < 13 else -1.0
+        tracks.append([T(1, (x, 0.0), (v_est, 0.0))])
+    fig = score_tracks(tracks, truth, dt_s=0.1, settle_s=0.5)
+    assert fig["track_vel_rmse_mps"] == pytest.approx(math.sqrt(3 * 4.0 / 30))  # every sample
+    assert fig["vel_samples_after_maneuver"] == 5                              # cycles 10 to 14
+    assert fig["track_vel_rmse_steady_mps"] == pytest.approx(0.0, abs=1e-12)
+    # a track that stays wrong after the settling time is not excused
+    late = [[T(1, tr[0].position, (1.0, 0.0))] for tr in tracks]
+    assert score_tracks(late, truth, dt_s=0.1)["track_vel_rmse_steady_mps"] > 1.0

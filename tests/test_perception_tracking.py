@@ -139,3 +139,85 @@ def test_an_obstacle_that_stops_turns_static_and_one_that_leaves_is_dropped():
     for _ in _drive(perc, static, (), 10, pose, Twist2D(), rng, t0=4.0):
         pass
     assert perc.tracks() == []
+
+
+class PingPong:
+    """A round obstacle walking back and forth between ``a`` and ``b``, turning round at once."""
+
+    def __init__(self, a, b, speed, radius):
+        self.a, self.speed, self.radius = np.array(a, float), speed, radius
+        d = np.array(b, float) - self.a
+        self.length = float(np.hypot(*d))
+        self.u = d / self.length
+
+    def _s(self, t):
+        u = np.fmod(self.speed * np.asarray(t, float), 2 * self.length)
+        return self.length - np.abs(u - self.length), np.where(u < self.length, 1.0, -1.0)
+
+    def at(self, t):
+        s, _ = self._s(t)
+        return np.stack([self.a[0] + s * self.u[0], self.a[1] + s * self.u[1]], axis=-1)
+
+    def velocity(self, t):
+        _, sign = self._s(t)
+        return float(sign) * self.speed * self.u
+
+    def since_turn_s(self, t):
+        return math.fmod(self.speed * t, self.length) / self.speed
+
+
+@pytest.mark.parametrize("speed", [1.2, 0.6])
+def test_a_walker_who_turns_round_keeps_one_track_that_follows_the_turn(speed):
+    """Instant reversals: a constant-velocity filter alone lags them by a second or loses the
+    track; with maneuver handling the velocity error is back within bounds a few scans later."""
+    static = syn.room()
+    walker = PingPong((5.0, 2.0), (5.0, 6.0), speed, 0.25)
+    perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    rng = np.random.default_rng(4)
+    ids, late = set(), []
+    for t, _, _ in _drive(perc, static, (walker,), 160, Pose2D(2.0, 4.0, 0.0), Twist2D(), rng):
+        if t < 2.0:
+            continue
+        tracks = perc.moving_tracks(t)
+        assert len(tracks) == 1, f"t {t:.1f}: {len(tracks)} moving tracks"
+        ids.add(tracks[0].id)
+        assert np.linalg.norm(tracks[0].position - walker.at(t)) < 0.3
+        if walker.since_turn_s(t) >= 0.45:
+            late.append(np.linalg.norm(tracks[0].velocity - walker.velocity(t)))
+    assert len(ids) == 1                                # never lost at a turn
+    assert max(late) < 0.3                              # settled within about 4 scans
+    assert math.sqrt(np.mean(np.square(late))) < 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_box_going_behind_a_closer_obstacle_stays_static(seed):
+    """Driving toward a mapped bench, a trolley 7 m away slips behind it: its visible part shrinks,
+    so its centre slides sideways. The cluster is clipped, and the slide makes no moving track."""
+    static = syn.room(8.0, 10.0, boxes=((1.6, 3.4, 1.0, 0.3),))
+    world = syn.with_box(static, (1.0, 8.0), (0.6, 0.4))
+    perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    rng = np.random.default_rng(seed)
+    clipped = seen = 0
+    for k, (t, _, out) in enumerate(_drive(perc, world, (), 30, Pose2D(1.0, 1.0, 0.0),
+                                           Twist2D(0.25, 0.35, 0.0), rng)):
+        clipped += sum(getattr(c, "clipped", False) for c in out.clusters)
+        seen += bool(out.clusters)
+        assert perc.moving_tracks(t) == [], f"the trolley became a moving track at scan {k}"
+    assert seen >= 5 and clipped >= 2                   # it was seen, and clipped: this can fail
+
+
+def test_a_walker_beside_a_corridor_wall_is_tracked_from_afar():
+    """Seen along the corridor from 4 m, a walker 0.2 m from the wall is where a wall point turned
+    by the heading tolerance would be; it stands free along its beams, so it stays unexplained."""
+    static = syn.room(width_m=14.0, height_m=1.6)          # free width 1.4 m
+    walker = syn.MovingCircle(9.0, 1.03, -0.6, 0.0, 0.22)  # 0.22 m from the wall at y = 1.5
+    perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    rng = np.random.default_rng(2)
+    tracked = 0
+    for t, _, _ in _drive(perc, static, (walker,), 30, Pose2D(4.5, 0.8, 0.0), Twist2D(), rng):
+        tracks = perc.moving_tracks(t)
+        if t > 1.0:
+            tracked += bool(tracks)
+        for tr in tracks:
+            assert np.linalg.norm(tr.position - walker.at(t)) < 0.15
+    assert tracked >= 18                                # of the 20 scans after the first second

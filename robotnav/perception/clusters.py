@@ -13,6 +13,13 @@ centre: for beams evenly spread across a circle of radius R, by R*pi/4 toward th
 cluster's radius is estimated from its width across the line of sight (plus one beam spacing,
 since the outermost beams fall inside the edges), and its centre is pushed away from the sensor
 by R*pi/4.
+
+A cluster is *clipped* when something closer hides part of it: a return just beyond either end
+of its arc of bearings (within ``_CLIP_WINDOW_BEAMS`` beam spacings) is nearer than its nearest point
+by more than ``_CLIP_MARGIN_M`` (+ ``_CLIP_MARGIN_PER_M`` per metre: range noise). Its visible part
+then shrinks or grows as the occluder's edge sweeps across it, which moves the centre across the
+line of sight although the object may stand still; the tracker trusts such a cluster only along
+the line of sight (its near face is still measured).
 """
 
 from __future__ import annotations
@@ -24,6 +31,9 @@ import numpy as np
 from scipy import ndimage
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+_CLIP_WINDOW_BEAMS = 2.5   # one dropped-out beam between the cluster and its occluder still counts
+_CLIP_MARGIN_M = 0.10
+_CLIP_MARGIN_PER_M = 0.02
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -36,6 +46,8 @@ class Cluster:
     centroid: np.ndarray    # plain mean of the points
     dt: float = 0.0         # mean time its points were measured, relative to the scan's t_ref
     range_m: float = 0.0    # distance of its centre from the sensor
+    los: np.ndarray | None = None  # unit vector from the sensor toward it
+    clipped: bool = False   # partly hidden behind something closer (see the module doc)
 
     @property
     def xy(self) -> np.ndarray:
@@ -103,7 +115,38 @@ def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.nda
     radius = 0.5 * ((pmax[ids] - pmin[ids]) + dist[ids] * angle_increment)
     centre = mean[ids] + u[ids] * (radius * (math.pi / 4))[:, None]
     mdt = np.bincount(lu, tdt, nl + 1)[ids] / cnt[ids]
+    clipped = _clipped(points, sensor_xy, pu, lu, ids, u, nl, angle_increment)
     clusters = [Cluster(centre=centre[i], radius=float(radius[i]), count=int(count[j]),
-                        centroid=mean[j], dt=float(mdt[i]),
-                        range_m=float(dist[j])) for i, j in enumerate(ids)]
+                        centroid=mean[j], dt=float(mdt[i]), range_m=float(dist[j]), los=u[j],
+                        clipped=bool(clipped[i])) for i, j in enumerate(ids)]
     return ClusterResult(clusters, n_attached, n_small)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _clipped(points: np.ndarray, sensor_xy, pu: np.ndarray, lu: np.ndarray, ids: np.ndarray,
+             u: np.ndarray, nl: int, angle_increment: float) -> np.ndarray:
+    """For each kept cluster ``ids``: is a closer return just beyond either end of its bearings?"""
+    s = np.asarray(sensor_xy, dtype=float)
+    centre_bearing = np.arctan2(u[:, 1], u[:, 0])                      # per label
+    rel_m = pu - s
+    member_rel = _wrap(np.arctan2(rel_m[:, 1], rel_m[:, 0]) - centre_bearing[lu])
+    member_r = np.hypot(rel_m[:, 0], rel_m[:, 1])
+    amin = np.full(nl + 1, np.inf)
+    amax = np.full(nl + 1, -np.inf)
+    rmin = np.full(nl + 1, np.inf)
+    np.minimum.at(amin, lu, member_rel)
+    np.maximum.at(amax, lu, member_rel)
+    np.minimum.at(rmin, lu, member_r)
+    rel = points - s
+    r_all = np.hypot(rel[:, 0], rel[:, 1])
+    b_all = np.arctan2(rel[:, 1], rel[:, 0])
+    a = _wrap(b_all[None, :] - centre_bearing[ids][:, None])            # (K, N)
+    w = _CLIP_WINDOW_BEAMS * angle_increment
+    lo, hi = amin[ids][:, None], amax[ids][:, None]
+    beside = ((a > hi) & (a <= hi + w)) | ((a < lo) & (a >= lo - w))
+    r0 = rmin[ids][:, None]
+    closer = r_all[None, :] < r0 - (_CLIP_MARGIN_M + _CLIP_MARGIN_PER_M * r0)
+    return np.any(beside & closer, axis=1)

@@ -6,7 +6,11 @@ by ``range * error``: far points on a wall seen at a grazing angle leave the wal
 is there. So a point that fails the plain test is also tried rotated about the sensor by angles up
 to ``heading_tolerance_rad`` either way, in steps that move the farthest point by no more than the
 threshold; it is explained if any of them lands near the map. An object in front of a wall is not
-explained this way: the wall is behind it, along the beam, not beside it.
+explained this way: the wall is behind it, along the beam, not beside it. Nor is a point that stands
+free along its own beam (the map is farther than the threshold from it at ``_ALONG_M`` in front of it
+and behind it too): a wall point that the heading error pushed off the wall stays close to the
+wall along the beam, whether it landed in front of the wall or beyond it, while a person walking
+beside a wall, seen along it from afar, is where a turned wall point would be but is free all around.
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ import math
 import numpy as np
 
 from robotnav.maps.grid import DistanceField
+
+_ALONG_M = (-0.2, -0.1, 0.1, 0.2)
 
 
 def unexplained(field: DistanceField, points: np.ndarray, sensor_xy: np.ndarray, ranges: np.ndarray,
@@ -36,5 +42,8 @@ def unexplained(field: DistanceField, points: np.ndarray, sensor_xy: np.ndarray,
     rx = sensor_xy[0] + c * rel[:, 0] - s * rel[:, 1]          # (2 * steps, K)
     ry = sensor_xy[1] + s * rel[:, 0] + c * rel[:, 1]
     d = field.distance_at(np.stack([rx, ry], axis=-1)).min(axis=0)
-    out[idx] = d > thr[idx]
+    u = rel / np.maximum(ranges[idx], 1e-9)[:, None]
+    along = np.asarray(_ALONG_M)[:, None, None]
+    free = field.distance_at(points[idx][None, :, :] + along * u[None, :, :]).min(axis=0) > thr[idx]
+    out[idx] = free | (d > thr[idx])
     return out

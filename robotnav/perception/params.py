@@ -38,20 +38,31 @@ class PerceptionParams:
     min_cluster_points: int = param(3, ge=1)
     max_cluster_radius_m: float = param(0.6, gt=0, doc="bigger clusters are structure, not tracked")
     # tracking ----------------------------------------------------------------------------------
-    measurement_std_m: float = param(0.04, gt=0, doc="cluster centre noise (Kalman R)")
-    measurement_std_per_m: float = param(0.015, ge=0, doc="plus this per metre of range (heading "
+    measurement_std_m: float = param(0.03, gt=0, doc="cluster centre noise (Kalman R)")
+    measurement_std_per_m: float = param(0.005, ge=0, doc="plus this per metre of range (heading "
                                          "error of the pose estimate moves far clusters more)")
     accel_std_mps2: float = param(1.0, gt=0, doc="constant-velocity model process noise")
     initial_speed_std_mps: float = param(1.0, gt=0, doc="velocity uncertainty of a new track")
     gate_chi2: float = param(9.21, gt=0, doc="Mahalanobis gate (2 dof; 9.21 = 99 %)")
     gate_max_m: float = param(0.8, gt=0, doc="and never farther than this")
+    maneuver_speed_change_std_mps: float = param(1.5, gt=0, doc="a track and a cluster left over "
+                                                 "by the gate are tried again allowing a sudden "
+                                                 "velocity change of about this much since the "
+                                                 "track's last update (a person turning round); "
+                                                 "a match re-estimates the velocity")
+    maneuver_prior: float = param(0.05, gt=0, lt=1, doc="prior probability of such a velocity "
+                                  "change at an update, against which its likelihood is weighed")
+    clipped_extra_std_m: float = param(0.25, ge=0, doc="a cluster partly hidden behind something "
+                                       "closer: centre noise added across the line of sight ...")
+    clipped_extra_radial_std_m: float = param(0.10, ge=0, doc="... and along it")
     confirm_hits: int = param(4, ge=1, doc="tentative -> confirmed after this many hits")
     tentative_max_misses: int = param(1, ge=1, doc="a tentative track is deleted after this many misses in a row")
     delete_misses: int = param(5, ge=1, doc="a confirmed track is deleted after this many misses in a row")
     moving_speed_mps: float = param(0.15, gt=0, doc="a confirmed track is moving when its speed "
                                     "exceeds this ...")
     moving_window_s: float = param(1.0, gt=0, doc="... and over its last updates (at most this "
-                                   "long ago) it moved at least that fast on average ...")
+                                   "long ago) it got at least that fast on average away from "
+                                   "one of them ...")
     moving_min_displacement_m: float = param(0.25, ge=0, doc="... and at least this far")
     radius_smoothing: float = param(0.3, gt=0, le=1, doc="weight of a new radius estimate")
 

@@ -5,15 +5,35 @@ acceleration of ``accel_std_mps2``). Each cycle every track is predicted to the 
 are gated by Mahalanobis distance (``gate_chi2``) and by ``gate_max_m``, and assigned to tracks by
 ``scipy.optimize.linear_sum_assignment``. A cluster is measured when the beams swept it, ``dt``
 before the scan's reference time; its measurement model is ``z = position + dt * velocity``, so the
-sweep of the revolution does not lag the tracks. Tracks are born tentative from unassigned clusters,
-confirmed after ``confirm_hits`` hits, and deleted after ``tentative_max_misses`` /
-``delete_misses`` misses in a row.
+sweep of the revolution does not lag the tracks. Its noise grows with range; a cluster partly hidden
+behind something closer (``Cluster.clipped``) gets ``clipped_extra_std_m`` more across the line of
+sight and ``clipped_extra_radial_std_m`` along it (its visible part, hence its centre, changes as
+the occluder's edge sweeps across the object), and its radius is not used. A cluster holding the
+predicted centres of two or more confirmed tracks is two objects seen as one: it updates none of
+them (they coast) and starts no track.
+
+Maneuvers. People stop, start and turn round at once, far harder than the constant-velocity model's
+gentle process noise allows: after a reversal at 1.2 m/s the prediction is 0.24 m off within one
+scan. The maneuver model: the velocity jumped by about ``maneuver_speed_change_std_mps`` per axis at
+an unknown moment of an interval ``dt``, which adds ``s^2 [[dt^2/3, dt/2], [dt/2, 1]]`` per axis to
+the covariance. Tracks and clusters the normal assignment left over are assigned again under it
+(reaching back over the last ``_WINDOW`` updates). At each update the hypotheses "no maneuver",
+"a jump since the last update" and "a jump before one of the last ``_WINDOW`` updates" (those
+measurements, which the normal model partly absorbed, are filtered again from the state before
+them) are weighed by likelihood against a prior ``maneuver_prior``; the maneuver hypotheses are
+only tried when the whitened innovation, alone or summed with the previous ones, is unusual. The
+winner's update re-estimates the velocity, and the velocity variance it leaves lets the next scans
+settle it. Tracks are born tentative from unassigned clusters, confirmed after ``confirm_hits`` hits,
+and deleted after ``tentative_max_misses`` / ``delete_misses`` misses in a row.
 
 A confirmed track is *moving* once its filtered speed exceeds ``moving_speed_mps`` and its filtered
-position really went somewhere: over its updates of the last ``moving_window_s`` it moved at least
-``moving_min_displacement_m`` and at least ``moving_speed_mps`` on average. It turns static again
-when either falls below half of what it needed. Clutter the map does not know (a box) jitters about one
-place, or drifts slowly as its visible faces change, and so stays static.
+position really went somewhere: some position of its updates in the last ``moving_window_s`` lies at
+least ``moving_min_displacement_m`` away, and at least ``moving_speed_mps`` times that position's age
+(the farthest one, not the oldest, so a walker who just turned round stays moving); twice that when
+either end is a clipped view. It turns static again when that displacement falls below half of what
+it needed and its speed below ``moving_speed_mps``. Only measurements decide: a track that is not seen keeps its class.
+Clutter the map does not know (a box) jitters about one place, or drifts slowly as its visible faces
+change, and so stays static.
 """
 
 from __future__ import annotations
@@ -21,10 +41,13 @@ from __future__ import annotations
 import collections
 import dataclasses
 import itertools
+import math
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
 from scipy.optimize import linear_sum_assignment
 
 from robotnav.perception.clusters import Cluster
@@ -32,6 +55,10 @@ from robotnav.perception.params import PerceptionParams
 
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 _INFEASIBLE = 1e9
+_LOG_2PI = math.log(2.0 * math.pi)
+_WINDOW = 3             # updates back in which a maneuver may have begun
+_UNUSUAL_CHI2 = 4.0     # below this (whitened, summed innovations) no maneuver is considered
+_CLIPPED_MOVE_FACTOR = 2.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -59,26 +86,83 @@ def _meas_var(c: Cluster, p: PerceptionParams) -> float:
     return (p.measurement_std_m + p.measurement_std_per_m * c.range_m) ** 2
 
 
+def _meas_cov(c: Cluster, p: PerceptionParams) -> np.ndarray:
+    """Measurement covariance of a cluster centre (2 x 2): isotropic, plus across the line of
+    sight when the cluster is clipped."""
+    R = np.eye(2) * _meas_var(c, p)
+    if c.clipped and c.los is not None and p.clipped_extra_std_m > 0:
+        u = np.asarray(c.los, dtype=float)
+        n = np.array([-u[1], u[0]])
+        e = p.clipped_extra_std_m ** 2
+        R += e * np.outer(n, n) + p.clipped_extra_radial_std_m ** 2 * np.outer(u, u)
+    return R
+
+
+def _meas_h(dt: float) -> np.ndarray:
+    H = _H.copy()
+    H[0, 2] = H[1, 3] = dt
+    return H
+
+
 def _transition(dt: float) -> np.ndarray:
     F = np.eye(4)
     F[0, 2] = F[1, 3] = dt
     return F
 
 
+def _maneuver_q(dt, std: float) -> np.ndarray:
+    """Covariance (..., 4, 4) of a velocity jump of ``std`` per axis at a uniform moment in ``dt``."""
+    dt = np.asarray(dt, dtype=float)
+    v = std * std
+    Q = np.zeros(dt.shape + (4, 4))
+    Q[..., 0, 0] = Q[..., 1, 1] = v * dt * dt / 3.0
+    Q[..., 0, 2] = Q[..., 2, 0] = Q[..., 1, 3] = Q[..., 3, 1] = v * dt / 2.0
+    Q[..., 2, 2] = Q[..., 3, 3] = v
+    return Q
+
+
+class _Measurement:
+    """One update of a track: what was measured, its log-likelihood and whitened innovation under
+    the model it was filtered with, and the state before its prediction (to filter it again)."""
+
+    __slots__ = ("t", "z", "R", "H", "ll", "white", "x0", "P0", "t0")
+
+    def __init__(self, t, z, R, H, ll, white, x0, P0, t0) -> None:
+        self.t, self.z, self.R, self.H, self.ll, self.white = t, z, R, H, ll, white
+        self.x0, self.P0, self.t0 = x0, P0, t0
+
+
+def _loglik(y: np.ndarray, S: np.ndarray) -> tuple[float, np.ndarray]:
+    """Log-likelihood of innovation ``y`` (2,) with covariance ``S`` (2 x 2), and ``y`` whitened
+    (by the Cholesky factor of ``S``, written out: this runs at every update)."""
+    l00 = math.sqrt(S[0, 0])
+    l10 = S[1, 0] / l00
+    l11 = math.sqrt(max(S[1, 1] - l10 * l10, 1e-18))
+    w0 = y[0] / l00
+    w1 = (y[1] - l10 * w0) / l11
+    return -0.5 * (w0 * w0 + w1 * w1) - math.log(l00 * l11) - _LOG_2PI, np.array([w0, w1])
+
+
 class _TrackState:
-    __slots__ = ("id", "kf", "born_t", "born_xy", "t", "hits", "misses", "confirmed", "moving",
-                 "radius", "history")
+    __slots__ = ("id", "kf", "born_t", "t", "t_upd", "hits", "misses", "confirmed", "moving",
+                 "radius", "history", "recent", "x_upd", "P_upd")
 
     def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.H = _H.copy()
-        kf.R = np.eye(2) * _meas_var(c, p)
+        kf.R = _meas_cov(c, p)
         kf.x = np.array([c.centre[0], c.centre[1], 0.0, 0.0])
-        kf.P = np.diag([_meas_var(c, p)] * 2 + [p.initial_speed_std_mps ** 2] * 2)
-        self.id, self.kf, self.born_t, self.born_xy, self.t = tid, kf, t, np.array(c.centre), t
+        kf.P = np.zeros((4, 4))
+        kf.P[:2, :2] = kf.R
+        kf.P[2, 2] = kf.P[3, 3] = p.initial_speed_std_mps ** 2
+        self.id, self.kf, self.born_t, self.t, self.t_upd = tid, kf, t, t, t
         self.hits, self.misses, self.confirmed, self.moving = 1, 0, p.confirm_hits <= 1, False
         self.radius = c.radius
-        self.history: collections.deque = collections.deque([(t, self.born_xy)])
+        # (time, filtered position, measured from a clipped cluster) of its updates
+        self.history: collections.deque = collections.deque(
+            [(t, np.array(c.centre, dtype=float), c.clipped)])
+        self.recent: collections.deque = collections.deque(maxlen=_WINDOW)  # the last updates
+        self.x_upd, self.P_upd = kf.x.copy(), kf.P.copy()  # the state right after it
 
 
 class Tracker:
@@ -89,8 +173,11 @@ class Tracker:
         self._tracks: list[_TrackState] = []
         self._ids = itertools.count(1)
         self._q_cache: dict[float, np.ndarray] = {}
+        self._log_maneuver = float(np.log(params.maneuver_prior))
+        self._log_no_maneuver = float(np.log1p(-params.maneuver_prior))
         self.counters = {"tracks_born": 0, "tracks_confirmed": 0, "tracks_deleted": 0,
-                         "assignments": 0, "clusters_too_big": 0}
+                         "assignments": 0, "maneuvers": 0,
+                         "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0}
 
     def _q(self, dt: float) -> np.ndarray:
         key = round(dt, 6)
@@ -108,25 +195,29 @@ class Tracker:
         big = [c for c in clusters if c.radius > p.max_cluster_radius_m]
         self.counters["clusters_too_big"] += len(big)
         clusters = [c for c in clusters if c.radius <= p.max_cluster_radius_m]
+        self.counters["clusters_clipped"] += sum(1 for c in clusters if c.clipped)
         for s in self._tracks:
             dt = t - s.t
             if dt > 0:
                 s.kf.predict(F=_transition(dt), Q=self._q(dt))
                 s.t = t
-        assigned_t, assigned_c = self._associate(clusters)
-        done = set(assigned_t)
-        for ti, ci in zip(assigned_t, assigned_c, strict=True):
+        R = [_meas_cov(c, p) for c in clusters]
+        pairs, outside, merged = self._associate(t, clusters, R)
+        self.counters["clusters_merged"] += len(merged)
+        done = set()
+        for ti, ci in pairs:
             s, c = self._tracks[ti], clusters[ci]
-            H = _H.copy()
-            H[0, 2] = H[1, 3] = c.dt
-            s.kf.update(np.asarray(c.centre, dtype=float), R=np.eye(2) * _meas_var(c, p), H=H)
+            self._measure(s, t, np.asarray(c.centre, dtype=float), R[ci], _meas_h(c.dt),
+                          outside=ti in outside)
             s.hits += 1
             s.misses = 0
-            s.radius += p.radius_smoothing * (c.radius - s.radius)
-            s.history.append((t, s.kf.x[:2].copy()))
+            if not c.clipped:
+                s.radius += p.radius_smoothing * (c.radius - s.radius)
+            s.history.append((t, s.kf.x[:2].copy(), c.clipped))
             while len(s.history) > 2 and t - s.history[1][0] >= p.moving_window_s:
                 s.history.popleft()
-        self.counters["assignments"] += len(assigned_t)
+            done.add(ti)
+        self.counters["assignments"] += len(pairs)
         survivors = []
         for i, s in enumerate(self._tracks):
             if i not in done:
@@ -138,48 +229,154 @@ class Tracker:
             if not s.confirmed and s.hits >= p.confirm_hits:
                 s.confirmed = True
                 self.counters["tracks_confirmed"] += 1
-            self._classify(s)
+            if i in done:
+                self._classify(s)
             survivors.append(s)
-        taken = set(assigned_c)
+        taken = {ci for _, ci in pairs} | merged
         for ci, c in enumerate(clusters):
             if ci not in taken:
                 survivors.append(_TrackState(next(self._ids), t, c, p))
                 self.counters["tracks_born"] += 1
         self._tracks = survivors
 
-    def _associate(self, clusters: list[Cluster]) -> tuple[list[int], list[int]]:
-        if not self._tracks or not clusters:
-            return [], []
+    def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
+                 outside: bool) -> None:
+        """Update ``s`` (already predicted to ``t``) with ``z``, deciding whether it maneuvered.
+
+        Hypotheses, weighed by likelihood with a prior ``maneuver_prior`` for a maneuver: none
+        (the normal model; not when only the maneuver gate took the pair, ``outside``); a
+        velocity jump since the last update; a jump in the interval before one of the last
+        ``_WINDOW`` updates, which the normal model then partly absorbed (those measurements are
+        filtered again from the state before it). The maneuver hypotheses are tried only when the
+        innovation, alone or summed with the previous ones (whitened), is unusual."""
         p = self.params
-        X = np.array([s.kf.x for s in self._tracks])                       # (T, 4)
-        P = np.array([s.kf.P for s in self._tracks])                       # (T, 4, 4)
-        Z = np.array([c.centre for c in clusters])                        # (C, 2)
-        dt = np.array([c.dt for c in clusters])[None, :, None, None]      # (1, C, 1, 1)
-        rv = np.array([_meas_var(c, p) for c in clusters])[None, :, None, None]
+        kf, recent = s.kf, s.recent
+        x_p, P_p, t_prev = kf.x.copy(), kf.P.copy(), s.t_upd
+        y = z - H @ x_p
+        ll0, w0 = _loglik(y, H @ P_p @ H.T + R)
+        best_ll, best = (-np.inf, None) if outside else (ll0 + self._log_no_maneuver, "none")
+        unusual = outside or w0 @ w0 > _UNUSUAL_CHI2
+        acc = w0.copy()
+        for m, rec in enumerate(reversed(recent), start=2):
+            if unusual or rec.white is None:
+                break
+            acc += rec.white
+            unusual = float(acc @ acc) / m > _UNUSUAL_CHI2
+        if unusual:
+            std = p.maneuver_speed_change_std_mps
+            P1 = P_p + _maneuver_q(t - t_prev, std)
+            ll1, _ = _loglik(y, H @ P1 @ H.T + R)
+            if ll1 + self._log_maneuver > best_ll:
+                best_ll, best = ll1 + self._log_maneuver, ("since last", x_p, P1, ll1)
+            for j in range(1, len(recent) + 1):
+                recs = list(recent)[-j:]
+                x, P = recs[0].x0, recs[0].P0
+                ll_new = ll_old = 0.0
+                t_at = recs[0].t0
+                for i, rec in enumerate(recs):
+                    dt = rec.t - t_at
+                    Q = self._q(dt) + (_maneuver_q(dt, std) if i == 0 else 0.0)
+                    x, P = kf_predict(x, P, _transition(dt), Q)
+                    ll_i, _ = _loglik(rec.z - rec.H @ x, rec.H @ P @ rec.H.T + rec.R)
+                    x, P = kf_update(x, P, rec.z, rec.R, rec.H)
+                    ll_new += ll_i
+                    ll_old += rec.ll
+                    t_at = rec.t
+                dt = t - t_at
+                x, P = kf_predict(x, P, _transition(dt), self._q(dt))
+                llz, _ = _loglik(z - H @ x, H @ P @ H.T + R)
+                # against the others, whose likelihood of those measurements is the old one
+                total = ll_new - ll_old + llz + self._log_maneuver
+                if total > best_ll:
+                    best_ll, best = total, ("before", x, P, llz)
+        if best == "none":
+            ll = ll0
+        else:
+            _, kf.x, kf.P, ll = best
+            self.counters["maneuvers"] += 1
+            recent.clear()  # filtered again: the old records no longer describe this state
+        kf.update(z, R=R, H=H)
+        recent.append(_Measurement(t, z, R, H, ll, w0 if best == "none" else None, s.x_upd,
+                                   s.P_upd, t_prev))
+        s.x_upd, s.P_upd, s.t_upd = kf.x.copy(), kf.P.copy(), t
+
+    def _gate(self, X: np.ndarray, P: np.ndarray, Z: np.ndarray, dt: np.ndarray,
+              R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mahalanobis distances (T, C) of clusters from tracks, and which pairs pass the gate."""
+        p = self.params
+        dt4 = dt[None, :, None, None]                                      # (1, C, 1, 1)
         # a cluster seen dt before the track's time: z = position + dt * velocity
-        zhat = X[:, None, :2] + dt[..., 0] * X[:, None, 2:]
+        zhat = X[:, None, :2] + dt4[..., 0] * X[:, None, 2:]
         Ppp, Ppv, Pvv = P[:, None, :2, :2], P[:, None, :2, 2:], P[:, None, 2:, 2:]
-        S = (Ppp + dt * (Ppv + np.swapaxes(Ppv, -1, -2)) + dt * dt * Pvv
-             + np.eye(2) * rv)                                            # (T, C, 2, 2)
+        S = (Ppp + dt4 * (Ppv + np.swapaxes(Ppv, -1, -2)) + dt4 * dt4 * Pvv
+             + R[None, :, :, :])                                          # (T, C, 2, 2)
         y = Z[None, :, :] - zhat                                          # (T, C, 2)
         d2 = np.einsum("tci,tcij,tcj->tc", y, np.linalg.inv(S), y)
         feasible = (d2 <= p.gate_chi2) & (np.hypot(y[..., 0], y[..., 1]) <= p.gate_max_m)
-        cost = np.where(feasible, d2, _INFEASIBLE)
-        rows, cols = linear_sum_assignment(cost)
+        return d2, feasible
+
+    @staticmethod
+    def _assign(d2: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
+        rows, cols = linear_sum_assignment(np.where(feasible, d2, _INFEASIBLE))
         ok = feasible[rows, cols]
-        return rows[ok].tolist(), cols[ok].tolist()
+        return list(zip(rows[ok].tolist(), cols[ok].tolist(), strict=True))
+
+    def _associate(self, t: float, clusters: list[Cluster], R: list[np.ndarray]
+                   ) -> tuple[list[tuple[int, int]], set[int], set[int]]:
+        """(track, cluster) pairs, the tracks whose pair only the maneuver gate found, and the
+        clusters that hold two or more confirmed tracks (merged: not used, see the module doc)."""
+        if not self._tracks or not clusters:
+            return [], set(), set()
+        X = np.array([s.kf.x for s in self._tracks])                       # (T, 4)
+        P = np.array([s.kf.P for s in self._tracks])                       # (T, 4, 4)
+        Z = np.array([c.centre for c in clusters])                        # (C, 2)
+        dt = np.array([c.dt for c in clusters])
+        Rs = np.array(R)                                                  # (C, 2, 2)
+        # two objects close together, seen as one cluster: its centre is neither's
+        confirmed = np.array([s.confirmed for s in self._tracks])
+        inside = (np.hypot(X[:, None, 0] - Z[None, :, 0], X[:, None, 1] - Z[None, :, 1])
+                  <= np.array([c.radius for c in clusters])[None, :]) & confirmed[:, None]
+        merged_c = np.flatnonzero(inside.sum(axis=0) >= 2)
+        use_t = np.flatnonzero(~inside[:, merged_c].any(axis=1))
+        use_c = np.flatnonzero(inside.sum(axis=0) < 2)
+        if not len(use_t) or not len(use_c):
+            return [], set(), set(merged_c.tolist())
+        first = self._assign(*self._gate(X[use_t], P[use_t], Z[use_c], dt[use_c], Rs[use_c]))
+        pairs = [(int(use_t[a]), int(use_c[b])) for a, b in first]
+        taken_t, taken_c = {a for a, _ in pairs}, {b for _, b in pairs}
+        free_t = np.array([i for i in use_t.tolist() if i not in taken_t], dtype=np.intp)
+        free_c = np.array([i for i in use_c.tolist() if i not in taken_c], dtype=np.intp)
+        if not len(free_t) or not len(free_c):
+            return pairs, set(), set(merged_c.tolist())
+        # wide enough for a jump before the last update too
+        since = np.array([t - (s.recent[0].t0 if s.recent else s.t_upd)
+                          for s in (self._tracks[i] for i in free_t)])
+        Pm = P[free_t] + _maneuver_q(since, self.params.maneuver_speed_change_std_mps)
+        extra = self._assign(*self._gate(X[free_t], Pm, Z[free_c], dt[free_c], Rs[free_c]))
+        pairs += [(int(free_t[a]), int(free_c[b])) for a, b in extra]
+        return pairs, {int(free_t[a]) for a, _ in extra}, set(merged_c.tolist())
 
     def _classify(self, s: _TrackState) -> None:
         p = self.params
-        t_old, xy_old = s.history[0]
-        span = s.t - t_old
-        moved = float(np.hypot(*(s.kf.x[:2] - xy_old)))
+        hist = s.history
+        if len(hist) < 2:
+            return
+        xy = s.kf.x[:2]
+        ages = s.t - np.array([h[0] for h in hist])
+        dist = np.hypot(*(xy - np.array([h[1] for h in hist])).T)
+        # how far it got from a position of the window, against what that position's age needs;
+        # twice that to become moving from or to a clipped view (its centre drifts as the
+        # occluder's edge sweeps across the object)
+        need = np.maximum(p.moving_min_displacement_m, p.moving_speed_mps * ages)
+        if not s.moving:
+            need = need * np.where([h[2] or hist[-1][2] for h in hist], _CLIPPED_MOVE_FACTOR, 1.0)
+        k = int(np.argmax(dist / need))
+        moved, need_k = float(dist[k]), float(need[k])
         speed = float(np.hypot(s.kf.x[2], s.kf.x[3]))
-        need = max(p.moving_min_displacement_m, p.moving_speed_mps * span)
-        if s.moving:
-            s.moving = speed >= 0.5 * p.moving_speed_mps and moved >= 0.5 * need
+        if s.moving:  # either will do: the speed passes through zero when a walker turns round
+            s.moving = moved >= 0.5 * need_k or speed >= p.moving_speed_mps
         elif s.confirmed and speed > p.moving_speed_mps:
-            s.moving = moved >= need
+            s.moving = moved >= need_k
 
     # queries ---------------------------------------------------------------------------------
     def _as_track(self, s: _TrackState, t: float | None = None) -> Track:
