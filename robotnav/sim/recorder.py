@@ -60,14 +60,19 @@ class Recorder:
             self.truth_moving.append(self._visible_moving(p, states))
 
     def _visible_moving(self, p: Pose2D, states: np.ndarray) -> np.ndarray:
-        """True obstacles that move and that the lidar can see (not hidden behind the static world)."""
+        """True obstacles that move and that the lidar can see at least in part (the ray to the
+        centre or to either flank reaches it before the static world does)."""
         if not len(states):
             return np.zeros((0, 5))
         moving = np.hypot(states[:, 2], states[:, 3]) > 0.05
         dx, dy = states[:, 0] - p.x, states[:, 1] - p.y
         dist = np.hypot(dx, dy)
-        wall = self.world.caster.cast(np.array([p.x, p.y]), np.arctan2(dy, dx), 12.0)
-        visible = wall > dist - self._radii
+        bearing = np.arctan2(dy, dx)
+        half = 0.8 * np.arcsin(np.clip(self._radii / np.maximum(dist, 1e-9), 0.0, 1.0))
+        visible = np.zeros(len(states), dtype=bool)
+        for k in (-1.0, 0.0, 1.0):
+            wall = self.world.caster.cast(np.array([p.x, p.y]), bearing + k * half, 12.0)
+            visible |= wall > dist - self._radii
         keep = moving & visible
         return np.column_stack([states[keep], self._radii[keep]])
 
