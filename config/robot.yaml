@@ -31,5 +31,9 @@ drivers:
     backend: mcu_serial
     port: /dev/ttyACM0
 
+# The Pi 3B+ is about 10x slower than the development machine, where a 20 Hz cycle of the full
+# stack measures ~3.9 ms p50 / ~8.5 ms p99 (README, Benchmarks): ~39 ms / ~85 ms on the Pi.
+# 10 Hz (100 ms) keeps the median cycle under half the period. (A smaller DWA window, 7x5x7,
+# saved little and collided once on lab_dynamic in the sim at 10 Hz; the default 9x7x9 did not.)
 loop:
-  rate_hz: 20.0
+  rate_hz: 10.0
