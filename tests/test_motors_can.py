@@ -10,6 +10,7 @@ import time
 import can
 import numpy as np
 import pytest
+from helpers import wait_for
 
 from drivers.motors.emulator import BoardConfig, CanEmulator, McuFirmware
 from drivers.motors.mcu_can import McuCan
@@ -20,13 +21,6 @@ CPR = 1320
 _channels = itertools.count()
 
 
-def wait_for(pred, timeout_s=3.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.002)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture
