@@ -8,6 +8,7 @@ comparing the modes' driven paths (like the paper's Fig. 15).
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import math
 import multiprocessing as mp
@@ -157,8 +158,10 @@ def run(quick: bool = False) -> dict:
     jobs = [(sc, mode, base[sc] + i) for sc in SCENARIOS for mode in MODES for i in range(seeds)]
     # the longest runs first, so the two workers finish together
     jobs.sort(key=lambda j: (j[1] != "dwa", j[1] in ("astar", "improved")))
-    with mp.get_context("spawn").Pool(2) as pool:
-        runs = pool.map(_one, jobs, chunksize=1)
+    # a ProcessPoolExecutor's workers are not daemonic, so each run's navigator can fork its
+    # planner process as it does on the robot
+    with cf.ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+        runs = list(pool.map(_one, jobs, chunksize=1))
     table = summarise(runs)
     print_table(table)
     checks = targets(table)
