@@ -98,15 +98,19 @@ def kinematics_for(drive: str, wheel_radius_m: float, lx_m: float, ly_m: float):
     raise ValueError(f"unknown drive {drive!r}")
 
 
+def body_arc(vx: float, vy: float, wz: float, dt: float) -> tuple[float, float]:
+    """Displacement (in the starting body frame) after holding a constant body twist for ``dt``:
+    the exact arc, plain floats (the simulator calls it every physics step)."""
+    if abs(wz) < 1e-9:
+        return vx * dt, vy * dt
+    s, c = math.sin(wz * dt), math.cos(wz * dt)
+    return (vx * s - vy * (1.0 - c)) / wz, (vx * (1.0 - c) + vy * s) / wz
+
+
 def integrate_twist(pose: Pose2D, twist: Twist2D, dt: float) -> Pose2D:
     """Exact pose after holding a constant body twist for ``dt`` (arc, not straight-line, motion)."""
-    vx, vy, wz = twist.vx, twist.vy, twist.wz
+    wz = twist.wz
     th = pose.yaw
-    if abs(wz) < 1e-9:
-        dx_b, dy_b = vx * dt, vy * dt
-    else:
-        s, c = math.sin(wz * dt), math.cos(wz * dt)
-        dx_b = (vx * s - vy * (1 - c)) / wz
-        dy_b = (vx * (1 - c) + vy * s) / wz
+    dx_b, dy_b = body_arc(twist.vx, twist.vy, wz, dt)
     ct, st = math.cos(th), math.sin(th)
     return Pose2D(pose.x + ct * dx_b - st * dy_b, pose.y + st * dx_b + ct * dy_b, wrap_angle(th + wz * dt))

@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from robotnav.control.kinematics import kinematics_for
+from robotnav.control.kinematics import body_arc, kinematics_for
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.sim.obstacles import Obstacle, ObstacleSet
 from robotnav.sim.params import SimParams
@@ -360,14 +360,8 @@ class World:
         vx = f0[0] * ground[0] + f0[1] * ground[1] + f0[2] * ground[2] + f0[3] * ground[3]
         vy = f1[0] * ground[0] + f1[1] * ground[1] + f1[2] * ground[2] + f1[3] * ground[3]
         wz = f2[0] * ground[0] + f2[1] * ground[1] + f2[2] * ground[2] + f2[3] * ground[3]
-        # exact arc for a constant body twist over dt
         th = self._yaw
-        if abs(wz) < 1e-9:
-            bx, by = vx * dt, vy * dt
-        else:
-            sn, cs = math.sin(wz * dt), math.cos(wz * dt)
-            bx = (vx * sn - vy * (1.0 - cs)) / wz
-            by = (vx * (1.0 - cs) + vy * sn) / wz
+        bx, by = body_arc(vx, vy, wz, dt)  # exact arc for a constant body twist over dt
         ct, st = math.cos(th), math.sin(th)
         nx, ny = self._x + ct * bx - st * by, self._y + st * bx + ct * by
         n_new = self.steps + 1
