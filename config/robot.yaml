@@ -37,3 +37,6 @@ drivers:
 # saved little and collided once on lab_dynamic in the sim at 10 Hz; the default 9x7x9 did not.)
 loop:
   rate_hz: 10.0
+
+dwa:
+  yaw_mode: face_goal   # drive forward towards the goal: faster than strafing (max_vy < max_vx)

@@ -29,6 +29,10 @@ drivers:
 loop:
   rate_hz: 20.0
 
+dwa:
+  yaw_mode: face_goal           # drive facing the goal: forward is the fast axis (0.5 vs 0.4 m/s),
+                                # so a moving obstacle's lane is crossed sooner
+
 sim:                          # the simulated world's physics (robotnav sim only)
   physics_rate_hz: 100.0
   motor_time_constant_s: 0.05

@@ -88,6 +88,24 @@ def dynamic_gap(px: np.ndarray, py: np.ndarray, times: np.ndarray, obstacles: np
     return d.min(axis=0) - footprint_radius_m
 
 
+def first_contact_s(px: np.ndarray, py: np.ndarray, times: np.ndarray, obstacles: np.ndarray,
+                    footprint_radius_m: float) -> np.ndarray:
+    """Time (s) of each candidate's first overlap with any obstacle disc, ``inf`` if none.
+
+    Same inputs and prediction as :func:`dynamic_gap`; one (T, M, K) comparison of squared
+    distances with the squared contact distances.
+    """
+    dt = px.dtype
+    ob = obstacles.astype(dt)
+    t = np.asarray(times, dtype=dt)[:, None]
+    ox = (ob[:, 0][None, :] + ob[:, 2][None, :] * t)[:, :, None]
+    oy = (ob[:, 1][None, :] + ob[:, 3][None, :] * t)[:, :, None]
+    reach2 = ((ob[:, 4] + dt.type(footprint_radius_m)) ** 2)[None, :, None]
+    hit = ((px[:, None, :] - ox) ** 2 + (py[:, None, :] - oy) ** 2 <= reach2).any(axis=1)  # (T, K)
+    first = hit.argmax(axis=0)
+    return np.where(hit.any(axis=0), np.asarray(times, dtype=float)[first], math.inf)
+
+
 def velo(start_xy, end_x, end_y, goal_xy, horizon_s: float) -> np.ndarray:
     d0 = math.hypot(goal_xy[0] - start_xy[0], goal_xy[1] - start_xy[1])
     d1 = np.hypot(goal_xy[0] - end_x, goal_xy[1] - end_y)

@@ -33,7 +33,11 @@ One call of :meth:`DWAController.compute` is one control cycle:
    already overlaps an obstacle (clearance at its pose <= footprint radius), a candidate counts as
    colliding only where it goes deeper than it is now, so the robot can back out.
    When no candidate remains the command is a stop (zero twist), ``ok`` is False and ``reason`` is
-   ``"no admissible trajectory"``.
+   ``"no admissible trajectory"`` -- unless only moving obstacles rule the candidates out: a
+   stopped robot is run into just the same, so it then evades, taking among the candidates that
+   are statically safe and pass eq. 12 the one with the largest (least negative) dynamic gap, ties
+   broken by the latest first contact (``ok`` True, ``reason`` :data:`EVADING`,
+   ``stats["evading"]``).
 5. **Evaluation (eqs. 13-17).** ``G = sigma * (alpha*head/sum(head) + beta*stob/sum(stob) +
    delta*dyob/sum(dyob) + gamma*velo/sum(velo))`` over the admissible candidates. **Sign
    convention: every term is "higher is better" and the controller maximises G.** head = pi minus
@@ -73,6 +77,7 @@ from robotnav.maps.grid import DistanceField
 from robotnav.types import LaserScan, Pose2D, Twist2D, wrap_angle
 
 NO_ADMISSIBLE = "no admissible trajectory"
+EVADING = "ok (evading a moving obstacle: no collision-free trajectory)"
 SCORE_KEYS = ("head", "stob", "dyob", "velo", "total")
 
 
@@ -290,7 +295,18 @@ class DWAController:
         scores["total"] = np.where(admissible, total, -np.inf)
         terms = {"head_dev_rad": dev, "stob_m": stob, "dyob_m": dyob, "velo_mps": velo,
                  "clearance_m": min_clear, "free_dist_m": free_dist, "brake_dist_m": brake_dist}
-        if not admissible.any():
+        evade = ~static_hit & eq12_ok
+        if not admissible.any() and near.any() and evade.any():
+            # every motion meets a moving obstacle's prediction: standing still in its way is no
+            # refuge (it runs into a stopped robot too), so take the statically safe candidate
+            # that overlaps its prediction least (largest gap), then the one that meets it latest
+            t_hit = critics.first_contact_s(px, py, self._times32, obstacles[near] - [pose.x, pose.y, 0, 0, 0],
+                                            r_fp)
+            order = np.lexsort((np.where(evade, t_hit, -np.inf), np.where(evade, gap, -np.inf)))
+            best = int(order[-1])
+            twist, ok, reason = Twist2D(*v[best]), True, EVADING
+            stats["evading"] = True
+        elif not admissible.any():
             best, twist, ok, reason = -1, Twist2D(), False, NO_ADMISSIBLE
         else:
             best = int(np.argmax(scores["total"]))
