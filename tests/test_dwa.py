@@ -286,7 +286,7 @@ def _crossing(t):
     return [(2.0, -2.2 + 0.55 * t, 0.0, 0.55, 0.2)]
 
 
-def _gap_to_obstacle(poses, obstacles):
+def gaps_to_obstacle(poses, obstacles):
     gaps = []
     for i, p in enumerate(poses[:-1]):
         ox, oy, _, _, r = obstacles(i * DT)[0]
@@ -298,7 +298,7 @@ def test_crossing_dynamic_obstacle_is_kept_clear_of_where_it_will_be():
     ctrl = controller()
     poses, _, results = drive(ctrl, (4.0, 0.0), 240, obstacles=_crossing, stop_within=0.1)
     assert np.linalg.norm(xy(poses)[-1] - [4.0, 0.0]) < 0.1
-    assert _gap_to_obstacle(poses, _crossing).min() > 0
+    assert gaps_to_obstacle(poses, _crossing).min() > 0
     # every chosen rollout kept clear of the obstacle's predicted positions
     for i, r in enumerate(results):
         ox, oy, vx, vy, rad = _crossing(i * DT)[0]
@@ -307,7 +307,7 @@ def test_crossing_dynamic_obstacle_is_kept_clear_of_where_it_will_be():
         assert (np.linalg.norm(traj[:, :2] - pred, axis=1) > rad + R_FP).all()
     # the same run blind to the obstacle would have hit it: the test can fail
     blind, _, _ = drive(ctrl, (4.0, 0.0), 240, stop_within=0.1)
-    assert _gap_to_obstacle(blind, _crossing).min() < 0
+    assert gaps_to_obstacle(blind, _crossing).min() < 0
 
 
 # -- input handling --------------------------------------------------------------------------

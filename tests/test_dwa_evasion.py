@@ -10,20 +10,12 @@ import numpy as np
 from robotnav.control import critics
 from robotnav.control.dwa import EVADING, NO_ADMISSIBLE
 from robotnav.types import Pose2D, Twist2D
-from tests.test_dwa import DT, R_FP, controller, drive, world
+from tests.test_dwa import controller, drive, gaps_to_obstacle, world
 
 
 def _oncoming(t):
     """A 0.2 m disc walking straight at the robot's start (the origin) from 2 m at 1.2 m/s."""
     return [(0.0, 2.0 - 1.2 * t, 0.0, -1.2, 0.2)]
-
-
-def _gaps(poses, obstacles):
-    out = []
-    for i, p in enumerate(poses[:-1]):
-        ox, oy, _, _, r = obstacles(i * DT)[0]
-        out.append(math.hypot(p.x - ox, p.y - oy) - r - R_FP)
-    return np.array(out)
 
 
 def test_a_fast_oncoming_obstacle_is_evaded_not_waited_for():
@@ -33,11 +25,11 @@ def test_a_fast_oncoming_obstacle_is_evaded_not_waited_for():
     assert not first.admissible.any() and first.stats["dynamic_collisions"] == len(first.candidates)
     assert first.ok and first.reason == EVADING and not first.twist.is_zero()
     poses, _, results = drive(ctrl, (3.0, 0.0), 60, obstacles=_oncoming)
-    gaps = _gaps(poses, _oncoming)
+    gaps = gaps_to_obstacle(poses, _oncoming)
     assert gaps.min() > 0.0  # it got out of the way in time
     assert any(r.reason == EVADING for r in results)
     # standing still (the old answer to "no admissible trajectory") would have been run into
-    still = _gaps([Pose2D()] * len(poses), _oncoming)
+    still = gaps_to_obstacle([Pose2D()] * len(poses), _oncoming)
     assert still.min() < 0.0
 
 

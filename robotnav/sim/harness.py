@@ -105,10 +105,6 @@ class Mission:
         return StackContext(self.config, s.map, s.start, s.goal_xy, s.goal_yaw, self.clock,
                             self.lidar, self.imu, self.motors, mode)
 
-    def advance_to(self, t: float) -> None:
-        """Step the physics (and the clock with it) to the first physics step at or after ``t``."""
-        self.world_clock.sleep_until(t)
-
     def run(self, stack_factory: Callable[[StackContext], Any], mode: str = "hybrid",
             progress: Callable[[Mission], None] | None = None,
             progress_every_s: float = 0.5) -> dict:
