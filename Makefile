@@ -18,6 +18,8 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check robotnav drivers firmware_proto tests tools
+	$(VENV)/bin/lint-imports --no-cache
+	$(PY) -m mypy
 
 sim: $(STAMP)
 	$(VENV)/bin/robotnav sim config/scenarios/lab_dynamic.yaml --mode hybrid --plot out/lab_dynamic.png --json out/lab_dynamic.json

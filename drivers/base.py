@@ -21,8 +21,8 @@ from typing import Iterable
 
 import numpy as np
 
-from robotnav.clock import Clock
-from robotnav.types import DeviceHealth, DeviceInfo, ImuSample, LaserScan, WheelState
+from robotnav.core.clock import Clock
+from robotnav.core.types import DeviceHealth, DeviceInfo, ImuSample, LaserScan, WheelState
 
 log = logging.getLogger(__name__)
 

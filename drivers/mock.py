@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 from drivers.base import Imu, Lidar, MotorController
-from robotnav.configschema import param
-from robotnav.types import DeviceInfo, ImuSample, LaserScan, WheelState
+from robotnav.core.configschema import param
+from robotnav.core.types import DeviceInfo, ImuSample, LaserScan, WheelState
 
 GRAVITY_MPS2 = 9.80665
 

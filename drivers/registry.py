@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Mapping
 
-from robotnav.errors import ConfigError
+from robotnav.core.errors import ConfigError
 
 
 class Registry:

@@ -27,8 +27,8 @@ from firmware_proto.catalog import (
     fault_names,
     fault_signals,
 )
-from robotnav.clock import Clock
-from robotnav.types import WheelState
+from robotnav.core.clock import Clock
+from robotnav.core.types import WheelState
 
 log = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ import logging
 import sys
 
 from robotnav import __version__
-from robotnav.errors import RobotnavError
+from robotnav.core.errors import RobotnavError
 
 COMMANDS = ("check_config", "plan", "sim", "run", "bench", "probe")
 

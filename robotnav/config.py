@@ -13,9 +13,9 @@ import pathlib
 from typing import Any, Literal
 
 from drivers.registry import registry
-from robotnav.configschema import Context, Invalid, _show, load_file, load_section, param
 from robotnav.control.params import DWAParams
-from robotnav.errors import ConfigError
+from robotnav.core.configschema import Context, Invalid, _show, load_file, load_section, param
+from robotnav.core.errors import ConfigError
 from robotnav.localization.params import LocalizationParams
 from robotnav.maps.params import MapParams
 from robotnav.navigation.params import NavigationParams

@@ -1,6 +1,6 @@
 import pytest
 
-from robotnav.clock import MonotonicClock, PacedSimClock, SimClock
+from robotnav.core.clock import MonotonicClock, PacedSimClock, SimClock
 
 
 def test_sim_clock_advances_and_never_goes_back():

@@ -8,7 +8,7 @@ import yaml
 
 from robotnav.cli import main
 from robotnav.config import load_config
-from robotnav.errors import ConfigError
+from robotnav.core.errors import ConfigError
 
 
 @pytest.fixture

@@ -7,9 +7,9 @@ import pytest
 
 from drivers.mock import MockLidar, MockMotors
 from drivers.registry import Registry, registry
-from robotnav.clock import SimClock
-from robotnav.errors import ConfigError
-from robotnav.types import LaserScan
+from robotnav.core.clock import SimClock
+from robotnav.core.errors import ConfigError
+from robotnav.core.types import LaserScan
 
 
 def test_registry_imports_only_the_chosen_backend_and_lists_names():

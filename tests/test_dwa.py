@@ -12,8 +12,8 @@ from robotnav.config import LimitsConfig
 from robotnav.control.dwa import NO_ADMISSIBLE, DWAController, scan_points_map
 from robotnav.control.kinematics import DifferentialKinematics, MecanumKinematics, integrate_twist
 from robotnav.control.params import DWAParams
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 
 LIMITS = LimitsConfig(max_vx_mps=0.5, max_vy_mps=0.4, max_wz_radps=1.5, max_ax_mps2=1.0,
                       max_ay_mps2=1.0, max_alpha_radps2=3.0, max_wheel_speed_radps=30.0, min_vx_mps=-0.2)

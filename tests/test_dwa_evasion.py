@@ -9,7 +9,7 @@ import numpy as np
 
 from robotnav.control import critics
 from robotnav.control.dwa import EVADING, NO_ADMISSIBLE
-from robotnav.types import Pose2D, Twist2D
+from robotnav.core.types import Pose2D, Twist2D
 from tests.test_dwa import controller, drive, gaps_to_obstacle, world
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from robotnav.configschema import Context, load_section
 from robotnav.control.params import DWAParams
-from robotnav.errors import ConfigError
+from robotnav.core.configschema import Context, load_section
+from robotnav.core.errors import ConfigError
 
 
 def load(data):

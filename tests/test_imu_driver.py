@@ -16,10 +16,10 @@ from drivers.imu import registers as R
 from drivers.imu.fake_smbus import ConstantMotion, FakeMpu9250
 from drivers.imu.mpu9250 import Mpu9250
 from robotnav.cli import main
-from robotnav.clock import MonotonicClock, SimClock
 from robotnav.config import DriverConfig
-from robotnav.configschema import Context
-from robotnav.errors import ConfigError, DeviceError
+from robotnav.core.clock import MonotonicClock, SimClock
+from robotnav.core.configschema import Context
+from robotnav.core.errors import ConfigError, DeviceError
 
 G = R.GRAVITY_MPS2
 FIELD = (22e-6, -5e-6, -41e-6)

@@ -9,7 +9,7 @@ import pytest
 
 from drivers.imu import registers as R
 from drivers.imu.fake_smbus import ConstantMotion, FakeMpu9250
-from robotnav.clock import SimClock
+from robotnav.core.clock import SimClock
 
 MPU = 0x68
 AK = R.AK8963_ADDRESS

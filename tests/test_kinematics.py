@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from robotnav.control.kinematics import DifferentialKinematics, MecanumKinematics, integrate_twist
-from robotnav.types import Pose2D, Twist2D
+from robotnav.core.types import Pose2D, Twist2D
 
 MEC = MecanumKinematics(0.05, 0.1, 0.12)
 

@@ -19,8 +19,8 @@ from drivers.lidar.rplidar_backend import (
     device_to_laser_angles,
 )
 from robotnav.config import DriverConfig
-from robotnav.configschema import Context
-from robotnav.errors import ConfigError
+from robotnav.core.configschema import Context
+from robotnav.core.errors import ConfigError
 
 
 def _random_standard(rng, n):

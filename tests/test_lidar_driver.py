@@ -17,8 +17,8 @@ import rplidar
 
 from drivers.lidar.emulator import RPLidarEmulator
 from drivers.lidar.rplidar_backend import HardenedRPLidar, RPLidarBackend
-from robotnav.clock import MonotonicClock
-from robotnav.errors import DeviceError
+from robotnav.core.clock import MonotonicClock
+from robotnav.core.errors import DeviceError
 
 FAST = dict(timeout_s=0.3, silence_restart_s=0.4, reset_wait_s=0.1, retry_backoff_s=0.05)
 

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from robotnav.configschema import Context, load_section
 from robotnav.control.kinematics import MecanumKinematics
-from robotnav.errors import ConfigError
+from robotnav.core.configschema import Context, load_section
+from robotnav.core.errors import ConfigError
+from robotnav.core.types import ImuSample, LaserScan, Pose2D, WheelState
 from robotnav.localization import (
     LocalizationParams,
     Localizer,
@@ -26,7 +27,6 @@ from robotnav.localization.synthetic import (
     lab_grid,
     run_localizer,
 )
-from robotnav.types import ImuSample, LaserScan, Pose2D, WheelState
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from robotnav.control.kinematics import MecanumKinematics
+from robotnav.core.types import Pose2D
 from robotnav.localization import LocalizationParams, Localizer, ScanMatcher
 from robotnav.localization.localizer import deskew
 from robotnav.localization.synthetic import (
@@ -22,7 +23,6 @@ from robotnav.localization.synthetic import (
 )
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.maps.io import load_map
-from robotnav.types import Pose2D
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320

@@ -2,7 +2,7 @@ import itertools
 
 import pytest
 
-from robotnav.clock import SimClock
+from robotnav.core.clock import SimClock
 from robotnav.runtime.loop import ControlLoop
 
 

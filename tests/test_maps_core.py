@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from robotnav.errors import MapError
+from robotnav.core.errors import MapError
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.maps.io import load_map, save_map
-from robotnav.types import Pose2D
 
 
 def box_grid():

@@ -14,8 +14,8 @@ from helpers import wait_for
 
 from drivers.motors.emulator import BoardConfig, CanEmulator, McuFirmware
 from drivers.motors.mcu_can import McuCan
-from robotnav.clock import MonotonicClock
-from robotnav.errors import ProtocolVersionMismatch
+from robotnav.core.clock import MonotonicClock
+from robotnav.core.errors import ProtocolVersionMismatch
 
 CPR = 1320
 _channels = itertools.count()

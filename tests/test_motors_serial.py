@@ -14,9 +14,9 @@ from helpers import wait_for
 
 from drivers.motors.emulator import BoardConfig, McuFirmware, SerialEmulator
 from drivers.motors.mcu_serial import McuSerial
-from robotnav.clock import MonotonicClock
-from robotnav.configschema import Context, load_section
-from robotnav.errors import ConfigError, DeviceError, ProtocolVersionMismatch
+from robotnav.core.clock import MonotonicClock
+from robotnav.core.configschema import Context, load_section
+from robotnav.core.errors import ConfigError, DeviceError, ProtocolVersionMismatch
 
 CPR = 1320
 

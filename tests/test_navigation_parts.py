@@ -5,14 +5,14 @@ import threading
 import numpy as np
 import pytest
 
-from robotnav.errors import NoPath
+from robotnav.core.errors import NoPath
+from robotnav.core.types import Path, Pose2D, Twist2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.navigation.local_goal import LocalGoalSelector
 from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
 from robotnav.navigation.plan_worker import PlanWorker
 from robotnav.navigation.progress import OscillationDamper, ProgressChecker
 from robotnav.navigation.tracker import PurePursuit
-from robotnav.types import Path, Pose2D, Twist2D
 
 
 def l_path():

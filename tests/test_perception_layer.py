@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from robotnav.control.kinematics import integrate_twist
+from robotnav.core.types import ZERO_TWIST, Pose2D, Twist2D
 from robotnav.perception import synthetic as syn
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
-from robotnav.types import ZERO_TWIST, Pose2D, Twist2D
 
 BOX_C, BOX_S = (6.0, 4.0), (0.4, 0.4)
 

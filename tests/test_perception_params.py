@@ -2,8 +2,8 @@
 
 import pytest
 
-from robotnav.configschema import Context, load_section
-from robotnav.errors import ConfigError
+from robotnav.core.configschema import Context, load_section
+from robotnav.core.errors import ConfigError
 from robotnav.perception.params import PerceptionParams
 
 

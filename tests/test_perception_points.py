@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from robotnav.control.kinematics import integrate_twist
+from robotnav.core.types import LaserScan, Pose2D, Twist2D
 from robotnav.perception import synthetic as syn
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
 from robotnav.perception.scan_points import reference_time, scan_to_points
-from robotnav.types import LaserScan, Pose2D, Twist2D
 
 
 def _scan(ranges, angles=None, mount=None, offsets=None):

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from robotnav.control.kinematics import integrate_twist
+from robotnav.core.types import Pose2D, Twist2D
 from robotnav.perception import synthetic as syn
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
 from robotnav.perception.scoring import score_tracks
-from robotnav.types import Pose2D, Twist2D
 
 
 class PoseNoise:

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.perception.union_field import union_distance, with_union_distance
-from robotnav.types import Pose2D
 
 
 def _room(seed=0, unknown=False):

@@ -7,7 +7,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from robotnav.errors import GoalOccupied, NoPath, OutsideMap, StartOccupied
+from robotnav.core.errors import GoalOccupied, NoPath, OutsideMap, StartOccupied
 from robotnav.maps.generate import random_rectangles
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.planning import make_planner

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from robotnav.errors import NoPath
+from robotnav.core.errors import NoPath
 from robotnav.maps.generate import random_free_pair, random_rectangles
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.planning import make_planner

@@ -5,7 +5,7 @@ import pytest
 
 from robotnav.config import LimitsConfig
 from robotnav.control.safety import SafetyLayer
-from robotnav.types import LaserScan, Twist2D
+from robotnav.core.types import LaserScan, Twist2D
 
 LIM = LimitsConfig(max_vx_mps=0.5, max_vy_mps=0.4, max_wz_radps=1.5, max_ax_mps2=1.0,
                    max_ay_mps2=1.0, max_alpha_radps2=3.0, max_wheel_speed_radps=30.0, min_vx_mps=-0.2)

@@ -9,11 +9,11 @@ from drivers.imu.sim import GRAVITY_MPS2, SimImu
 from drivers.lidar.sim import SimLidar
 from drivers.motors.sim import SimMotors
 from drivers.registry import registry
-from robotnav.clock import SimClock
+from robotnav.core.clock import SimClock
+from robotnav.core.types import Pose2D
 from robotnav.maps.generate import Canvas
 from robotnav.sim.params import SimParams
 from robotnav.sim.world import RobotSpec, World
-from robotnav.types import Pose2D
 
 SPEC = RobotSpec(0.18, "mecanum", 0.0485, 0.095, 0.105, 30.0, 1320)
 

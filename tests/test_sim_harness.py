@@ -9,8 +9,8 @@ import pytest
 
 from robotnav.cli import main
 from robotnav.config import load_config
+from robotnav.runtime.sim_harness import WALL_CLOCK_KEYS, Mission
 from robotnav.runtime.wiring import build_sim_stack
-from robotnav.sim.harness import WALL_CLOCK_KEYS, Mission
 from robotnav.sim.scenario import load_scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

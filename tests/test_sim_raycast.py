@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
+from robotnav.core.types import Pose2D
 from robotnav.maps.generate import Canvas
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.sim.obstacles import Obstacle, ObstacleSet
 from robotnav.sim.params import SimParams
 from robotnav.sim.raycast import RayCaster, ray_boxes, ray_circles, raycast, reference_ranges
 from robotnav.sim.world import RobotSpec, World
-from robotnav.types import Pose2D
 
 RES = 0.05
 

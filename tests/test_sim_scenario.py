@@ -5,7 +5,7 @@ import pathlib
 import pytest
 
 from robotnav.cli import main
-from robotnav.errors import ConfigError
+from robotnav.core.errors import ConfigError
 from robotnav.sim.scenario import load_scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

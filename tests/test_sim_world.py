@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
+from robotnav.core.types import Pose2D
 from robotnav.maps.generate import Canvas
 from robotnav.sim.obstacles import Obstacle
 from robotnav.sim.params import SimParams
 from robotnav.sim.world import RobotSpec, World
-from robotnav.types import Pose2D
 
 SPEC = RobotSpec(0.18, "mecanum", 0.0485, 0.095, 0.105, 30.0, 1320)
 

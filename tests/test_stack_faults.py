@@ -7,10 +7,10 @@ import pathlib
 import numpy as np
 
 from robotnav.config import load_config
+from robotnav.core.types import DeviceHealth
+from robotnav.runtime.sim_harness import Mission
 from robotnav.runtime.wiring import build_sim_stack
-from robotnav.sim.harness import Mission
 from robotnav.sim.scenario import load_scenario
-from robotnav.types import DeviceHealth
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from robotnav.types import LaserScan, Path, Pose2D, Twist2D, WheelState, wrap_angle
+from robotnav.core.types import LaserScan, Path, Pose2D, Twist2D, WheelState, wrap_angle
 
 
 @pytest.mark.parametrize("a", [-10.0, -math.pi, -3.0, 0.0, 1.0, math.pi, 3 * math.pi, 7.5, -7.5])

@@ -1,6 +1,6 @@
 """IMU calibration: gyro bias, accelerometer offset and scale, magnetometer hard and soft iron.
 
-Loaded from a YAML file with :mod:`robotnav.configschema` (one-line errors naming file and key).
+Loaded from a YAML file with :mod:`robotnav.core.configschema` (one-line errors naming file and key).
 All terms are in the chip's accelerometer/gyroscope frame and SI units, applied before the mount
 rotation::
 
@@ -24,7 +24,7 @@ import pathlib
 
 import numpy as np
 
-from robotnav.configschema import Invalid, load_file, param
+from robotnav.core.configschema import Invalid, load_file, param
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]

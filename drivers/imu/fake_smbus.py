@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 
 from drivers.imu import registers as R
-from robotnav.clock import Clock, MonotonicClock
+from robotnav.core.clock import Clock, MonotonicClock
 
 NACK = errno.EREMOTEIO  # 121: what the Linux I2C layer reports for a NACK
 

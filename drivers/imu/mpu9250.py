@@ -37,10 +37,10 @@ from scipy.spatial.transform import Rotation
 from drivers.base import Imu
 from drivers.imu import registers as R
 from drivers.imu.calibration import NO_CALIBRATION, ImuCalibration, load_calibration
-from robotnav.clock import Clock
-from robotnav.configschema import Invalid, param
-from robotnav.errors import DeviceError
-from robotnav.types import DeviceInfo, ImuSample
+from robotnav.core.clock import Clock
+from robotnav.core.configschema import Invalid, param
+from robotnav.core.errors import DeviceError
+from robotnav.core.types import DeviceInfo, ImuSample
 
 log = logging.getLogger(__name__)
 

@@ -16,8 +16,8 @@ import threading
 import numpy as np
 
 from drivers.imu.mpu9250 import Mpu9250
-from robotnav.clock import MonotonicClock
-from robotnav.errors import UsageError
+from robotnav.core.clock import MonotonicClock
+from robotnav.core.errors import UsageError
 
 FAKE_CHIPS = {"mpu9250": 0x71, "mpu9255": 0x73, "mpu6500": 0x70}
 AXES = ("x", "y", "z")

@@ -20,8 +20,8 @@ import math
 import numpy as np
 
 from drivers.base import Imu
-from robotnav.configschema import Invalid, param
-from robotnav.types import DeviceInfo, ImuSample
+from robotnav.core.configschema import Invalid, param
+from robotnav.core.types import DeviceInfo, ImuSample
 
 GRAVITY_MPS2 = 9.80665
 

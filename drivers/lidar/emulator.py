@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from robotnav.clock import Clock, MonotonicClock
+from robotnav.core.clock import Clock, MonotonicClock
 
 SYNC = 0xA5
 SYNC2 = 0x5A

@@ -13,8 +13,8 @@ import pathlib
 import numpy as np
 
 from drivers.lidar.rplidar_backend import RPLidarBackend
-from robotnav.clock import MonotonicClock
-from robotnav.errors import DeviceError, UsageError
+from robotnav.core.clock import MonotonicClock
+from robotnav.core.errors import DeviceError, UsageError
 
 
 def add_arguments(p) -> None:

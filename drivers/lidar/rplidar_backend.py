@@ -38,10 +38,10 @@ import serial
 from rplidar import GET_HEALTH_BYTE, HEALTH_LEN, HEALTH_TYPE, RESET_BYTE, RPLidar, RPLidarException
 
 from drivers.base import Lidar
-from robotnav.clock import Clock
-from robotnav.configschema import Invalid, param
-from robotnav.errors import DeviceError
-from robotnav.types import DeviceInfo, LaserScan, Pose2D, wrap_angle
+from robotnav.core.clock import Clock
+from robotnav.core.configschema import Invalid, param
+from robotnav.core.errors import DeviceError
+from robotnav.core.types import DeviceInfo, LaserScan, Pose2D, wrap_angle
 
 log = logging.getLogger(__name__)
 

@@ -22,8 +22,8 @@ import math
 import numpy as np
 
 from drivers.base import Lidar
-from robotnav.configschema import Invalid, param
-from robotnav.types import DeviceInfo, LaserScan, Pose2D
+from robotnav.core.configschema import Invalid, param
+from robotnav.core.types import DeviceInfo, LaserScan, Pose2D
 
 
 class SimLidar(Lidar):

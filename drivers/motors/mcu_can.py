@@ -22,7 +22,7 @@ import can
 from drivers.motors.mcu_driver import McuDriver, McuLinkParams
 from firmware_proto.catalog import MAX_NODE_ID, catalog
 from firmware_proto.link import LinkDown, Transport
-from robotnav.configschema import param
+from robotnav.core.configschema import param
 
 MAX_CONSECUTIVE_SEND_ERRORS = 3
 

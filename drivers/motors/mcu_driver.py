@@ -27,9 +27,9 @@ from firmware_proto.link import (
     VersionMismatch,
     total_cpu_seconds,
 )
-from robotnav.configschema import Invalid, param
-from robotnav.errors import DeviceError, ProtocolVersionMismatch
-from robotnav.types import DeviceInfo, WheelState
+from robotnav.core.configschema import Invalid, param
+from robotnav.core.errors import DeviceError, ProtocolVersionMismatch
+from robotnav.core.types import DeviceInfo, WheelState
 
 log = logging.getLogger(__name__)
 

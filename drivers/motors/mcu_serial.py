@@ -16,7 +16,7 @@ from drivers.motors.mcu_driver import McuDriver, McuLinkParams
 from firmware_proto.catalog import catalog
 from firmware_proto.framing import Deframer, encode_frame
 from firmware_proto.link import LinkDown, Transport
-from robotnav.configschema import param
+from robotnav.core.configschema import param
 
 
 class SerialTransport(Transport):

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from robotnav.clock import MonotonicClock
+from robotnav.core.clock import MonotonicClock
 
 
 def add_arguments(p) -> None:

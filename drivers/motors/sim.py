@@ -15,8 +15,8 @@ import math
 import numpy as np
 
 from drivers.base import MotorController
-from robotnav.configschema import param
-from robotnav.types import DeviceInfo, WheelState
+from robotnav.core.configschema import param
+from robotnav.core.types import DeviceInfo, WheelState
 
 
 class SimMotors(MotorController):

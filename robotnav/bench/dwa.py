@@ -25,8 +25,8 @@ from robotnav.control.dwa import DWAController
 from robotnav.control.kinematics import MecanumKinematics, integrate_twist
 from robotnav.control.params import DWAParams
 from robotnav.control.rollout import rollout_xy
+from robotnav.core.types import Pose2D, Twist2D, wrap_angle
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import Pose2D, Twist2D, wrap_angle
 
 LIMITS = LimitsConfig(max_vx_mps=0.5, max_vy_mps=0.4, max_wz_radps=1.5, max_ax_mps2=1.0,
                       max_ay_mps2=1.0, max_alpha_radps2=3.0, max_wheel_speed_radps=30.0, min_vx_mps=-0.2)

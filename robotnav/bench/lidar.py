@@ -25,7 +25,7 @@ import time
 import rplidar
 
 from drivers.lidar.rplidar_backend import RPLidarBackend
-from robotnav.clock import MonotonicClock
+from robotnav.core.clock import MonotonicClock
 
 
 class _LibraryOnPty(rplidar.RPLidar):

@@ -30,6 +30,7 @@ from scipy.optimize import least_squares
 
 from robotnav.bench import median_ms
 from robotnav.control.kinematics import MecanumKinematics
+from robotnav.core.types import Pose2D
 from robotnav.localization.ekf import ODOM, MecanumEKF, ProcessNoise
 from robotnav.localization.localizer import Localizer
 from robotnav.localization.params import LocalizationParams
@@ -43,7 +44,6 @@ from robotnav.localization.synthetic import (
     lab_grid,
     run_localizer,
 )
-from robotnav.types import Pose2D
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320

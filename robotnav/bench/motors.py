@@ -20,7 +20,7 @@ import numpy as np
 from drivers.motors.emulator import McuFirmware, SerialEmulator
 from drivers.motors.mcu_serial import McuSerial
 from firmware_proto.link import cpu_seconds
-from robotnav.clock import MonotonicClock
+from robotnav.core.clock import MonotonicClock
 
 
 def _driver_run(baud: int, duration_s: float) -> dict:

@@ -27,8 +27,8 @@ def _one(job: tuple[str, str, int]) -> dict:
 
     logging.disable(logging.CRITICAL)  # a benchmark run prints its table, not its log
     from robotnav.config import load_config
+    from robotnav.runtime.sim_harness import Mission
     from robotnav.runtime.wiring import build_sim_stack
-    from robotnav.sim.harness import Mission
     from robotnav.sim.scenario import load_scenario
 
     cfg = load_config(ROOT / "config/sim.yaml")

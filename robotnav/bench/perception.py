@@ -19,6 +19,7 @@ import numpy as np
 
 from robotnav.bench import median_ms
 from robotnav.control.kinematics import integrate_twist
+from robotnav.core.types import Pose2D, Twist2D
 from robotnav.perception import synthetic as syn
 from robotnav.perception.clusters import find_clusters
 from robotnav.perception.local_layer import LocalLayer
@@ -26,7 +27,6 @@ from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
 from robotnav.perception.scan_points import scan_to_points
 from robotnav.perception.tracking import Tracker
-from robotnav.types import Pose2D, Twist2D
 
 TARGET_STEP_MS = 1.5
 

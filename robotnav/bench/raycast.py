@@ -108,10 +108,10 @@ def run(quick: bool = False) -> dict:
 
 def _sim_scan_ms(repeat: int) -> float:
     from drivers.lidar.sim import SimLidar
-    from robotnav.clock import SimClock
+    from robotnav.core.clock import SimClock
+    from robotnav.core.types import Pose2D
     from robotnav.sim.obstacles import Obstacle
     from robotnav.sim.world import RobotSpec, World
-    from robotnav.types import Pose2D
 
     grid = _lab()
     spec = RobotSpec(0.18, "mecanum", 0.0485, 0.095, 0.105, 30.0, 1320)
@@ -137,7 +137,7 @@ class _ReadDriversStack:
 
     def __init__(self, ctx) -> None:
         from robotnav.control.kinematics import kinematics_for
-        from robotnav.types import Twist2D
+        from robotnav.core.types import Twist2D
 
         g = ctx.config.geometry
         kin = kinematics_for(ctx.config.drive, g.wheel_radius_m, g.lx_m, g.ly_m)
@@ -169,7 +169,7 @@ def _mission_setup():
 
 
 def _sim_missions(repeat: int) -> list[float]:
-    from robotnav.sim.harness import Mission
+    from robotnav.runtime.sim_harness import Mission
 
     cfg, sc = _mission_setup()
     walls = []
@@ -182,7 +182,7 @@ def _sim_missions(repeat: int) -> list[float]:
 
 
 def _sim_parts(repeat: int) -> dict[str, float]:
-    from robotnav.sim.harness import Mission
+    from robotnav.runtime.sim_harness import Mission
 
     cfg, sc = _mission_setup()
     wheels = [5.0, 6.0, 5.0, 6.0]

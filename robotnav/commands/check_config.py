@@ -13,7 +13,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     from robotnav.config import load_config
-    from robotnav.configschema import to_plain
+    from robotnav.core.configschema import to_plain
 
     cfg = load_config(args.file)
     plain = to_plain(cfg)

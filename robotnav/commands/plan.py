@@ -35,7 +35,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     from robotnav.config import load_config
-    from robotnav.errors import UsageError
+    from robotnav.core.errors import UsageError
     from robotnav.maps.io import load_map
     from robotnav.planning import inflation_radius_m, make_planner, warm_up
 

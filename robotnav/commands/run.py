@@ -31,15 +31,15 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from robotnav.clock import MonotonicClock
     from robotnav.config import load_config
-    from robotnav.errors import UsageError
+    from robotnav.core.clock import MonotonicClock
+    from robotnav.core.errors import UsageError
+    from robotnav.core.types import Pose2D
     from robotnav.maps.io import load_map
     from robotnav.runtime.loop import ControlLoop
     from robotnav.runtime.mission_file import load_mission
     from robotnav.runtime.stack import MissionPlan, goals_from
     from robotnav.runtime.wiring import build_drivers, build_stack
-    from robotnav.types import Pose2D
 
     cfg = load_config(args.config)
     if args.goal is not None and len(args.goal) not in (2, 3):

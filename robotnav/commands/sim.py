@@ -24,8 +24,8 @@ def add_parser(sub):
 
 def run(args) -> int:
     from robotnav.config import load_config
-    from robotnav.errors import UsageError
-    from robotnav.sim.harness import Mission
+    from robotnav.core.errors import UsageError
+    from robotnav.runtime.sim_harness import Mission
     from robotnav.sim.scenario import load_scenario
 
     if args.seed is not None and args.seed < 0:

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from robotnav.control.workspace import Workspace, scratch
-from robotnav.types import wrap_angle
+from robotnav.core.types import wrap_angle
 
 
 def head(start_xy, start_yaw: float, end_x, end_y, end_yaw, goal_xy, *, holonomic: bool,

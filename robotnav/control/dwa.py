@@ -73,8 +73,8 @@ from robotnav.control.clearance import build_window
 from robotnav.control.params import DWAParams
 from robotnav.control.rollout import rollout_xy
 from robotnav.control.workspace import Workspace
+from robotnav.core.types import LaserScan, Pose2D, Twist2D, wrap_angle
 from robotnav.maps.grid import DistanceField
-from robotnav.types import LaserScan, Pose2D, Twist2D, wrap_angle
 
 NO_ADMISSIBLE = "no admissible trajectory"
 EVADING = "ok (evading a moving obstacle: no collision-free trajectory)"

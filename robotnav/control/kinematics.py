@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robotnav.types import Pose2D, Twist2D, wrap_angle
+from robotnav.core.types import Pose2D, Twist2D, wrap_angle
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from robotnav.configschema import Invalid, param
+from robotnav.core.configschema import Invalid, param
 
 
 @dataclasses.dataclass(frozen=True)

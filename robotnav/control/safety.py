@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from robotnav.types import ZERO_TWIST, LaserScan, Twist2D
+from robotnav.core.types import ZERO_TWIST, LaserScan, Twist2D
 
 log = logging.getLogger(__name__)
 

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import chdtri
 
+from robotnav.core.types import ImuSample, LaserScan, Pose2D, Twist2D, WheelState
 from robotnav.localization.ekf import (
     BG,
     GYRO,
@@ -71,7 +72,6 @@ from robotnav.localization.odometry import OdomReject, WheelOdometry
 from robotnav.localization.params import LocalizationParams
 from robotnav.localization.scanmatch import MatchResult, ScanMatcher
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import ImuSample, LaserScan, Pose2D, Twist2D, WheelState
 
 
 @dataclass(frozen=True, eq=False)

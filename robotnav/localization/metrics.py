@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from robotnav.types import Pose2D, wrap_angle
+from robotnav.core.types import Pose2D, wrap_angle
 
 
 def _as_pose(p) -> Pose2D:

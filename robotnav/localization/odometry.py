@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robotnav.types import WheelState
+from robotnav.core.types import WheelState
 
 
 @dataclass(frozen=True)

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotnav.core.types import Pose2D
 from robotnav.localization import _kernels
 from robotnav.localization.params import ScanMatchParams
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import Pose2D
 
 
 @dataclass(frozen=True, eq=False)

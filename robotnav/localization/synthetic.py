@@ -26,9 +26,9 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 from scipy.signal import lfilter
 
+from robotnav.core.types import ImuSample, LaserScan, Pose2D, WheelState, wrap_angle
 from robotnav.localization.metrics import localization_metrics
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import ImuSample, LaserScan, Pose2D, WheelState, wrap_angle
 
 try:  # the simulator's caster: exact to the first blocked square; build once, cast many times
     from robotnav.sim.raycast import RayCaster as _RayCaster

@@ -11,8 +11,8 @@ from typing import Sequence
 
 import numpy as np
 
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import Pose2D
 
 
 class Canvas:

@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 from scipy import ndimage
 
-from robotnav.types import Pose2D
+from robotnav.core.types import Pose2D
 
 
 class DistanceField:

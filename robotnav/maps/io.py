@@ -16,9 +16,9 @@ import re
 import numpy as np
 import yaml
 
-from robotnav.errors import MapError
+from robotnav.core.errors import MapError
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.types import Pose2D
 
 _HEADER = re.compile(rb"^(P[25])\s+(?:#[^\n]*\n\s*)*(\d+)\s+(?:#[^\n]*\n\s*)*(\d+)\s+(?:#[^\n]*\n\s*)*(\d+)\s")
 

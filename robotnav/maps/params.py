@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from robotnav.configschema import param
+from robotnav.core.configschema import param
 
 
 @dataclasses.dataclass(frozen=True)

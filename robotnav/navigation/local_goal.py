@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robotnav.types import Path
+from robotnav.core.types import Path
 
 
 class LocalGoalSelector:

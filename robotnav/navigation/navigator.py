@@ -22,14 +22,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from robotnav.errors import NoPath, PlanningError
+from robotnav.core.errors import NoPath, PlanningError
+from robotnav.core.types import ZERO_TWIST, Path, Pose2D, Twist2D, wrap_angle
 from robotnav.navigation.local_goal import LocalGoalSelector
 from robotnav.navigation.params import NavigationParams
 from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
 from robotnav.navigation.plan_worker import PlanWorker
 from robotnav.navigation.progress import OscillationDamper, ProgressChecker
 from robotnav.navigation.tracker import PurePursuit
-from robotnav.types import ZERO_TWIST, Path, Pose2D, Twist2D, wrap_angle
 
 log = logging.getLogger(__name__)
 

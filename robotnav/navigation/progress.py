@@ -11,7 +11,7 @@ from __future__ import annotations
 import collections
 import math
 
-from robotnav.types import Twist2D
+from robotnav.core.types import Twist2D
 
 
 class ProgressChecker:

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
+from robotnav.core.types import Pose2D, Twist2D, wrap_angle
 from robotnav.navigation.local_goal import LocalGoalSelector
-from robotnav.types import Pose2D, Twist2D, wrap_angle
 
 
 class PurePursuit:

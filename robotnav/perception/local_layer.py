@@ -24,9 +24,9 @@ import math
 
 import numpy as np
 
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.perception.params import PerceptionParams
-from robotnav.types import Pose2D
 
 
 class LocalLayer:

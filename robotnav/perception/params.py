@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from robotnav.configschema import Invalid, param
+from robotnav.core.configschema import Invalid, param
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import DistanceField, OccupancyGrid
 from robotnav.perception import explain
 from robotnav.perception.clusters import Cluster, find_clusters
@@ -33,7 +34,6 @@ from robotnav.perception.params import PerceptionParams
 from robotnav.perception.scan_points import BeamTrig, scan_to_points
 from robotnav.perception.tracking import Track, Tracker
 from robotnav.perception.union_field import with_union_distance
-from robotnav.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

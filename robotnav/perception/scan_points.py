@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from robotnav.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 
 
 def arc_deltas(twist: Twist2D, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.perception.scan_points import arc_deltas
 from robotnav.sim.raycast import raycast
-from robotnav.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 
 
 def room(width_m: float = 10.0, height_m: float = 8.0, resolution_m: float = 0.05,

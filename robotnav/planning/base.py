@@ -9,13 +9,13 @@ from typing import Sequence
 
 import numpy as np
 
-from robotnav.errors import NoPath
+from robotnav.core.errors import NoPath
+from robotnav.core.types import Path
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.planning import _kernels as K
 from robotnav.planning.metrics import path_metrics
 from robotnav.planning.params import PlannerParams
 from robotnav.planning.prepared import PlanningGrid
-from robotnav.types import Path
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from robotnav.errors import GoalOccupied, OutsideMap, StartOccupied
+from robotnav.core.errors import GoalOccupied, OutsideMap, StartOccupied
 from robotnav.maps.grid import OccupancyGrid, _to_cell_float
 from robotnav.planning import _kernels as K
 

@@ -16,7 +16,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from robotnav.clock import Clock
+from robotnav.core.clock import Clock
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
-from robotnav.configschema import Invalid, load_file, param
+from robotnav.core.configschema import Invalid, load_file, param
 
 
 @dataclasses.dataclass(frozen=True)

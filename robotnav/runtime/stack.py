@@ -16,8 +16,8 @@ from typing import Sequence
 import numpy as np
 
 from robotnav.control.safety import SafetyDecision
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D
 from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
-from robotnav.types import ZERO_TWIST, LaserScan, Pose2D
 
 log = logging.getLogger(__name__)
 

@@ -14,9 +14,9 @@ from drivers.registry import registry
 from robotnav.config import RobotConfig
 from robotnav.control.kinematics import kinematics_for
 from robotnav.control.safety import SafetyLayer
+from robotnav.core.types import Pose2D
 from robotnav.navigation.navigator import Navigator
 from robotnav.runtime.stack import MissionPlan, Stack
-from robotnav.types import Pose2D
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from robotnav.clock import PacedSimClock, SimClock
+from robotnav.core.clock import PacedSimClock, SimClock
 
 
 class WorldClock:

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from robotnav.types import Pose2D
+from robotnav.core.types import Pose2D
 
 
 def driven_path_metrics(xy: np.ndarray, distance_field) -> dict:

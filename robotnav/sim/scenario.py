@@ -13,7 +13,7 @@ The format is fixed (issue 5) so scenarios can be written by hand::
       - {shape: circle, radius_m: 0.25, path: [[3.0, 1.0], [3.0, 6.0]], speed_mps: 0.4,
          mode: pingpong, start_delay_s: 0.0}
 
-It is validated like the config files (:mod:`robotnav.configschema`): one line naming the file,
+It is validated like the config files (:mod:`robotnav.core.configschema`): one line naming the file,
 the key and what was expected. A start or goal whose footprint is not free in the world (the map
 plus the static additions; the start also against the moving obstacles at t = 0) is such an error.
 """
@@ -25,12 +25,12 @@ import math
 import pathlib
 from typing import Literal
 
-from robotnav.configschema import Context, Invalid, load_section, param, read_yaml
-from robotnav.errors import ConfigError, MapError
+from robotnav.core.configschema import Context, Invalid, load_section, param, read_yaml
+from robotnav.core.errors import ConfigError, MapError
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.maps.io import load_map
 from robotnav.sim.obstacles import Obstacle
-from robotnav.types import Pose2D
 
 
 @dataclasses.dataclass(frozen=True)

@@ -30,11 +30,11 @@ from typing import Callable
 import numpy as np
 
 from robotnav.control.kinematics import body_arc, kinematics_for
+from robotnav.core.types import Pose2D, wrap_angle
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.sim.obstacles import Obstacle, ObstacleSet
 from robotnav.sim.params import SimParams
 from robotnav.sim.raycast import RayCaster
-from robotnav.types import Pose2D, wrap_angle
 
 TWO_PI = 2.0 * math.pi
 CONTACT_RELEASE_M = 0.02

@@ -20,7 +20,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from robotnav.clock import PacedSimClock, SimClock
+from robotnav.core.clock import PacedSimClock, SimClock
+from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.runtime.loop import ControlLoop
 from robotnav.sim.params import SimParams
@@ -28,7 +29,6 @@ from robotnav.sim.realtime import WorldClock
 from robotnav.sim.recorder import Recorder
 from robotnav.sim.scenario import Scenario
 from robotnav.sim.world import RobotSpec, World
-from robotnav.types import Pose2D
 
 DEFAULT_GOAL_TOLERANCE_M = 0.15
 
@@ -59,7 +59,7 @@ def _sim_params(config) -> SimParams:
 def _drivers_config(config):
     """(family, backend class, params) for the three sim drivers; other backends are refused."""
     from drivers.registry import registry
-    from robotnav.errors import ConfigError
+    from robotnav.core.errors import ConfigError
 
     out = {}
     for fam in ("lidar", "imu", "motors"):

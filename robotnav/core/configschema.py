@@ -18,7 +18,7 @@ from typing import Any, Literal, Mapping
 
 import yaml
 
-from robotnav.errors import ConfigError
+from robotnav.core.errors import ConfigError
 
 MISSING = dataclasses.MISSING
 
