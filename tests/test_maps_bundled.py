@@ -63,7 +63,7 @@ def test_lab_is_the_papers_site():
     _, clear = _straight_clearance(grid, start, goal)
     assert clear.min() <= R  # the straight line is blocked
     r = make_planner("improved", grid, None, R).plan(start, goal)
-    assert r.metrics["length_m"] > 1.08 * np.hypot(*np.subtract(goal, start))  # a detour
+    assert r.metrics.length_m > 1.08 * np.hypot(*np.subtract(goal, start))  # a detour
     crossing = r.path.points[np.argmin(np.abs(r.path.points[:, 1] - 6.0))]
     assert crossing[0] < 2.6  # through the gap at the west side
 
@@ -90,8 +90,8 @@ def test_maze_is_a_real_maze_with_margin():
     grid = load_map(bundled_map_path("maze"))
     start, goal = TASKS["maze"]
     r = make_planner("astar", grid, None, 0.18 + 0.2).plan(start, goal)  # 0.2 m spare margin
-    assert r.metrics["length_m"] > 3 * np.hypot(*np.subtract(goal, start))
-    assert r.metrics["turning_points"] >= 20
+    assert r.metrics.length_m > 3 * np.hypot(*np.subtract(goal, start))
+    assert r.metrics.turning_points >= 20
 
 
 def test_random_rectangles_is_seeded_and_keeps_discs_free():

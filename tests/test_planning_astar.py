@@ -66,7 +66,7 @@ def test_astar_cost_equals_dijkstra_on_random_maps(connectivity):
                     planner.plan(start, goal)
                 continue
             r = planner.plan(start, goal)
-            assert r.metrics["length_m"] == pytest.approx(dist[dst] * grid.resolution, rel=1e-9, abs=1e-9)
+            assert r.metrics.length_m == pytest.approx(dist[dst] * grid.resolution, rel=1e-9, abs=1e-9)
             checked += 1
     assert checked > 40
 
@@ -77,8 +77,8 @@ def test_astar_path_is_collision_free_and_ends_exactly():
     pts = r.path.points
     assert np.allclose(pts[0], (0.8, 0.8)) and np.allclose(pts[-1], (5.2, 5.2))
     assert grid.distance.distance_at(densify(pts, 0.005)).min() > R
-    assert r.metrics["min_clearance_m"] > R
-    assert r.metrics["path_nodes"] == len(r.raw_points) and r.expanded_nodes > 0
+    assert r.metrics.min_clearance_m > R
+    assert r.metrics.path_nodes == len(r.raw_points) and r.expanded_nodes > 0
 
 
 def _two_rooms():

@@ -57,12 +57,12 @@ def test_output_never_collides_on_random_maps(smooth_on):
         assert np.allclose(pts[0], start) and np.allclose(pts[-1], goal)
         assert np.allclose(r.path.key_points[0], start) and np.allclose(r.path.key_points[-1], goal)
         assert_collision_free(grid, pts, R)
-        assert r.metrics["min_clearance_m"] > R
+        assert r.metrics.min_clearance_m > R
         assert r.smoothed == smooth_on
         # no sample farther than the output spacing from the next
         assert np.hypot(*np.diff(pts, axis=0).T).max() <= 0.05 + 1e-9
-        assert r.metrics["length_m"] <= 1.05 * ref.metrics["length_m"]
-        assert r.metrics["path_nodes"] < ref.metrics["path_nodes"]
+        assert r.metrics.length_m <= 1.05 * ref.metrics.length_m
+        assert r.metrics.path_nodes < ref.metrics.path_nodes
         planned += 1
     assert planned >= 30
 
@@ -79,7 +79,7 @@ def test_dynamic_obstacle_ahead_shortens_the_steps():
     near = lambda r: (mids(r)[:, 0] > 2.4) & (mids(r)[:, 0] < 2.8)  # noqa: E731
     assert legs(free_run)[near(free_run)] == pytest.approx(0.2)  # open space: l_max
     assert legs(with_dyn)[near(with_dyn)] == pytest.approx(0.1)  # heading for it: l_min
-    assert with_dyn.metrics["path_nodes"] > free_run.metrics["path_nodes"]
+    assert with_dyn.metrics.path_nodes > free_run.metrics.path_nodes
     # the same obstacle given as (x, y, r)
     same = planner.plan(start, goal, dynamic_obstacles=[(3.0, 1.5, 0.1)])
     assert np.array_equal(same.raw_points, with_dyn.raw_points)
@@ -127,7 +127,7 @@ def test_passage_narrower_than_the_lattice(gap_col):
     r = make_planner("improved", grid, None, R).plan(start, goal)
     assert not r.fallback  # the boundary band threads it
     assert_collision_free(grid, r.path.points, R)
-    assert r.metrics["length_m"] <= a.metrics["length_m"] * 1.02
+    assert r.metrics.length_m <= a.metrics.length_m * 1.02
 
 
 def _l_corridor():
@@ -172,9 +172,9 @@ def test_bezier_corners_have_continuous_tangents():
     assert np.abs(heading_changes(sharp.path.points)).max() > math.radians(60)
     # dense samples, no kinks: the heading changes little from one sample to the next
     assert np.abs(heading_changes(smoothed.path.points)).max() < math.radians(20)
-    assert smoothed.metrics["max_curvature_inv_m"] < sharp.metrics["max_curvature_inv_m"]
-    assert smoothed.metrics["length_m"] < sharp.metrics["length_m"]
-    assert smoothed.metrics["turning_points"] == sharp.metrics["turning_points"] >= 1
+    assert smoothed.metrics.max_curvature_inv_m < sharp.metrics.max_curvature_inv_m
+    assert smoothed.metrics.length_m < sharp.metrics.length_m
+    assert smoothed.metrics.turning_points == sharp.metrics.turning_points >= 1
     assert_collision_free(grid, smoothed.path.points, R)
 
 
@@ -184,7 +184,7 @@ def test_key_points_are_fewer_and_on_free_segments():
     r = make_planner("improved", grid, None, R, smooth=False).plan((0.6, 0.6), (5.4, 5.4))
     assert len(r.path.key_points) < len(a.path.key_points)
     assert_collision_free(grid, r.path.key_points, R)
-    assert r.metrics["turning_points"] <= len(r.path.key_points) - 2
+    assert r.metrics.turning_points <= len(r.path.key_points) - 2
 
 
 def test_planner_accepts_a_new_grid_cheaply_built():

@@ -77,16 +77,16 @@ def test_trajectory_metrics_on_a_noisy_driven_l():
     xy = np.vstack([a, arc, b]) + rng.normal(0, 0.003, (463, 2))
     m = trajectory_metrics(xy)
     true_len = 4 + math.pi * 0.4 / 2
-    assert m["length_m"] == pytest.approx(true_len, rel=0.02)
-    assert m["turning_points"] == 1
-    assert m["total_turn_rad"] == pytest.approx(math.pi / 2, abs=0.1)
-    assert 1.5 < m["max_curvature_inv_m"] < 5.0  # about 1 / 0.4 m
-    assert math.isnan(m["min_clearance_m"])
+    assert m.length_m == pytest.approx(true_len, rel=0.02)
+    assert m.turning_points == 1
+    assert m.total_turn_rad == pytest.approx(math.pi / 2, abs=0.1)
+    assert 1.5 < m.max_curvature_inv_m < 5.0  # about 1 / 0.4 m
+    assert math.isnan(m.min_clearance_m)
 
 
 def test_path_metrics_has_the_json_keys():
     pts = np.array([[0, 0], [1, 0], [1, 1]], float)
-    m = path_metrics(pts, pts, None, path_nodes=3, expanded_nodes=10, plan_time_ms=1.5)
+    m = path_metrics(pts, pts, None, path_nodes=3, expanded_nodes=10, plan_time_ms=1.5).as_dict()
     assert set(m) == {"length_m", "turning_points", "total_turn_rad", "max_curvature_inv_m",
                       "min_clearance_m", "path_nodes", "expanded_nodes", "plan_time_ms"}
     assert m["turning_points"] == 1 and m["path_nodes"] == 3

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 from robotnav.bench import median_ms
 from robotnav.maps.bundled import TASKS, bundled_map_path
@@ -178,7 +179,7 @@ def _quality(quick: bool) -> dict:
 def _quality_of(planner: str, grid, params, start, goal, repeat: int) -> dict:
     p = make_planner(planner, grid, params, INFLATION_RADIUS_M)
     r = p.plan(start, goal)
-    m = dict(r.metrics)
+    m: dict[str, Any] = r.metrics.as_dict()
     m["plan_time_ms"] = median_ms(lambda: p.plan(start, goal), repeat)
     m["key_points"] = len(r.path.key_points)
     m["fallback"] = r.fallback

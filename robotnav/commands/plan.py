@@ -8,6 +8,7 @@ missing or malformed map: exit 2. Each is one line on stderr.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -53,8 +54,8 @@ def run(args) -> int:
     times = []
     for _ in range(args.repeat):
         result = planner.plan(args.start, args.goal)
-        times.append(result.metrics["plan_time_ms"])
-    metrics = dict(result.metrics, plan_time_ms=statistics.median(times))
+        times.append(result.metrics.plan_time_ms)
+    metrics = dataclasses.replace(result.metrics, plan_time_ms=statistics.median(times)).as_dict()
 
     label = name + (" + Bézier" if result.smoothed else "")
     print(f"planner: {label}   map: {args.map} ({grid.shape[1]} x {grid.shape[0]} cells at "

@@ -13,7 +13,7 @@ from robotnav.core.errors import NoPath
 from robotnav.core.types import Path
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.planning import _kernels as K
-from robotnav.planning.metrics import path_metrics
+from robotnav.planning.metrics import PathMetrics, path_metrics
 from robotnav.planning.params import PlannerParams
 from robotnav.planning.prepared import PlanningGrid
 
@@ -29,12 +29,26 @@ class PlanResult:
 
     path: Path
     raw_points: np.ndarray
-    metrics: dict
+    metrics: PathMetrics
     expanded_nodes: int
     planner: str
     smoothed: bool = False
     kept_corners: int = 0
     fallback: bool = False  # improved: the adaptive lattice missed a passage; grid search used
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SearchOutcome:
+    """What a planner's ``_search`` found, in (fractional) cells: the search's nodes, the key
+    points and the final polyline, each (N, 2), start and goal included."""
+
+    raw_cells: np.ndarray
+    key_cells: np.ndarray
+    path_cells: np.ndarray
+    expanded: int
+    smoothed: bool = False
+    kept_corners: int = 0
+    fallback: bool = False
 
 
 def parse_dynamic_obstacles(obstacles: Sequence) -> np.ndarray:
@@ -88,24 +102,24 @@ class GridPlanner:
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         return self._result(out, elapsed_ms)
 
-    # subclasses return a dict with raw_cells, key_cells, path_cells, expanded, smoothed,
-    # kept_corners, fallback; or None for no path
-    def _search(self, start, goal, s_cell, g_cell, dyn):  # pragma: no cover - abstract
+    # subclasses return what they found, or None for no path
+    def _search(self, start: np.ndarray, goal: np.ndarray, s_cell, g_cell,
+                dyn: np.ndarray) -> SearchOutcome | None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _result(self, out: dict, elapsed_ms: float) -> PlanResult:
+    def _result(self, out: SearchOutcome, elapsed_ms: float) -> PlanResult:
         pg = self.pg
-        raw = pg.to_world(out["raw_cells"])
-        key = pg.to_world(out["key_cells"])
-        pts = pg.to_world(out["path_cells"])
+        raw = pg.to_world(out.raw_cells)
+        key = pg.to_world(out.key_cells)
+        pts = pg.to_world(out.path_cells)
         metrics = path_metrics(pts, key, self.grid.distance,
                                turn_threshold_rad=self.params.turn_threshold_rad,
-                               path_nodes=len(raw), expanded_nodes=out["expanded"],
+                               path_nodes=len(raw), expanded_nodes=out.expanded,
                                plan_time_ms=elapsed_ms)
         return PlanResult(path=Path(points=pts, key_points=key), raw_points=raw, metrics=metrics,
-                          expanded_nodes=int(out["expanded"]), planner=self.name,
-                          smoothed=out["smoothed"], kept_corners=out["kept_corners"],
-                          fallback=out["fallback"])
+                          expanded_nodes=int(out.expanded), planner=self.name,
+                          smoothed=out.smoothed, kept_corners=out.kept_corners,
+                          fallback=out.fallback)
 
 
 def grid_search(pg: PlanningGrid, s_cell, g_cell, connectivity: int):

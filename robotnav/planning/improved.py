@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from robotnav.planning import _kernels as K
-from robotnav.planning.base import GridPlanner, grid_search
+from robotnav.planning.base import GridPlanner, SearchOutcome, grid_search
 from robotnav.planning.keypoints import drop_duplicates, line_of_sight_key_points
 from robotnav.planning.params import PlannerParams
 from robotnav.planning.smoothing import densify, smooth
@@ -47,7 +47,7 @@ class ImprovedAStarPlanner(GridPlanner):
         super().__init__(grid, params, inflation_radius_m)
         self.smooth = params.smooth if smooth is None else bool(smooth)
 
-    def _search(self, start, goal, s_cell, g_cell, dyn):
+    def _search(self, start, goal, s_cell, g_cell, dyn) -> SearchOutcome | None:
         pg, p = self.pg, self.params
         res = pg.resolution
         s_f, g_f = pg.to_cells(start), pg.to_cells(goal)
@@ -78,5 +78,5 @@ class ImprovedAStarPlanner(GridPlanner):
             path, kept = smooth(key, pg, p.handle_ratio, p.max_cut_m, p.path_spacing_m)
         else:
             path, kept = densify(key, p.path_spacing_m / res), 0
-        return {"raw_cells": raw, "key_cells": key, "path_cells": path, "expanded": expanded,
-                "smoothed": self.smooth, "kept_corners": kept, "fallback": fallback}
+        return SearchOutcome(raw_cells=raw, key_cells=key, path_cells=path, expanded=expanded,
+                             smoothed=self.smooth, kept_corners=kept, fallback=fallback)

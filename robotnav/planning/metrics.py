@@ -17,6 +17,7 @@ Definitions (all on polylines in the map frame, metres and radians):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -154,26 +155,56 @@ def douglas_peucker(xy, tolerance_m: float) -> np.ndarray:
     return xy[keep]
 
 
+@dataclasses.dataclass(frozen=True)
+class PathMetrics:
+    """The metrics of a planned path; its fields are the keys of ``robotnav plan --json``."""
+
+    length_m: float
+    turning_points: int
+    total_turn_rad: float
+    max_curvature_inv_m: float
+    min_clearance_m: float
+    path_nodes: int
+    expanded_nodes: int
+    plan_time_ms: float
+
+    def as_dict(self) -> dict[str, float]:
+        """The fields by name (JSON-ready; the counts stay ints)."""
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TrajectoryMetrics:
+    """The metrics of a driven trajectory (see :func:`trajectory_metrics`)."""
+
+    length_m: float
+    turning_points: int
+    total_turn_rad: float
+    max_curvature_inv_m: float
+    min_clearance_m: float
+    key_points: np.ndarray  # the simplified vertices, (K, 2)
+
+
 def path_metrics(points, key_points, distance_field: DistanceField | None, *,
                  turn_threshold_rad: float = TURN_THRESHOLD_RAD, path_nodes: int = 0,
-                 expanded_nodes: int = 0, plan_time_ms: float = 0.0) -> dict:
+                 expanded_nodes: int = 0, plan_time_ms: float = 0.0) -> PathMetrics:
     """The metrics of a planned path (the keys of ``robotnav plan --json``)."""
-    return {
-        "length_m": path_length(points),
-        "turning_points": turning_points(key_points, turn_threshold_rad),
-        "total_turn_rad": total_turn_rad(points),
-        "max_curvature_inv_m": max_curvature(points),
-        "min_clearance_m": min_clearance(points, distance_field) if distance_field is not None else float("nan"),
-        "path_nodes": int(path_nodes),
-        "expanded_nodes": int(expanded_nodes),
-        "plan_time_ms": float(plan_time_ms),
-    }
+    return PathMetrics(
+        length_m=path_length(points),
+        turning_points=turning_points(key_points, turn_threshold_rad),
+        total_turn_rad=total_turn_rad(points),
+        max_curvature_inv_m=max_curvature(points),
+        min_clearance_m=min_clearance(points, distance_field) if distance_field is not None else float("nan"),
+        path_nodes=int(path_nodes),
+        expanded_nodes=int(expanded_nodes),
+        plan_time_ms=float(plan_time_ms),
+    )
 
 
 def trajectory_metrics(xy, distance_field: DistanceField | None = None, *,
                        dp_tolerance_m: float = 0.03, turn_threshold_rad: float = TURN_THRESHOLD_RAD,
                        merge_within_m: float = 0.5, spacing_m: float = CURVATURE_SPACING_M,
-                       smoothing_window_m: float = 0.3) -> dict:
+                       smoothing_window_m: float = 0.3) -> TrajectoryMetrics:
     """Metrics of a driven trajectory: a dense, slightly noisy polyline (e.g. from the simulator).
 
     The trajectory is resampled every ``spacing_m`` and smoothed with a Savitzky-Golay filter
@@ -181,8 +212,7 @@ def trajectory_metrics(xy, distance_field: DistanceField | None = None, *,
     curve simplified by Douglas-Peucker with ``dp_tolerance_m`` gives the turning points (heading
     changes above ``turn_threshold_rad``, same-sign changes within ``merge_within_m`` merged) and
     the total turn (noise would inflate a sum over the dense curve). Min clearance is taken on
-    the raw points. Returns the keys length_m, turning_points, total_turn_rad,
-    max_curvature_inv_m, min_clearance_m, key_points (the simplified vertices, (K, 2)).
+    the raw points.
     """
     raw = _clean(xy)
     r = resample(raw, spacing_m)
@@ -192,11 +222,11 @@ def trajectory_metrics(xy, distance_field: DistanceField | None = None, *,
                       savgol_filter(r[:, 1], win, 2, mode="interp")], axis=-1)
         r[0], r[-1] = raw[0], raw[-1]
     simple = douglas_peucker(r, dp_tolerance_m)
-    return {
-        "length_m": path_length(r),
-        "turning_points": turning_points(simple, turn_threshold_rad, merge_within_m),
-        "total_turn_rad": total_turn_rad(simple),
-        "max_curvature_inv_m": max_curvature(r, spacing_m),
-        "min_clearance_m": min_clearance(raw, distance_field) if distance_field is not None else float("nan"),
-        "key_points": simple,
-    }
+    return TrajectoryMetrics(
+        length_m=path_length(r),
+        turning_points=turning_points(simple, turn_threshold_rad, merge_within_m),
+        total_turn_rad=total_turn_rad(simple),
+        max_curvature_inv_m=max_curvature(r, spacing_m),
+        min_clearance_m=min_clearance(raw, distance_field) if distance_field is not None else float("nan"),
+        key_points=simple,
+    )

@@ -36,8 +36,8 @@ def plot_plans(out_path: str | pathlib.Path, grid: OccupancyGrid, inflation_radi
     for i, r in enumerate(results):
         col = _COLOURS[i % len(_COLOURS)]
         m = r.metrics
-        label = (f"{r.planner}{' + Bézier' if r.smoothed else ''}: {m['length_m']:.2f} m, "
-                 f"{m['turning_points']} turns, {m['path_nodes']} nodes")
+        label = (f"{r.planner}{' + Bézier' if r.smoothed else ''}: {m.length_m:.2f} m, "
+                 f"{m.turning_points} turns, {m.path_nodes} nodes")
         raw = r.raw_points
         ax.plot(raw[:, 0], raw[:, 1], ".", color=col, ms=2.5, alpha=0.6)
         ax.plot(raw[:, 0], raw[:, 1], "--", color=col, lw=0.8, alpha=0.6)

@@ -23,8 +23,8 @@ def driven_path_metrics(xy: np.ndarray, distance_field) -> dict:
     if len(xy) < 2:
         return {"turning_points": 0, "total_turn_rad": 0.0, "max_curvature_inv_m": 0.0}
     m = trajectory_metrics(xy, distance_field)
-    return {"turning_points": int(m["turning_points"]), "total_turn_rad": round(float(m["total_turn_rad"]), 6),
-            "max_curvature_inv_m": round(float(m["max_curvature_inv_m"]), 6)}
+    return {"turning_points": int(m.turning_points), "total_turn_rad": round(float(m.total_turn_rad), 6),
+            "max_curvature_inv_m": round(float(m.max_curvature_inv_m), 6)}
 
 
 class Recorder:
