@@ -6,7 +6,9 @@ small hooks. A threaded backend pushes data with ``_publish_*`` from its reader 
 that produces data on demand (the simulator) overrides ``_poll()``, which the public getters call.
 
 Every backend class has a ``Params`` frozen dataclass (its config keys) and is built as
-``Backend(params, clock=..., **collaborators)`` by :mod:`drivers.registry`.
+``Backend(params, deps)``: ``deps`` is one :class:`DriverDeps`, the same type for every backend,
+holding what the application hands the drivers (clock, random generator, the simulated world,
+the safety layer's staleness limit, the robot's wheel limits, injected buses).
 """
 
 from __future__ import annotations
@@ -17,12 +19,12 @@ import logging
 import math
 import threading
 from abc import ABC, abstractmethod
-from typing import Iterable
+from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 
 from robotnav.core.clock import Clock
-from robotnav.core.types import DeviceHealth, DeviceInfo, ImuSample, LaserScan, WheelState
+from robotnav.core.types import DeviceHealth, DeviceInfo, ImuSample, LaserScan, Pose2D, WheelState
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +38,80 @@ def _finite(small: np.ndarray) -> bool:
 @dataclasses.dataclass(frozen=True)
 class NoParams:
     """A backend with no configuration keys."""
+
+
+class SimRobot(Protocol):
+    """The simulated robot's wheel properties, as the simulated motor controller reads them."""
+
+    @property
+    def max_wheel_speed_radps(self) -> float: ...
+
+    @property
+    def encoder_counts_per_rev(self) -> int: ...
+
+
+class SimWorld(Protocol):
+    """What the simulated backends use of the simulated world (``robotnav.sim.World``), written
+    here because the drivers may not import the simulator."""
+
+    @property
+    def robot(self) -> SimRobot: ...
+
+    def add_step_hook(self, fn: Callable[[float], None]) -> None: ...
+
+    def remove_step_hook(self, fn: Callable[[float], None]) -> None: ...
+
+    def scan(self, times: np.ndarray, angles_laser: np.ndarray, mount: Pose2D,
+             max_range_m: float) -> np.ndarray: ...
+
+    def set_wheel_command(self, wheel_speeds_radps: Any) -> None: ...
+
+    def encoder_counts(self) -> list[int]: ...
+
+    def recent_states(self, k: int = 2) -> list[tuple]: ...
+
+    def motion_at(self, times: Any) -> np.ndarray: ...
+
+
+class SMBusLike(Protocol):
+    """The part of smbus2.SMBus an I2C driver uses (``drivers.imu.fake_smbus`` has it too)."""
+
+    def read_byte_data(self, i2c_addr: int, register: int, force: Any = None) -> int: ...
+
+    def read_i2c_block_data(self, i2c_addr: int, register: int, length: int,
+                            force: Any = None) -> list[int]: ...
+
+    def write_byte_data(self, i2c_addr: int, register: int, value: int, force: Any = None) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class DriverDeps:
+    """Everything a backend is handed besides its ``Params``: one explicit object, the same type
+    for every backend. A field left None means the backend's own default (its ``Params`` or the
+    family's); a backend that needs a field it was not given (a simulated one without a world)
+    raises a ValueError naming it."""
+
+    clock: Clock
+    rng: np.random.Generator | None = None  # simulated backends' noise; None: a fixed seed
+    world: SimWorld | None = None  # the simulated world: sim backends only
+    stale_after_s: float | None = None  # the safety layer's limit; None: the backend's Params
+    max_wheel_speed_radps: float | None = None  # motors: the robot's wheel-speed limit
+    counts_per_rev: int | None = None  # motors: encoder counts per wheel revolution
+    smbus: SMBusLike | None = None  # I2C: an open bus (tests: FakeMpu9250); None opens /dev/i2c-N
+    can_bus_factory: Callable[[], Any] | None = None  # CAN: makes the python-can bus; None: can.Bus
+    threaded: bool = True  # False: sample on demand when a getter is called (deterministic tests)
+
+    def need_world(self, who: str) -> SimWorld:
+        """The simulated world, or a ValueError naming the backend that needed it."""
+        if self.world is None:
+            raise ValueError(f"{who} needs the simulated world (DriverDeps.world)")
+        return self.world
+
+    def stale_or(self, default_s: float) -> float:
+        """The staleness limit: the one handed in, else ``default_s`` (the backend's Params)."""
+        return default_s if self.stale_after_s is None else float(self.stale_after_s)
 
 
 class Driver:

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from drivers.base import Imu, Lidar, MotorController
+from drivers.base import DriverDeps, Imu, Lidar, MotorController
 from robotnav.core.configschema import param
 from robotnav.core.types import DeviceInfo, ImuSample, LaserScan, WheelState
 
@@ -26,8 +26,8 @@ class MockLidar(Lidar):
         rate_hz: float = param(10.0, gt=0)
         room_radius_m: float = param(3.0, gt=0)
 
-    def __init__(self, params: Params, *, clock, stale_after_s: float = 0.5, **_) -> None:
-        super().__init__(clock, stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(0.5))
         self.params = params
         self._next_t: float | None = None
         self._queued: list[LaserScan] = []
@@ -62,8 +62,8 @@ class MockImu(Imu):
         rate_hz: float = param(100.0, gt=0)
         gyro_z_radps: float = 0.0
 
-    def __init__(self, params: Params, *, clock, stale_after_s: float = 0.1, **_) -> None:
-        super().__init__(clock, stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(0.1))
         self.params = params
         self._last_t: float | None = None
 
@@ -74,9 +74,9 @@ class MockImu(Imu):
         dt = 1.0 / self.params.rate_hz
         t = now if self._last_t is None else self._last_t + dt
         while t <= now + 1e-12:
-            self._publish_sample(ImuSample(stamp=t, accel=[0.0, 0.0, GRAVITY_MPS2],
-                                           gyro=[0.0, 0.0, self.params.gyro_z_radps],
-                                           mag=[2e-5, 0.0, -4e-5]))
+            self._publish_sample(ImuSample(stamp=t, accel=np.array([0.0, 0.0, GRAVITY_MPS2]),
+                                           gyro=np.array([0.0, 0.0, self.params.gyro_z_radps]),
+                                           mag=np.array([2e-5, 0.0, -4e-5])))
             self._last_t = t
             t += dt
 
@@ -92,14 +92,16 @@ class MockMotors(MotorController):
         counts_per_rev: int = param(2048, gt=0)
         watchdog_s: float = param(0.2, gt=0)
 
-    def __init__(self, params: Params, *, clock, max_wheel_speed_radps: float = 30.0,
-                 stale_after_s: float = 0.2, **_) -> None:
-        super().__init__(clock, max_wheel_speed_radps, stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        wmax = 30.0 if deps.max_wheel_speed_radps is None else deps.max_wheel_speed_radps
+        super().__init__(deps.clock, wmax, deps.stale_or(0.2))
         self.params = params
+        # the robot's encoders when the application says (wiring does), else the mock's own
+        self.counts_per_rev = params.counts_per_rev if deps.counts_per_rev is None else int(deps.counts_per_rev)
         self.sent: list[tuple[float, np.ndarray]] = []  # (time, command) as the MCU received it
         self._speed = np.zeros(4)
         self._angle = np.zeros(4)  # wheel angle, rad
-        self._t = clock.now()
+        self._t = deps.clock.now()
         self._last_cmd_t = -math.inf
 
     def _advance(self) -> None:
@@ -129,6 +131,6 @@ class MockMotors(MotorController):
         if not self._opened:
             return
         self._advance()
-        counts = np.floor(self._angle / (2 * math.pi) * self.params.counts_per_rev).astype(np.int64)
+        counts = np.floor(self._angle / (2 * math.pi) * self.counts_per_rev).astype(np.int64)
         self._publish_state(WheelState(stamp=self._t, encoder_counts=counts,
                                        wheel_speeds_radps=self._speed.copy()))

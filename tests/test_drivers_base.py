@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from drivers.base import DriverDeps
 from drivers.mock import MockLidar, MockMotors
 from drivers.registry import Registry, registry
 from robotnav.core.clock import SimClock
@@ -28,7 +29,7 @@ def test_registry_reports_unimportable_backend_no_fallback():
 
 def test_lidar_staleness_and_bad_scan_counting():
     clock = SimClock()
-    lidar = MockLidar(MockLidar.Params(rate_hz=10), clock=clock, stale_after_s=0.5)
+    lidar = MockLidar(MockLidar.Params(rate_hz=10), DriverDeps(clock, stale_after_s=0.5))
     assert not lidar.health().ok and lidar.health().status == "no data yet"
     with lidar:
         scan = lidar.latest_scan()
@@ -46,8 +47,8 @@ def test_lidar_staleness_and_bad_scan_counting():
 
 def test_motor_command_validation_clipping_and_watchdog():
     clock = SimClock()
-    m = MockMotors(MockMotors.Params(counts_per_rev=1000, watchdog_s=0.2), clock=clock,
-                   max_wheel_speed_radps=10.0)
+    m = MockMotors(MockMotors.Params(counts_per_rev=1000, watchdog_s=0.2),
+                   DriverDeps(clock, max_wheel_speed_radps=10.0))
     with m:
         m.command([20.0, 10.0, -5.0, 0.0])  # over the limit: scaled together
         np.testing.assert_allclose(m.sent[-1][1], [10.0, 5.0, -2.5, 0.0])

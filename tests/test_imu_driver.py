@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from drivers.base import DriverDeps
 from drivers.imu import registers as R
 from drivers.imu.fake_smbus import ConstantMotion, FakeMpu9250
 from drivers.imu.mpu9250 import Mpu9250
@@ -30,7 +31,7 @@ def make(bus=None, clock=None, **kw):
     clock = clock or SimClock()
     bus = bus or FakeMpu9250(ConstantMotion(mag=FIELD), clock=clock)
     params = Mpu9250.Params(**{"reset_wait_s": 0.0, **kw})
-    return Mpu9250(params, clock=clock, bus=bus, threaded=False), bus, clock
+    return Mpu9250(params, DriverDeps(clock, smbus=bus, threaded=False)), bus, clock
 
 
 def collect(imu, clock, n):
@@ -264,7 +265,7 @@ def test_sleeping_chip_is_woken():
 def test_sampling_thread_with_a_real_clock():
     clock = MonotonicClock()
     bus = FakeMpu9250(clock=clock)
-    imu = Mpu9250(Mpu9250.Params(rate_hz=200, reset_wait_s=0.0), clock=clock, bus=bus)
+    imu = Mpu9250(Mpu9250.Params(rate_hz=200, reset_wait_s=0.0), DriverDeps(clock, smbus=bus))
     got = []
     with imu:
         deadline = time.monotonic() + 5.0

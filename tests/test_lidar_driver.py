@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import rplidar
 
+from drivers.base import DriverDeps
 from drivers.lidar.emulator import RPLidarEmulator
 from drivers.lidar.rplidar_backend import HardenedRPLidar, RPLidarBackend
 from robotnav.core.clock import MonotonicClock
@@ -48,7 +49,7 @@ def emulator():
 
 
 def backend(emu, **kw):
-    return RPLidarBackend(RPLidarBackend.Params(port=emu.path, **{**FAST, **kw}), clock=MonotonicClock())
+    return RPLidarBackend(RPLidarBackend.Params(port=emu.path, **{**FAST, **kw}), DriverDeps(MonotonicClock()))
 
 
 def scans(b, n, timeout_s=3.0):
@@ -289,7 +290,7 @@ def test_unclean_shutdown_device_still_scanning(emulator):
 
 
 def test_missing_port_is_a_device_error_naming_it():
-    b = RPLidarBackend(RPLidarBackend.Params(port="/dev/does-not-exist-42", **FAST), clock=MonotonicClock())
+    b = RPLidarBackend(RPLidarBackend.Params(port="/dev/does-not-exist-42", **FAST), DriverDeps(MonotonicClock()))
     with pytest.raises(DeviceError, match="/dev/does-not-exist-42"):
         b.open()
 

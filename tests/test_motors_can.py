@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from helpers import wait_for
 
+from drivers.base import DriverDeps
 from drivers.motors.emulator import BoardConfig, CanEmulator, McuFirmware
 from drivers.motors.mcu_can import McuCan
 from robotnav.core.clock import MonotonicClock
@@ -34,8 +35,8 @@ def emulator(channel, node=1, **board):
 
 def make_driver(channel, node=1, bus_factory=None, **kw):
     return McuCan(McuCan.Params(interface="virtual", channel=channel, node_id=node, **kw),
-                  clock=MonotonicClock(), counts_per_rev=CPR, max_wheel_speed_radps=30.0,
-                  bus_factory=bus_factory)
+                  DriverDeps(MonotonicClock(), counts_per_rev=CPR, max_wheel_speed_radps=30.0,
+                             can_bus_factory=bus_factory))
 
 
 def drive(d, speeds, duration_s, rate_hz=20.0):

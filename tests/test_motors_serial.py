@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from helpers import wait_for
 
+from drivers.base import DriverDeps
 from drivers.motors.emulator import BoardConfig, McuFirmware, SerialEmulator
 from drivers.motors.mcu_serial import McuSerial
 from robotnav.core.clock import MonotonicClock
@@ -31,8 +32,8 @@ def emu():
 
 
 def make_driver(path, **kw):
-    return McuSerial(McuSerial.Params(port=path, **kw), clock=MonotonicClock(), counts_per_rev=CPR,
-                     max_wheel_speed_radps=30.0)
+    return McuSerial(McuSerial.Params(port=path, **kw),
+                     DriverDeps(MonotonicClock(), counts_per_rev=CPR, max_wheel_speed_radps=30.0))
 
 
 def drive(d, speeds, duration_s, rate_hz=20.0):

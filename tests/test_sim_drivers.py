@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from drivers.base import DriverDeps
 from drivers.imu.sim import GRAVITY_MPS2, SimImu
 from drivers.lidar.sim import SimLidar
 from drivers.motors.sim import SimMotors
@@ -42,7 +43,7 @@ def test_registry_names_the_sim_backends():
 
 def test_motor_watchdog_stops_the_wheels_and_commands_keep_them_going():
     clock, world = _setup()
-    m = SimMotors(SimMotors.Params(watchdog_s=0.2), clock=clock, world=world)
+    m = SimMotors(SimMotors.Params(watchdog_s=0.2), DriverDeps(clock, world=world))
     with m:
         m.command([5.0] * 4)
         _run(clock, world, 0.15)
@@ -61,7 +62,7 @@ def test_motor_watchdog_stops_the_wheels_and_commands_keep_them_going():
 
 def test_motor_reports_encoders_at_the_report_rate():
     clock, world = _setup()
-    m = SimMotors(SimMotors.Params(report_rate_hz=50.0), clock=clock, world=world)
+    m = SimMotors(SimMotors.Params(report_rate_hz=50.0), DriverDeps(clock, world=world))
     stamps = []
     with m:
         m.command([6.0, 6.0, 6.0, 6.0])
@@ -84,7 +85,7 @@ def test_lidar_scans_the_walls_with_noise_dropouts_and_the_mount():
     clock, world = _setup(Pose2D(2.0, 2.0, 0.0))
     p = SimLidar.Params(beams=360, rate_hz=10.0, range_noise_frac=0.01, dropout_prob=0.05,
                         mount_x_m=0.1, mount_yaw_rad=math.pi / 2)
-    lidar = SimLidar(p, clock=clock, world=world, rng=np.random.default_rng(5))
+    lidar = SimLidar(p, DriverDeps(clock, rng=np.random.default_rng(5), world=world))
     with lidar:
         assert lidar.latest_scan() is None
         _run(clock, world, 0.1)
@@ -108,7 +109,7 @@ def test_lidar_scans_the_walls_with_noise_dropouts_and_the_mount():
 def test_lidar_is_deterministic_for_a_seed():
     def one(seed):
         clock, world = _setup()
-        lidar = SimLidar(SimLidar.Params(), clock=clock, world=world, rng=np.random.default_rng(seed))
+        lidar = SimLidar(SimLidar.Params(), DriverDeps(clock, rng=np.random.default_rng(seed), world=world))
         with lidar:
             _run(clock, world, 0.1)
             return lidar.latest_scan().ranges
@@ -120,7 +121,7 @@ def test_lidar_is_deterministic_for_a_seed():
 def test_imu_samples_at_rate_with_bias_and_distorted_magnetometer():
     clock, world = _setup(Pose2D(2.0, 2.0, 0.7))
     p = SimImu.Params()
-    imu = SimImu(p, clock=clock, world=world, rng=np.random.default_rng(2))
+    imu = SimImu(p, DriverDeps(clock, rng=np.random.default_rng(2), world=world))
     with imu:
         _run(clock, world, 1.0)
         samples = imu.read_samples()
@@ -140,7 +141,7 @@ def test_imu_samples_at_rate_with_bias_and_distorted_magnetometer():
 
 def test_imu_sees_the_robot_turn():
     clock, world = _setup()
-    imu = SimImu(SimImu.Params(gyro_noise_radps=0.0), clock=clock, world=world)
+    imu = SimImu(SimImu.Params(gyro_noise_radps=0.0), DriverDeps(clock, world=world))
     with imu:
         world.set_wheel_command([-5.0, 5.0, -5.0, 5.0])  # turn on the spot
         _run(clock, world, 1.0)
@@ -161,7 +162,7 @@ def _moving(params=None):
 def test_lidar_measures_beside_the_loop_and_publishes_each_revolution_when_complete():
     clock, world = _moving()
     p = SimLidar.Params(beams=360, range_noise_frac=0.0, dropout_prob=0.0)
-    lidar = SimLidar(p, clock=clock, world=world)
+    lidar = SimLidar(p, DriverDeps(clock, world=world))
     with lidar:
         _run(clock, world, 0.29)  # nobody asks for a scan: the driver measures anyway
         assert lidar.counters()["scans"] == 2
@@ -182,7 +183,7 @@ def test_lidar_measures_beside_the_loop_and_publishes_each_revolution_when_compl
 def test_imu_publishes_each_sample_at_its_time_from_the_physics_steps():
     clock, world = _moving(SimParams(wheel_slip_std=0.0, physics_rate_hz=300.0))
     p = SimImu.Params(rate_hz=70.0, gyro_noise_radps=0.0, accel_noise_mps2=0.0, mag_noise_t=0.0)
-    imu = SimImu(p, clock=clock, world=world)
+    imu = SimImu(p, DriverDeps(clock, world=world))
     with imu:
         _run(clock, world, 0.5)
         assert imu.counters()["samples"] == 36  # k = 0 .. 35 at 70 Hz, nobody reading
@@ -208,7 +209,7 @@ def test_imu_publishes_each_sample_at_its_time_from_the_physics_steps():
 def test_imu_noise_is_deterministic_for_a_seed():
     def one(seed):
         clock, world = _moving()
-        imu = SimImu(SimImu.Params(), clock=clock, world=world, rng=np.random.default_rng(seed))
+        imu = SimImu(SimImu.Params(), DriverDeps(clock, rng=np.random.default_rng(seed), world=world))
         with imu:
             _run(clock, world, 3.0)  # more samples than one noise block
             return np.array([np.concatenate([s.gyro, s.accel, s.mag]) for s in imu.read_samples()])

@@ -1,7 +1,7 @@
 """The ``mpu9250`` backend: an MPU-9250 / MPU-9255 / MPU-6500 IMU on I2C, through smbus2.
 
-The SMBus object is injected (``Mpu9250(params, clock=clock, bus=fake)``); with ``bus=None`` the
-driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`drivers.imu.registers`.
+The SMBus object is injected (``Mpu9250(params, DriverDeps(clock, smbus=fake))``); with
+``smbus=None`` the driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`drivers.imu.registers`.
 
 * **Probe**: WHO_AM_I 0x71 is an MPU-9250, 0x73 an MPU-9255, 0x70 an MPU-6500 (no magnetometer:
   said plainly, and the driver runs without one); anything else is a DeviceError naming the value.
@@ -15,7 +15,7 @@ driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`driver
 * **Output**: SI units (m/s², rad/s, T), calibrated (:mod:`drivers.imu.calibration`), then rotated
   into base_link by ``mount_rpy_rad``.
 * **Sampling**: a thread at ``rate_hz`` (timestamps from the injected clock). With
-  ``threaded=False`` the driver samples on demand instead (one sample per period of the clock,
+  ``DriverDeps(threaded=False)`` the driver samples on demand instead (one sample per period of the clock,
   when a getter is called): deterministic tests and single-threaded simulation.
 * **Errors**: an I2C error (OSError: 121 NACK, 5 EIO, ...) is counted; after
   ``max_consecutive_errors`` in a row the IMU is reported failed (the stack degrades to odometry
@@ -34,10 +34,9 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from drivers.base import Imu
+from drivers.base import DriverDeps, Imu, SMBusLike
 from drivers.imu import registers as R
 from drivers.imu.calibration import NO_CALIBRATION, ImuCalibration, load_calibration
-from robotnav.core.clock import Clock
 from robotnav.core.configschema import Invalid, param
 from robotnav.core.errors import DeviceError
 from robotnav.core.types import DeviceInfo, ImuSample
@@ -70,16 +69,14 @@ class Mpu9250(Imu):
             if any(not math.isfinite(a) or abs(a) > 2 * math.pi for a in self.mount_rpy_rad):
                 raise Invalid("mount_rpy_rad", "three angles in radians within ±2π", list(self.mount_rpy_rad))
 
-    def __init__(self, params: Params, *, clock: Clock, bus=None, threaded: bool = True,
-                 calibration: ImuCalibration | None = None, stale_after_s: float | None = None, **_) -> None:
-        super().__init__(clock, params.stale_after_s if stale_after_s is None else stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(params.stale_after_s))
         self.params = params
-        self._bus = bus
-        self._owns_bus = bus is None
-        self.threaded = threaded
-        if calibration is None:
-            calibration = load_calibration(params.calibration_file) if params.calibration_file else NO_CALIBRATION
-        self.calibration = calibration
+        self._bus: SMBusLike | None = deps.smbus
+        self._owns_bus = deps.smbus is None
+        self.threaded = deps.threaded
+        self.calibration: ImuCalibration = (load_calibration(params.calibration_file)
+                                            if params.calibration_file else NO_CALIBRATION)
         self._rot = Rotation.from_euler("xyz", params.mount_rpy_rad).as_matrix()  # chip → base_link
         self._a_scale = R.GRAVITY_MPS2 / R.ACCEL_FULL_SCALE[params.accel_range_g][1]
         self._g_scale = math.radians(1.0) / R.GYRO_FULL_SCALE[params.gyro_range_dps][1]

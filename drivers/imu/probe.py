@@ -15,6 +15,7 @@ import threading
 
 import numpy as np
 
+from drivers.base import DriverDeps
 from drivers.imu.mpu9250 import Mpu9250
 from robotnav.core.clock import MonotonicClock
 from robotnav.core.errors import UsageError
@@ -54,7 +55,7 @@ def run(args) -> int:
         bus = FakeMpu9250(who_am_i=FAKE_CHIPS[args.fake], address=args.address, clock=clock,
                           noise_std=(0.02, 0.002, 0.3e-6), seed=1)
     params = Mpu9250.Params(bus=args.bus, address=args.address, rate_hz=args.rate_hz)
-    imu = Mpu9250(params, clock=clock, bus=bus)
+    imu = Mpu9250(params, DriverDeps(clock, smbus=bus))
     accel, gyro, mag = [], [], []
     with imu:
         info = imu.identity()

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from drivers.base import Imu
+from drivers.base import DriverDeps, Imu
 from robotnav.core.configschema import Invalid, param
 from robotnav.core.types import DeviceInfo, ImuSample
 
@@ -45,12 +45,11 @@ class SimImu(Imu):
                 raise Invalid("mag_soft_iron", "a list of 9 numbers (3 x 3, row-major)",
                               len(self.mag_soft_iron))
 
-    def __init__(self, params: Params, *, clock, world, rng: np.random.Generator | None = None,
-                 **_) -> None:
-        super().__init__(clock, params.stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(params.stale_after_s))
         self.params = params
-        self.world = world
-        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.world = deps.need_world("the simulated imu")
+        self.rng = deps.rng if deps.rng is not None else np.random.default_rng(0)
         self._dt = 1.0 / params.rate_hz
         self._next_k: int | None = None
         self._t0 = 0.0

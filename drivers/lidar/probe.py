@@ -12,6 +12,7 @@ import pathlib
 
 import numpy as np
 
+from drivers.base import DriverDeps
 from drivers.lidar.rplidar_backend import RPLidarBackend
 from robotnav.core.clock import MonotonicClock
 from robotnav.core.errors import DeviceError, UsageError
@@ -35,7 +36,7 @@ def run(args) -> int:
     if not args.timeout_s > 0:
         raise UsageError(f"--timeout-s: expected a number > 0, got {args.timeout_s}")
     params = RPLidarBackend.Params(port=args.port, baudrate=args.baud, scan_mode=args.mode)
-    backend = RPLidarBackend(params, clock=MonotonicClock())
+    backend = RPLidarBackend(params, DriverDeps(MonotonicClock()))
     report: dict = {"port": args.port, "mode": args.mode}
     with backend:
         info = backend.info()

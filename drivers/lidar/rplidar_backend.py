@@ -37,8 +37,7 @@ import numpy as np
 import serial
 from rplidar import GET_HEALTH_BYTE, HEALTH_LEN, HEALTH_TYPE, RESET_BYTE, RPLidar, RPLidarException
 
-from drivers.base import Lidar
-from robotnav.core.clock import Clock
+from drivers.base import DriverDeps, Lidar
 from robotnav.core.configschema import Invalid, param
 from robotnav.core.errors import DeviceError
 from robotnav.core.types import DeviceInfo, LaserScan, Pose2D, wrap_angle
@@ -358,8 +357,8 @@ class RPLidarBackend(Lidar):
             if self.range_max_m <= self.range_min_m:
                 raise Invalid("range_max_m", f"a number > range_min_m ({self.range_min_m:g})", self.range_max_m)
 
-    def __init__(self, params: Params, *, clock: Clock, stale_after_s: float | None = None, **_) -> None:
-        super().__init__(clock, params.stale_after_s if stale_after_s is None else stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(params.stale_after_s))
         self.params = params
         self.mount = Pose2D(params.mount_x_m, params.mount_y_m, params.mount_yaw_rad)
         self._lidar: HardenedRPLidar | None = None

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from drivers.base import Lidar
+from drivers.base import DriverDeps, Lidar
 from robotnav.core.configschema import Invalid, param
 from robotnav.core.types import DeviceInfo, LaserScan, Pose2D
 
@@ -39,19 +39,18 @@ class SimLidar(Lidar):
         mount_x_m: float = 0.0
         mount_y_m: float = 0.0
         mount_yaw_rad: float = param(0.0, ge=-math.pi, le=math.pi)
-        stale_after_s: float = param(0.5, gt=0.0)
+        stale_after_s: float = param(0.5, gt=0.0, doc="when DriverDeps gives none (wiring gives safety.scan_timeout_s)")
 
         def check(self) -> None:
             if self.range_max_m <= self.range_min_m:
                 raise Invalid("range_max_m", f"a number > range_min_m ({self.range_min_m:g})",
                               self.range_max_m)
 
-    def __init__(self, params: Params, *, clock, world, rng: np.random.Generator | None = None,
-                 **_) -> None:
-        super().__init__(clock, params.stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(params.stale_after_s))
         self.params = params
-        self.world = world
-        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.world = deps.need_world("the simulated lidar")
+        self.rng = deps.rng if deps.rng is not None else np.random.default_rng(0)
         n = params.beams
         self.period_s = 1.0 / params.rate_hz
         self._angles = -math.pi + (np.arange(n) + 1.0) * (2.0 * math.pi / n)  # in (-pi, pi]

@@ -155,12 +155,7 @@ class McuCan(McuDriver):
         # CAN has no byte errors to ride out, and a pulled cable or bus-off shows only as silence
         link_timeout_s: float = param(0.06, gt=0, doc="no data for this long: link down")
 
-    def __init__(self, params: Params, *, clock, bus_factory: Callable[[], can.BusABC] | None = None,
-                 **kwargs) -> None:
-        self._bus_factory = bus_factory
-        super().__init__(params, clock=clock, **kwargs)
-
     def _make_transport(self) -> Transport:
         p = self.params
         return CanTransport(p.interface, p.channel, p.node_id, p.bitrate, count=self.count,
-                            bus_factory=self._bus_factory)
+                            bus_factory=self.deps.can_bus_factory)

@@ -14,7 +14,7 @@ from typing import Iterable
 
 import numpy as np
 
-from drivers.base import MotorController
+from drivers.base import DriverDeps, MotorController
 from firmware_proto.link import (
     WHEEL_CMD_MAX_RADPS,
     HandshakeError,
@@ -58,14 +58,16 @@ class McuLinkParams:
 class McuDriver(MotorController):
     """A motor controller reached through firmware_proto over some transport."""
 
-    def __init__(self, params: McuLinkParams, *, clock, max_wheel_speed_radps: float = 30.0,
-                 counts_per_rev: int = 1320, stale_after_s: float | None = None, **_) -> None:
+    def __init__(self, params: McuLinkParams, deps: DriverDeps) -> None:
+        clock = deps.clock
+        max_wheel_speed_radps = 30.0 if deps.max_wheel_speed_radps is None else deps.max_wheel_speed_radps
+        counts_per_rev = 1320 if deps.counts_per_rev is None else deps.counts_per_rev
+        self.deps = deps
         if max_wheel_speed_radps > WHEEL_CMD_MAX_RADPS:
             log.warning("motors: max_wheel_speed_radps %.3g exceeds the protocol's %.3g; using %.3g",
                         max_wheel_speed_radps, WHEEL_CMD_MAX_RADPS, WHEEL_CMD_MAX_RADPS)
             max_wheel_speed_radps = WHEEL_CMD_MAX_RADPS
-        super().__init__(clock, max_wheel_speed_radps,
-                         params.link_timeout_s if stale_after_s is None else stale_after_s)
+        super().__init__(clock, max_wheel_speed_radps, deps.stale_or(params.link_timeout_s))
         self.params = params
         self.counts_per_rev = int(counts_per_rev)
         self._failure = "not connected"

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from drivers.base import DriverDeps
 from robotnav.core.clock import MonotonicClock
 
 
@@ -27,17 +28,15 @@ def add_arguments(p) -> None:
 
 
 def _driver(args):
-    clock = MonotonicClock()
+    deps = DriverDeps(MonotonicClock(), counts_per_rev=args.counts_per_rev)
     common = {"handshake_timeout_s": args.timeout}
     if args.port:
         from drivers.motors.mcu_serial import McuSerial
 
-        return McuSerial(McuSerial.Params(port=args.port, baud=args.baud, **common), clock=clock,
-                         counts_per_rev=args.counts_per_rev)
+        return McuSerial(McuSerial.Params(port=args.port, baud=args.baud, **common), deps)
     from drivers.motors.mcu_can import McuCan
 
-    return McuCan(McuCan.Params(interface=args.interface, channel=args.can, node_id=args.node, **common),
-                  clock=clock, counts_per_rev=args.counts_per_rev)
+    return McuCan(McuCan.Params(interface=args.interface, channel=args.can, node_id=args.node, **common), deps)
 
 
 def run(args) -> int:

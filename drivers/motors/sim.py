@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from drivers.base import MotorController
+from drivers.base import DriverDeps, MotorController
 from robotnav.core.configschema import param
 from robotnav.core.types import DeviceInfo, WheelState
 
@@ -24,15 +24,15 @@ class SimMotors(MotorController):
     class Params:
         report_rate_hz: float = param(50.0, ge=10.0, le=1000.0)
         watchdog_s: float = param(0.2, gt=0.0)
-        stale_after_s: float = param(0.2, gt=0.0)
+        stale_after_s: float = param(0.2, gt=0.0, doc="when DriverDeps gives none (wiring gives safety.wheel_timeout_s)")
 
-    def __init__(self, params: Params, *, clock, world, rng: np.random.Generator | None = None,
-                 max_wheel_speed_radps: float | None = None, **_) -> None:
-        wmax = world.robot.max_wheel_speed_radps if max_wheel_speed_radps is None else max_wheel_speed_radps
-        super().__init__(clock, wmax, params.stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        world = deps.need_world("the simulated motor controller")
+        wmax = world.robot.max_wheel_speed_radps if deps.max_wheel_speed_radps is None else deps.max_wheel_speed_radps
+        super().__init__(deps.clock, wmax, deps.stale_or(params.stale_after_s))
         self.params = params
         self.world = world
-        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.rng = deps.rng if deps.rng is not None else np.random.default_rng(0)
         self._period = 1.0 / params.report_rate_hz
         self._last_cmd_t = -math.inf
         self._next_report = math.inf

@@ -24,6 +24,7 @@ import time
 
 import rplidar
 
+from drivers.base import DriverDeps
 from drivers.lidar.rplidar_backend import RPLidarBackend
 from robotnav.core.clock import MonotonicClock
 
@@ -101,7 +102,7 @@ def _library_run(path: str, scan_type: str):
 
 
 def _driver_run(path: str, mode: str):
-    b = RPLidarBackend(RPLidarBackend.Params(port=path, scan_mode=mode), clock=MonotonicClock())
+    b = RPLidarBackend(RPLidarBackend.Params(port=path, scan_mode=mode), DriverDeps(MonotonicClock()))
     return b.open, b.close, lambda: b.counters().get("scans", 0)
 
 

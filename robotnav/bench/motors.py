@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from drivers.base import DriverDeps
 from drivers.motors.emulator import McuFirmware, SerialEmulator
 from drivers.motors.mcu_serial import McuSerial
 from firmware_proto.link import cpu_seconds
@@ -25,7 +26,7 @@ from robotnav.core.clock import MonotonicClock
 
 def _driver_run(baud: int, duration_s: float) -> dict:
     with SerialEmulator(McuFirmware(), baud=baud) as emu:
-        d = McuSerial(McuSerial.Params(port=emu.path, baud=baud), clock=MonotonicClock(), counts_per_rev=1320)
+        d = McuSerial(McuSerial.Params(port=emu.path, baud=baud), DriverDeps(MonotonicClock(), counts_per_rev=1320))
         with d:
             time.sleep(0.3)
             states0 = d.counters().get("states", 0)

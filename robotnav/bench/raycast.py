@@ -107,6 +107,7 @@ def run(quick: bool = False) -> dict:
 
 
 def _sim_scan_ms(repeat: int) -> float:
+    from drivers.base import DriverDeps
     from drivers.lidar.sim import SimLidar
     from robotnav.core.clock import SimClock
     from robotnav.core.types import Pose2D
@@ -125,7 +126,7 @@ def _sim_scan_ms(repeat: int) -> float:
     for _ in range(50):
         world.step()
     clock.set(world.t)
-    lidar = SimLidar(SimLidar.Params(), clock=clock, world=world, rng=np.random.default_rng(1))
+    lidar = SimLidar(SimLidar.Params(), DriverDeps(clock, rng=np.random.default_rng(1), world=world))
     times = []
     for _ in range(repeat):
         times.append(median_ms(lambda: lidar._measure(world.t - lidar.period_s), repeat=1, warmup=0))

@@ -20,10 +20,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from drivers.base import Imu, Lidar, MotorController
 from robotnav.core.clock import PacedSimClock, SimClock
 from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.runtime.loop import ControlLoop
+from robotnav.runtime.wiring import driver_deps
 from robotnav.sim.params import SimParams
 from robotnav.sim.realtime import WorldClock
 from robotnav.sim.recorder import Recorder
@@ -46,9 +48,9 @@ class StackContext:
     goal_xy: tuple[float, float]
     goal_yaw: float | None
     clock: SimClock
-    lidar: Any
-    imu: Any
-    motors: Any
+    lidar: Lidar
+    imu: Imu
+    motors: MotorController
     mode: str = "hybrid"
 
 
@@ -61,7 +63,7 @@ def _drivers_config(config):
     from drivers.registry import registry
     from robotnav.core.errors import ConfigError
 
-    out = {}
+    out: dict[str, tuple[type, Any]] = {}
     for fam in ("lidar", "imu", "motors"):
         d = getattr(config.drivers, fam)
         if d.backend != "sim":
@@ -88,12 +90,12 @@ class Mission:
                            obstacles=list(scenario.obstacles), params=params, rng=world_rng,
                            t0=self.clock.now())
         drv = _drivers_config(config)
-        common = {"clock": self.clock, "world": self.world}
-        self.lidar = drv["lidar"][0](drv["lidar"][1], rng=lidar_rng, **common)
-        self.imu = drv["imu"][0](drv["imu"][1], rng=imu_rng, **common)
-        self.motors = drv["motors"][0](drv["motors"][1], rng=motor_rng,
-                                       max_wheel_speed_radps=config.limits.max_wheel_speed_radps,
-                                       **common)
+        rngs = {"lidar": lidar_rng, "imu": imu_rng, "motors": motor_rng}
+        made = {fam: cls(params, driver_deps(config, fam, self.clock, world=self.world, rng=rngs[fam]))
+                for fam, (cls, params) in drv.items()}
+        self.lidar: Lidar = made["lidar"]
+        self.imu: Imu = made["imu"]
+        self.motors: MotorController = made["motors"]
         self.recorder = Recorder(self.world, scenario.goal_xy, goal_tolerance_m)
         self.dt_s = 1.0 / params.physics_rate_hz
         self.period_s = 1.0 / config.loop.rate_hz

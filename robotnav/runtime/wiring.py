@@ -5,15 +5,16 @@ safety). Nothing else reads the configuration; everything else takes its collabo
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import logging
 
 import numpy as np
 
+from drivers.base import DriverDeps, Imu, Lidar, MotorController, SimWorld
 from drivers.registry import registry
 from robotnav.config import RobotConfig
 from robotnav.control.kinematics import kinematics_for
 from robotnav.control.safety import SafetyLayer
+from robotnav.core.clock import Clock
 from robotnav.core.types import Pose2D
 from robotnav.navigation.navigator import Navigator
 from robotnav.runtime.stack import MissionPlan, Stack
@@ -23,12 +24,12 @@ log = logging.getLogger(__name__)
 
 @dataclasses.dataclass
 class Drivers:
-    lidar: object
-    imu: object
-    motors: object
+    lidar: Lidar
+    imu: Imu
+    motors: MotorController
 
     def open_all(self) -> None:
-        opened = []
+        opened: list[Lidar | Imu | MotorController] = []
         try:
             for d in (self.motors, self.imu, self.lidar):
                 d.open()
@@ -44,28 +45,33 @@ class Drivers:
             d.close()
 
 
-def _construct(cls, params, **kwargs):
-    """Pass each backend the collaborators its constructor takes (sim backends take a world and a
-    random generator, the MPU9250 an SMBus, the real ones neither)."""
-    sig = inspect.signature(cls)
-    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-        return cls(params, **kwargs)
-    return cls(params, **{k: v for k, v in kwargs.items() if k in sig.parameters})
+FAMILIES = ("lidar", "imu", "motors")
 
 
-def build_drivers(cfg: RobotConfig, clock, *, world=None, seed: int | None = None) -> Drivers:
-    seeds = np.random.SeedSequence(seed if seed is not None else 0).spawn(3)
+def driver_deps(cfg: RobotConfig, family: str, clock: Clock, *, world: SimWorld | None = None,
+                rng: np.random.Generator | None = None) -> DriverDeps:
+    """What a backend of ``family`` is handed besides its Params: the clock, the world (sim
+    backends), its random generator, and the limits the rest of the configuration sets for it
+    (the safety layer's staleness limits, the robot's wheel-speed limit and encoder resolution)."""
+    common = DriverDeps(clock=clock, rng=rng, world=world)
+    if family == "lidar":
+        return dataclasses.replace(common, stale_after_s=cfg.safety.scan_timeout_s)
+    if family == "motors":
+        return dataclasses.replace(common, stale_after_s=cfg.safety.wheel_timeout_s,
+                                   max_wheel_speed_radps=cfg.limits.max_wheel_speed_radps,
+                                   counts_per_rev=cfg.geometry.encoder_counts_per_rev)
+    return common
+
+
+def build_drivers(cfg: RobotConfig, clock: Clock, *, world: SimWorld | None = None,
+                  seed: int | None = None) -> Drivers:
+    seeds = np.random.SeedSequence(seed if seed is not None else 0).spawn(len(FAMILIES))
     out = {}
-    for (fam, extra), ss in zip((
-            ("lidar", {"stale_after_s": cfg.safety.scan_timeout_s}),
-            ("imu", {}),
-            ("motors", {"stale_after_s": cfg.safety.wheel_timeout_s,
-                        "max_wheel_speed_radps": cfg.limits.max_wheel_speed_radps,
-                        "counts_per_rev": cfg.geometry.encoder_counts_per_rev})), seeds, strict=True):
+    for fam, ss in zip(FAMILIES, seeds, strict=True):
         dc = getattr(cfg.drivers, fam)
         cls = registry(fam).load(dc.backend, source=cfg.source, key=f"drivers.{fam}.backend")
-        out[fam] = _construct(cls, dc.params, clock=clock, world=world, rng=np.random.default_rng(ss), **extra)
-    return Drivers(**out)
+        out[fam] = cls(dc.params, driver_deps(cfg, fam, clock, world=world, rng=np.random.default_rng(ss)))
+    return Drivers(lidar=out["lidar"], imu=out["imu"], motors=out["motors"])
 
 
 def make_plan_fn(cfg: RobotConfig, planner_name: str):
