@@ -9,9 +9,19 @@ error, never a silent switch to another backend.
 from __future__ import annotations
 
 import importlib
-from typing import Mapping
+from typing import Any, Mapping, Protocol
 
+from drivers.base import DriverDeps
 from robotnav.core.errors import ConfigError
+
+
+class BackendClass(Protocol):
+    """A backend class as the registry hands it out: its config keys and ``cls(params, deps)``
+    (which returns the family's interface: a Lidar, an Imu or a MotorController)."""
+
+    Params: type
+
+    def __call__(self, params: Any, deps: DriverDeps) -> Any: ...
 
 
 class Registry:
@@ -24,7 +34,7 @@ class Registry:
     def names(self) -> list[str]:
         return sorted(self._entries)
 
-    def load(self, name: str, *, source: str = "<config>", key: str = "") -> type:
+    def load(self, name: str, *, source: str = "<config>", key: str = "") -> BackendClass:
         """The backend class for ``name``; ConfigError if unknown or not importable."""
         key = key or f"drivers.{self.family}.backend"
         target = self._entries.get(name)

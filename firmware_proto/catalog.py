@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import pathlib
-from typing import Mapping
+from typing import Any, Mapping, cast
 
 import cantools
 from cantools.database.errors import DecodeError as _CantoolsDecodeError
@@ -43,6 +43,8 @@ class Catalog:
         self._by_name = {m.name: m for m in db.messages}
         self._codes = {m.name: m.frame_id >> NODE_BITS for m in db.messages}
         self.lengths = {c: m.length for c, m in self._by_code.items()}
+        if db.dbc is None:
+            raise ValueError("the DBC has no attributes (ProtocolVersion)")
         self.protocol_version = int(db.dbc.attributes["ProtocolVersion"].value)
         self.param_ids = self._choices("PARAM_SET", "param_id")
         self.result_codes = self._choices("PARAM_ACK", "result")
@@ -52,7 +54,7 @@ class Catalog:
         self.estop_reasons = self._choices("ESTOP", "reason")
 
     def _choices(self, msg: str, sig: str) -> dict[str, int]:
-        choices = self._by_name[msg].get_signal_by_name(sig).choices or {}
+        choices: Mapping[Any, Any] = self._by_name[msg].get_signal_by_name(sig).choices or {}
         return {str(name): int(value) for value, name in choices.items()}
 
     # lookup --------------------------------------------------------------------------------
@@ -96,7 +98,9 @@ class Catalog:
         if len(payload) != msg.length:
             raise ValueError(f"{msg.name}: payload of {len(payload)} bytes, expected {msg.length}")
         try:
-            return msg.decode(payload, decode_choices=False, scaling=scaling)
+            # one frame, choices as numbers: a flat name -> number dict (cantools' return type
+            # also covers multiplexed containers, which this catalogue has none of)
+            return cast(dict[str, float | int], msg.decode(payload, decode_choices=False, scaling=scaling))
         except _CantoolsDecodeError as e:  # pragma: no cover - lengths are checked above
             raise ValueError(f"{msg.name}: {e}") from None
 
@@ -114,7 +118,7 @@ class Catalog:
 
     def dbc_for_node(self, node_id: int) -> str:
         """The DBC text with every frame id moved to ``node_id`` (for candump/SavvyCAN)."""
-        db = cantools.database.load_file(str(DBC_PATH))
+        db = _load_dbc()
         for m in db.messages:
             m.frame_id = self.can_id(m.frame_id >> NODE_BITS, node_id)
         db.refresh()
@@ -124,7 +128,14 @@ class Catalog:
 @functools.cache
 def catalog() -> Catalog:
     """The catalogue of ``robotnav.dbc`` (loaded once; immutable)."""
-    return Catalog(cantools.database.load_file(str(DBC_PATH)))
+    return Catalog(_load_dbc())
+
+
+def _load_dbc() -> cantools.database.can.Database:
+    db = cantools.database.load_file(str(DBC_PATH))
+    if not isinstance(db, cantools.database.can.Database):  # a .dbc always loads as a CAN database
+        raise TypeError(f"{DBC_PATH}: not a CAN database")
+    return db
 
 
 def fault_names(signals: Mapping[str, float], prefix: str = "fault_") -> frozenset[str]:

@@ -191,7 +191,7 @@ class HostLink:
         self._version: McuVersion | None = None
         self._status: McuStatus | None = None
         self._acks: dict[int, dict] = {}
-        self._pending = [None] * 4  # per wheel: (sample, count, speed)
+        self._pending: list[tuple[int, int, float] | None] = [None] * 4  # per wheel: (sample, count, speed)
         self._mcu_clock = McuClock()
         self._encoders = EncoderTracker()
         self._prev_faults: frozenset[str] | None = None  # None: no status yet this session
@@ -461,8 +461,9 @@ class HostLink:
             self.sink.count("unexpected_messages")
 
     def _complete_state(self, sample: int, mcu_us: int, now: float) -> None:
-        parts, self._pending = self._pending, [None] * 4
-        if any(p is None or p[0] != sample for p in parts):
+        pending, self._pending = self._pending, [None] * 4
+        parts = [p for p in pending if p is not None and p[0] == sample]
+        if len(parts) != len(pending):
             self.sink.count("incomplete_states")
             return
         if not self._up:
@@ -498,6 +499,8 @@ class HostLink:
 
 def cpu_seconds(thread: threading.Thread) -> float | None:
     """CPU time consumed so far by a live thread (Linux/Unix), or None."""
+    if thread.ident is None:  # not started
+        return None
     try:
         return time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
     except (AttributeError, OSError, TypeError, ProcessLookupError):

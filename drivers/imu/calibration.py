@@ -38,6 +38,12 @@ class ImuCalibration:
     accel_scale: Vec3 = param((1.0, 1.0, 1.0), gt=0, doc="per-axis scale factors")
     mag_hard_iron_T: Vec3 = (0.0, 0.0, 0.0)
     mag_soft_iron: Mat3 = IDENTITY3
+    # the terms as arrays, set in __post_init__ (not config keys)
+    _gb: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    _ao: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    _as: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    _mh: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    _ms: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
 
     def check(self) -> None:
         det = float(np.linalg.det(np.asarray(self.mag_soft_iron)))

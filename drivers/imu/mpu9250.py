@@ -140,11 +140,17 @@ class Mpu9250(Imu):
             self._thread = None
         try:  # leave the chips powered down
             if self.has_magnetometer:
-                self._bus.write_byte_data(R.AK8963_ADDRESS, R.AK_CNTL1, R.AK_MODE_POWER_DOWN)
-            self._bus.write_byte_data(self.params.address, R.PWR_MGMT_1, R.PWR_SLEEP)
+                self._i2c().write_byte_data(R.AK8963_ADDRESS, R.AK_CNTL1, R.AK_MODE_POWER_DOWN)
+            self._i2c().write_byte_data(self.params.address, R.PWR_MGMT_1, R.PWR_SLEEP)
         except OSError as e:
             log.debug("imu: could not power down: %s", e)
         self._release_bus()
+
+    def _i2c(self) -> SMBusLike:
+        """The open bus (called only between _open and _release_bus)."""
+        if self._bus is None:
+            raise RuntimeError(f"{self.where}: the I2C bus is not open")
+        return self._bus
 
     def _release_bus(self) -> None:
         if self._owns_bus and self._bus is not None:
@@ -163,7 +169,7 @@ class Mpu9250(Imu):
     # setup -----------------------------------------------------------------------------------
     def _init_device(self) -> None:
         """Probe, reset and configure the chip (and the magnetometer). Raises OSError or DeviceError."""
-        p, bus, a = self.params, self._bus, self.params.address
+        p, bus, a = self.params, self._i2c(), self.params.address
         who = bus.read_byte_data(a, R.WHO_AM_I)
         chip = R.CHIPS.get(who)
         if chip is None:
@@ -198,7 +204,7 @@ class Mpu9250(Imu):
 
     def _init_magnetometer(self) -> bool:
         """Bypass on, check WIA, read ASA in fuse-ROM mode, start 16-bit 100 Hz. False if absent."""
-        bus, a = self._bus, self.params.address
+        bus, a = self._i2c(), self.params.address
         bus.write_byte_data(a, R.USER_CTRL, 0x00)  # the MPU's I2C master off, or bypass does nothing
         bus.write_byte_data(a, R.INT_PIN_CFG, R.INT_PIN_BYPASS_EN)
         try:
@@ -285,7 +291,7 @@ class Mpu9250(Imu):
 
     def _config_intact(self) -> bool:
         """Does the chip still hold the full scales we set? (A reset or brown-out clears them.)"""
-        got = self._bus.read_i2c_block_data(self.params.address, R.GYRO_CONFIG, 2)
+        got = self._i2c().read_i2c_block_data(self.params.address, R.GYRO_CONFIG, 2)
         return tuple(got) == self._want_config
 
     def _reinitialise(self, why: str) -> None:
@@ -306,7 +312,7 @@ class Mpu9250(Imu):
             if not self._config_intact():
                 self._reinitialise("the chip lost its configuration (reset or brown-out)")
                 raise _Reinitialised()
-        raw = self._bus.read_i2c_block_data(self.params.address, R.ACCEL_XOUT_H, R.DATA_LEN)
+        raw = self._i2c().read_i2c_block_data(self.params.address, R.ACCEL_XOUT_H, R.DATA_LEN)
         v = np.frombuffer(bytes(raw), dtype=">i2").astype(float)
         accel = self.calibration.accel(v[0:3] * self._a_scale)
         gyro = self.calibration.gyro(v[4:7] * self._g_scale)
@@ -321,7 +327,7 @@ class Mpu9250(Imu):
     def _read_mag(self) -> np.ndarray | None:
         """A fresh magnetometer reading in the accel/gyro frame (T), or None."""
         try:
-            b = self._bus.read_i2c_block_data(R.AK8963_ADDRESS, R.AK_ST1, 8)  # ST1, data, ST2
+            b = self._i2c().read_i2c_block_data(R.AK8963_ADDRESS, R.AK_ST1, 8)  # ST1, data, ST2
         except OSError as e:
             self.count("mag_errors")
             self._mag_errors_in_row += 1

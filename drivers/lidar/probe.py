@@ -40,7 +40,10 @@ def run(args) -> int:
     report: dict = {"port": args.port, "mode": args.mode}
     with backend:
         info = backend.info()
-        status, code = backend.device_health()
+        health = backend.device_health()
+        if health is None:  # open() reads it; a device that gave none did not open
+            raise DeviceError(f"lidar on {args.port}: no health report")
+        status, code = health
         report.update(model=info.model, firmware=info.firmware, hardware=info.hardware,
                       serial=info.serial, health={"status": status, "error_code": code})
         print(f"model:    {info.model}")
@@ -49,7 +52,7 @@ def run(args) -> int:
         print(f"serial:   {info.serial}")
         print(f"health:   {status} (error code 0x{code:04X})", flush=True)
         scans = []
-        first_stamp = None
+        first_stamp: float | None = None
         for i in range(args.scans):
             scan = backend.next_scan(args.timeout_s)
             if scan is None:
@@ -67,7 +70,7 @@ def run(args) -> int:
         recovered = backend.errors_recovered()
         counters = backend.counters()
     rates = [s["hz"] for s in scans if np.isfinite(s["hz"])]
-    span = last_stamp - first_stamp
+    span = last_stamp - first_stamp if first_stamp is not None else 0.0  # --scans >= 1: set
     delivered = (len(scans) - 1) / span if span > 0 else float("nan")
     report.update(scans=scans, mean_hz=round(float(np.mean(rates)), 3) if rates else None,
                   delivered_hz=round(delivered, 3) if np.isfinite(delivered) else None,

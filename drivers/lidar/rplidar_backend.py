@@ -386,9 +386,9 @@ class RPLidarBackend(Lidar):
                 else:  # an unclean shutdown or a garbled reply: stop, disconnect, reconnect
                     self.count("reconnects")
                     self._reconnect()
-                self._lidar.stop()  # the device may still be scanning for a previous process
-                self._device_info = self._lidar.get_info()
-                self._device_health = self._lidar.get_health()
+                self._device().stop()  # the device may still be scanning for a previous process
+                self._device_info = self._device().get_info()
+                self._device_health = self._device().get_health()
                 break
             except (RPLidarException, serial.SerialException) as e:
                 last = e
@@ -404,8 +404,8 @@ class RPLidarBackend(Lidar):
         if status == "Error":  # protection stop: a reset may clear it
             log.warning("lidar: health Error (code 0x%04X): resetting the sensor", code)
             try:
-                self._lidar.reset()
-                self._device_health = status, code = self._lidar.get_health()
+                self._device().reset()
+                self._device_health = status, code = self._device().get_health()
             except (RPLidarException, serial.SerialException) as e:
                 self._disconnect()
                 raise DeviceError(f"lidar on {p.port}: no answer after a reset: {e}") from None
@@ -451,8 +451,14 @@ class RPLidarBackend(Lidar):
         self._lidar = HardenedRPLidar(p.port, p.baudrate, p.timeout_s, motor_control=p.motor_control,
                                       motor_pwm=p.motor_pwm, reset_wait_s=p.reset_wait_s, count=self.count)
 
+    def _device(self) -> HardenedRPLidar:
+        """The connected device (called only between _connect and _disconnect)."""
+        if self._lidar is None:
+            raise RuntimeError("lidar: not connected")
+        return self._lidar
+
     def _reconnect(self) -> None:
-        lidar = self._lidar
+        lidar = self._device()
         try:
             lidar.stop()
         except (RPLidarException, serial.SerialException, OSError):
@@ -471,9 +477,9 @@ class RPLidarBackend(Lidar):
     def _start_scan(self) -> None:
         self._decoder.reset()
         self._assembler.reset()
-        self._lidar.scanning[0] = False
-        self._lidar.start_motor()
-        self._lidar.start(self._scan_type)
+        self._device().scanning[0] = False
+        self._device().start_motor()
+        self._device().start(self._scan_type)
 
     # information -----------------------------------------------------------------------------
     def _info(self) -> DeviceInfo:
@@ -565,7 +571,7 @@ class RPLidarBackend(Lidar):
         thread costs more CPU on a Pi than decoding the chunk). When nothing is waiting it blocks
         in the port's read until a byte comes, the timeout passes or close() cancels it.
         """
-        ser = self._lidar._serial
+        ser = self._device()._serial
         n = ser.in_waiting
         first = b""
         if n == 0:
@@ -579,7 +585,7 @@ class RPLidarBackend(Lidar):
 
     def _restart(self, reason: str) -> bool:
         """Stop, flush and start the scan again; False if the device did not answer."""
-        lidar = self._lidar
+        lidar = self._device()
         try:
             lidar.stop()
             self._start_scan()

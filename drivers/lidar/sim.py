@@ -87,6 +87,7 @@ class SimLidar(Lidar):
             self._publish_scan(self._finish(t0, self._true))
 
     def _cast(self, i0: int, i1: int) -> None:
+        assert self._start is not None  # called only while a revolution is in progress
         times = self._start + self._offsets[i0:i1]
         self._true[i0:i1] = self.world.scan(times, self._angles[i0:i1], self.mount,
                                             self.params.range_max_m)

@@ -29,12 +29,16 @@ import tempfile
 import threading
 import time
 import tty
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from firmware_proto.catalog import FAULTS, LATCHED_FAULTS, WHEEL_MESSAGES, catalog, fault_names
 from firmware_proto.framing import Deframer, encode_frame
 from firmware_proto.link import cpu_seconds
+
+if TYPE_CHECKING:
+    import can  # imported when a CAN emulator is set up
 
 TWO_PI = 2.0 * math.pi
 SPEED_LIMIT_RADPS = 65.534  # WHEEL_* speed field range
@@ -304,7 +308,7 @@ class McuFirmware:
             mode = "driving"
         else:
             mode = "idle"
-        sig = {f"fault_{n}": int(n in f) for n in FAULTS}
+        sig: dict[str, float] = {f"fault_{n}": int(n in f) for n in FAULTS}
         sig.update(mode=self.cat.mode_codes[mode],
                    battery_v=min(max(self.battery_v, 0.0), 65.535), last_cmd_seq=self.last_cmd_seq,
                    rx_errors=self.rx_errors & 0xFF, watchdog_trips=self.watchdog_trips & 0xFF)
@@ -515,7 +519,7 @@ class SerialEmulator(_EmulatorThread):
             return
         self._credit = min(self._credit + elapsed * self.baud / 10.0, max(16.0, self.baud / 10.0 * 0.05))
         n = min(len(self._txbuf), int(self._credit))
-        if n <= 0:
+        if n <= 0 or self._master is None:
             return
         try:
             written = os.write(self._master, self._txbuf[:n])
@@ -545,7 +549,7 @@ class CanEmulator(_EmulatorThread):
         super().__init__(firmware, faults, seed)
         self.channel, self.interface = channel, interface
         self._bus_factory = bus_factory
-        self._bus = None
+        self._bus: can.BusABC | None = None
         self.connected = False
 
     def _make_bus(self):
@@ -589,7 +593,10 @@ class CanEmulator(_EmulatorThread):
 
         fw = self.firmware
         node = fw.board.node_id
-        msg = self._bus.recv(0.002)
+        bus = self._bus
+        if bus is None:  # not set up (yet)
+            return
+        msg = bus.recv(0.002)
         now = time.monotonic()
         cat = catalog()
         while msg is not None:
@@ -600,7 +607,7 @@ class CanEmulator(_EmulatorThread):
                         fw.note_rx_error()
                     else:
                         self._deliver(code, bytes(msg.data), now)
-            msg = self._bus.recv(0)
+            msg = bus.recv(0)
         fw.advance(now)
         for group in fw.take_output():
             if not self.connected or self.faults.silent:
@@ -609,8 +616,8 @@ class CanEmulator(_EmulatorThread):
                 if self.faults.drop_tx and self.rng.random() < self.faults.drop_tx:
                     self.counters["tx_dropped"] += 1
                     continue
-                self._bus.send(can.Message(arbitration_id=cat.can_id(code, node), data=payload,
-                                           is_extended_id=False))
+                bus.send(can.Message(arbitration_id=cat.can_id(code, node), data=payload,
+                                     is_extended_id=False))
                 self.counters["tx_frames"] += 1
 
 
@@ -626,6 +633,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     fw = McuFirmware(BoardConfig(node_id=args.node, protocol_version=args.protocol_version))
     faults = LinkFaults(flip_tx=args.flip, flip_rx=args.flip)
+    emu: CanEmulator | SerialEmulator
     if args.can:
         emu = CanEmulator(fw, channel=args.can, interface=args.interface, faults=faults)
         where = f"CAN {args.interface}:{args.can} node {args.node}"
@@ -635,7 +643,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with emu:
-        print(emu.path if where is None else where, flush=True)
+        print(emu.path if isinstance(emu, SerialEmulator) else where, flush=True)
         try:
             while not stop.wait(1.0):
                 pass

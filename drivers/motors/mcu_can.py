@@ -15,7 +15,7 @@ import dataclasses
 import errno
 import threading
 import time
-from typing import Callable, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
 import can
 
@@ -52,7 +52,7 @@ class CanTransport(Transport):
         self._send_errors = 0
 
     def _default_bus(self) -> can.BusABC:
-        kwargs = {"bitrate": self.bitrate} if self.interface == "slcan" and self.bitrate else {}
+        kwargs: dict[str, Any] = {"bitrate": self.bitrate} if self.interface == "slcan" and self.bitrate else {}
         return can.Bus(interface=self.interface, channel=self.channel, receive_own_messages=False, **kwargs)
 
     def connect(self) -> None:
@@ -118,7 +118,7 @@ class CanTransport(Transport):
             raise LinkDown(f"{self.name}: receive thread failed: {type(e).__name__}: {e}")
         if not all(t.is_alive() for t in self.threads()):
             raise LinkDown(f"{self.name}: receive thread died")
-        out = []
+        out: list[tuple[int, bytes]] = []
         msg = reader.get_message(timeout_s)
         while msg is not None:
             self._accept(msg, out)
@@ -154,6 +154,8 @@ class McuCan(McuDriver):
         bitrate: int = param(500000, gt=0, doc="slcan only; socketcan's is set with `ip link`")
         # CAN has no byte errors to ride out, and a pulled cable or bus-off shows only as silence
         link_timeout_s: float = param(0.06, gt=0, doc="no data for this long: link down")
+
+    params: Params
 
     def _make_transport(self) -> Transport:
         p = self.params

@@ -92,5 +92,7 @@ class McuSerial(McuDriver):
         port: str = "/dev/ttyACM0"
         baud: int = param(115200, gt=0)
 
+    params: Params
+
     def _make_transport(self) -> Transport:
         return SerialTransport(self.params.port, self.params.baud, count=self.count)

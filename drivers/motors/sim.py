@@ -73,7 +73,8 @@ class SimMotors(MotorController):
                 speeds = [(c - p) * k for c, p in zip(counts, self._prev_counts, strict=True)]
             self._prev_counts, self._prev_t = counts, t
             self._next_report += self._period * max(1, math.floor((t - self._next_report) / self._period) + 1)
-            self._publish_state(WheelState(stamp=t, encoder_counts=counts, wheel_speeds_radps=speeds))
+            self._publish_state(WheelState(stamp=t, encoder_counts=np.asarray(counts),
+                                           wheel_speeds_radps=np.asarray(speeds)))
 
     @property
     def watchdog_tripped(self) -> bool:

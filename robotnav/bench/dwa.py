@@ -147,8 +147,9 @@ def run(quick: bool = False) -> dict:
     bounds = (pose.x + px.min() - m, pose.y + py.min() - m, pose.x + px.max() + m, pose.y + py.max() + m)
 
     def raster():
-        w = build_window(bounds, None, scan, params.local_resolution_m).relative_to(pose.x, pose.y)
-        return w.at(px, py)
+        w = build_window(bounds, None, scan, params.local_resolution_m)
+        assert w is not None  # a scan is given
+        return w.relative_to(pose.x, pose.y).at(px, py)
 
     def kdtree():
         q = np.stack([px.ravel() + pose.x, py.ravel() + pose.y], axis=-1)

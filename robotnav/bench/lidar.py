@@ -21,6 +21,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import Any, Callable, Literal
 
 import rplidar
 
@@ -45,6 +46,7 @@ def _spawn_emulator() -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "drivers.lidar.emulator", "--rotation-hz", "10",
                              "--standard-sps", "2000", "--express-sps", "4000"],
                             stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None  # stdout=PIPE
     path = proc.stdout.readline().strip()
     if not path:
         proc.kill()
@@ -69,8 +71,11 @@ def _measure(start, stop, revolutions, seconds: float) -> tuple[float, float]:
     return 100.0 * (c1 - c0) / (w1 - w0), (r1 - r0) / (w1 - w0)
 
 
-def _library_run(path: str, scan_type: str):
-    state = {"revs": 0, "stop": threading.Event(), "thread": None, "error": None}
+Run = tuple[Callable[[], None], Callable[[], None], Callable[[], int]]  # start, stop, revolutions
+
+
+def _library_run(path: str, scan_type: str) -> Run:
+    state: dict[str, Any] = {"revs": 0, "stop": threading.Event(), "thread": None, "error": None}
 
     def work():
         lidar = _LibraryOnPty(path, timeout=1)
@@ -101,8 +106,9 @@ def _library_run(path: str, scan_type: str):
     return start, stop, lambda: state["revs"]
 
 
-def _driver_run(path: str, mode: str):
-    b = RPLidarBackend(RPLidarBackend.Params(port=path, scan_mode=mode), DriverDeps(MonotonicClock()))
+def _driver_run(path: str, mode: str) -> Run:
+    scan_mode: Literal["standard", "express"] = "express" if mode == "express" else "standard"
+    b = RPLidarBackend(RPLidarBackend.Params(port=path, scan_mode=scan_mode), DriverDeps(MonotonicClock()))
     return b.open, b.close, lambda: b.counters().get("scans", 0)
 
 
@@ -110,7 +116,7 @@ def run(quick: bool) -> dict:
     repeat, seconds = (1, 2.0) if quick else (3, 4.0)
     load0 = os.getloadavg()
     proc, path = _spawn_emulator()
-    results = {}
+    results: dict[str, Any] = {}
     try:
         for sps, mode, lib_type in ((2000, "standard", "normal"), (4000, "express", "express")):
             lib, drv = [], []

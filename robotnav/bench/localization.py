@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import pathlib
 import time
+from typing import Any, Callable
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -97,7 +98,9 @@ def _stack_cycles(grid, duration_s: float, seed: int = 11) -> list[tuple[float, 
     wheel report, every IMU sample and the newest scan that arrived during the cycle."""
     run = SyntheticRun(add_boxes(grid, CLUTTER), EllipsePatrol(), KIN, SensorSpec(),
                        duration_s=duration_s, seed=seed, people=PEOPLE)
-    cycles, cur, t_next = [], {"wheel": None, "imu": [], "scan": None}, 0.05
+    cycles: list[tuple[float, list]] = []
+    cur: dict[str, Any] = {"wheel": None, "imu": [], "scan": None}
+    t_next = 0.05
     for arrival, kind, msg in run.events():
         while arrival > t_next:
             msgs = ([("wheel", cur["wheel"])] if cur["wheel"] is not None else []) + \
@@ -123,7 +126,8 @@ def _bench_cycle(grid, duration_s: float, repeat: int) -> dict:
         for _ in range(repeat):
             loc = Localizer(LocalizationParams(gyro_batch_s=batch), KIN, grid, EllipsePatrol().start,
                             0.0, CPR)
-            h = {"wheel": loc.on_wheel_state, "imu": loc.on_imu, "scan": loc.on_scan}
+            h: dict[str, Callable[[Any], object]] = {"wheel": loc.on_wheel_state, "imu": loc.on_imu,
+                                                     "scan": loc.on_scan}
             ms = []
             for t, msgs in cycles:
                 t0 = time.perf_counter()
@@ -252,7 +256,7 @@ def patrol(grid, duration_s: float, scan_matching: bool, seed: int = 11,
 def run(quick: bool = False) -> dict:
     grid = lab_map()
     repeat = 300 if quick else 3000
-    out = {"map": grid.name or str(LAB_YAML)}
+    out: dict[str, Any] = {"map": grid.name or str(LAB_YAML)}
     out.update(_bench_ekf(repeat))
     out.update(_bench_cycle(grid, 15.0 if quick else 60.0, 3 if quick else 5))
     out.update(_bench_scan_match(grid, 30 if quick else 200))

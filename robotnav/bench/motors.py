@@ -14,6 +14,7 @@ import os
 import statistics
 import threading
 import time
+from typing import Any
 
 import numpy as np
 
@@ -73,6 +74,8 @@ def _bare_run(baud: int, duration_s: float) -> dict:
         stop.set()
         th.join()
         ser.close()
+    if c0 is None or c1 is None:
+        raise RuntimeError("no per-thread CPU clock on this system")
     return {"bare_pct": 100.0 * (c1 - c0) / wall}
 
 
@@ -80,7 +83,7 @@ def run(quick: bool) -> dict:
     duration, repeats = (2.0, 1) if quick else (5.0, 3)
     load = os.getloadavg()
     print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
-    results = {"load_avg_1m": load[0], "duration_s": duration, "repeats": repeats}
+    results: dict[str, Any] = {"load_avg_1m": load[0], "duration_s": duration, "repeats": repeats}
     print(f"{'baud':>9} {'driver %':>9} {'(thread':>8} {'caller)':>8} {'bare %':>7} {'ratio':>6} "
           f"{'emulator %':>10} {'state Hz':>9} {'cmd Hz':>7} {'errors':>6}")
     for baud in (115200, 1_000_000):

@@ -15,13 +15,15 @@ import multiprocessing as mp
 import pathlib
 import statistics
 
+from robotnav.navigation.params import NavMode
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCENARIOS = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "unmapped_box")
-MODES = ("astar", "improved", "dwa", "hybrid")
+MODES: tuple[NavMode, ...] = ("astar", "improved", "dwa", "hybrid")
 OUT = ROOT / "out"
 
 
-def _one(job: tuple[str, str, int]) -> dict:
+def _one(job: tuple[str, NavMode, int]) -> dict:
     scenario, mode, seed = job
     import logging
 

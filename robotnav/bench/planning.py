@@ -96,7 +96,7 @@ print(json.dumps({"import_s": t1 - t0, "first_plans_s": t2 - t1}))
 """
 
 
-def _subprocess_json(code: str, args: list[str], env_extra: dict) -> object:
+def _subprocess_json(code: str, args: list[str], env_extra: dict) -> Any:
     env = dict(os.environ, **env_extra)
     out = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
                          text=True, timeout=600, check=True)
@@ -159,8 +159,8 @@ def _quality(quick: bool) -> dict:
     out = {}
     for name, (start, goal) in TASKS.items():
         grid = load_map(bundled_map_path(name))
-        row = {planner: _quality_of(planner, grid, params, start, goal, repeat)
-               for planner in ("astar", "improved")}
+        row: dict[str, Any] = {planner: _quality_of(planner, grid, params, start, goal, repeat)
+                               for planner in ("astar", "improved")}
         a, b = row["astar"], row["improved"]
         row["turning_points_reduction"] = 1 - b["turning_points"] / max(a["turning_points"], 1)
         row["path_nodes_reduction"] = 1 - b["path_nodes"] / max(a["path_nodes"], 1)

@@ -116,10 +116,10 @@ def _sim_scan_ms(repeat: int) -> float:
 
     grid = _lab()
     spec = RobotSpec(0.18, "mecanum", 0.0485, 0.095, 0.105, 30.0, 1320)
-    obs = [Obstacle("circle", [[0.5, 4.7], [2.4, 4.7]], radius_m=0.25, speed_mps=0.6, mode="pingpong"),
-           Obstacle("circle", [[3.2, 6.6], [3.2, 9.5]], radius_m=0.25, speed_mps=1.2, mode="pingpong"),
-           Obstacle("circle", [[6.0, 9.6], [6.0, 6.6]], radius_m=0.2, speed_mps=0.3, mode="pingpong"),
-           Obstacle("box", [[1.0, 8.0], [3.6, 8.0]], half_x_m=0.3, half_y_m=0.2, speed_mps=0.5)]
+    obs = [Obstacle("circle", np.array([[0.5, 4.7], [2.4, 4.7]]), radius_m=0.25, speed_mps=0.6, mode="pingpong"),
+           Obstacle("circle", np.array([[3.2, 6.6], [3.2, 9.5]]), radius_m=0.25, speed_mps=1.2, mode="pingpong"),
+           Obstacle("circle", np.array([[6.0, 9.6], [6.0, 6.6]]), radius_m=0.2, speed_mps=0.3, mode="pingpong"),
+           Obstacle("box", np.array([[1.0, 8.0], [3.6, 8.0]]), half_x_m=0.3, half_y_m=0.2, speed_mps=0.5)]
     clock = SimClock()
     world = World(grid, spec, Pose2D(1.0, 1.0, 0.3), obstacles=obs)
     world.set_wheel_command([10.0, 12.0, 10.0, 12.0])

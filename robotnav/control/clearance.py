@@ -136,7 +136,7 @@ def build_window(bounds, static_field: DistanceField | None, scan_points_xy: np.
     else:
         gx, gy = np.meshgrid(x0 + res * np.arange(nx), y0 + res * np.arange(ny))
         values = static_field.distance_at(np.stack([gx, gy], axis=-1)).astype(np.float32)
-    if has_scan:
+    if scan_points_xy is not None and has_scan:
         scan_d = _scan_distance(scan_points_xy, x0, y0, res, nx, ny)
         if scan_d is not None:
             values = scan_d if values is None else np.minimum(values, scan_d)

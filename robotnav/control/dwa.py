@@ -163,7 +163,7 @@ class DWAController:
             vy = _axis(velocity.vy, lim.max_ay_mps2 * dt, -lim.max_vy_mps, lim.max_vy_mps, p.samples_vy)
         else:
             vy = np.zeros(1)
-        g = np.empty((len(vx), len(vy), len(wz), 3))
+        g: np.ndarray = np.empty((len(vx), len(vy), len(wz), 3))
         g[..., 0] = vx[:, None, None]
         g[..., 1] = vy[None, :, None]
         g[..., 2] = wz[None, None, :]
@@ -195,7 +195,7 @@ class DWAController:
         Arrays of the wrong shape are a programming error (ValueError).
         """
         p, r_fp = self.params, self.footprint_radius_m
-        stats = {"dropped_points": 0, "dropped_obstacles": 0}
+        stats: dict[str, float] = {"dropped_points": 0, "dropped_obstacles": 0}
         goal = np.asarray(local_goal_xy, dtype=float).reshape(-1)
         if goal.shape != (2,) or not np.isfinite(goal).all() or not _finite_pose(pose, velocity):
             return self._stop("invalid input: pose, velocity and local goal must be finite", stats, pose)
@@ -237,7 +237,7 @@ class DWAController:
             # overlapping an obstacle already: only going deeper counts as a collision
             threshold = min(r_fp, c_start) if c_start <= r_fp else r_fp
             hits = clear <= threshold
-            static_hit = hits.any(axis=0)
+            static_hit = np.any(hits, axis=0)
             first = np.full(k, len(self.times))
             if static_hit.any():
                 first[static_hit] = hits[:, static_hit].argmax(axis=0)

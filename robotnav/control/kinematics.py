@@ -14,7 +14,7 @@ Differential (paper eqs. 6-9 with vy = 0): left wheels (FL, RL) at (v - wz b)/r,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,6 +26,9 @@ class MecanumKinematics:
     wheel_radius_m: float
     lx_m: float
     ly_m: float
+    # the two matrices, set in __post_init__
+    _inv: np.ndarray = field(init=False, repr=False, compare=False)
+    _fwd: np.ndarray = field(init=False, repr=False, compare=False)
 
     holonomic = True
 

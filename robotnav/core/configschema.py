@@ -134,7 +134,7 @@ def convert(tp: Any, value: Any, ctx: Context, key: str, meta: Mapping[str, Any]
         if not isinstance(value, Mapping):
             raise ConfigError(ctx.source, key, "a mapping", _show(value))
         return {str(k): convert(args[1], v, ctx, f"{key}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return load_section(tp, value, ctx, key)
     raise TypeError(f"unsupported config type {tp!r} at {key}")
 

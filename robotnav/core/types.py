@@ -21,8 +21,8 @@ def wrap_angle(a):
         w = math.remainder(float(a), 2.0 * math.pi)  # in [-pi, pi]
         return math.pi if w == -math.pi else w
     arr = np.asarray(a, dtype=float)
-    w = np.remainder(arr + np.pi, 2.0 * np.pi) - np.pi  # in [-pi, pi)
-    return np.where(w == -np.pi, np.pi, w)
+    wa = np.remainder(arr + np.pi, 2.0 * np.pi) - np.pi  # in [-pi, pi)
+    return np.where(wa == -np.pi, np.pi, wa)
 
 
 def _readonly(a, dtype=float, shape_tail: tuple[int, ...] | None = None) -> np.ndarray:

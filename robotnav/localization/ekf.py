@@ -17,7 +17,8 @@ positive definite, so it is only symmetrised and checked for overflow.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -55,6 +56,8 @@ class LinearModel:
     name: str
     H: np.ndarray
     angle_index: int | None = None
+    # z - Hx, the angle component wrapped; set in __post_init__
+    residual: Callable[[np.ndarray, np.ndarray], np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.H.setflags(write=False)
@@ -150,6 +153,9 @@ def repair_covariance(P: np.ndarray) -> tuple[np.ndarray, bool]:
 
 class MecanumEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the mecanum process model (``predict_dt``) and a gated update."""
+
+    x: np.ndarray  # filterpy's state and covariance
+    P: np.ndarray
 
     def __init__(self, noise: ProcessNoise) -> None:
         super().__init__(dim_x=N_STATE, dim_z=3)

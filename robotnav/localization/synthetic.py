@@ -30,10 +30,8 @@ from robotnav.core.types import ImuSample, LaserScan, Pose2D, WheelState, wrap_a
 from robotnav.localization.metrics import localization_metrics
 from robotnav.maps.grid import OccupancyGrid
 
-try:  # the simulator's caster: exact to the first blocked square; build once, cast many times
-    from robotnav.sim.raycast import RayCaster as _RayCaster
-except ImportError:  # pragma: no cover - older tree
-    _RayCaster = None
+# the simulator's caster: exact to the first blocked square; build once, cast many times
+from robotnav.sim.raycast import RayCaster as _RayCaster
 from robotnav.sim.raycast import raycast
 
 

@@ -24,6 +24,7 @@ def resampled(grid: OccupancyGrid, resolution: float) -> OccupancyGrid:
     ix = np.minimum(((np.arange(nx2) + 0.5) * resolution / grid.resolution).astype(np.intp), nx - 1)
     iy = np.minimum(((np.arange(ny2) + 0.5) * resolution / grid.resolution).astype(np.intp), ny - 1)
     occ = grid.occupied[np.ix_(iy, ix)]
+    assert grid.unknown is not None  # OccupancyGrid.__post_init__ fills it
     unk = grid.unknown[np.ix_(iy, ix)]
     return dataclasses.replace(grid, occupied=occ, unknown=unk, resolution=float(resolution),
                                name=f"{grid.name}@{resolution:g}")

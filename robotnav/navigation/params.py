@@ -7,10 +7,12 @@ from typing import Literal
 
 from robotnav.core.configschema import Invalid, param
 
+NavMode = Literal["hybrid", "astar", "improved", "dwa"]
+
 
 @dataclasses.dataclass(frozen=True)
 class NavigationParams:
-    mode: Literal["hybrid", "astar", "improved", "dwa"] = "hybrid"
+    mode: NavMode = "hybrid"
     # replanning
     planner_frequency_hz: float = param(1.0, ge=0, doc="periodic replans; 0 = only on triggers")
     plan_latency_s: float = param(0.1, ge=0, doc="simulated planning latency (deterministic sim)")

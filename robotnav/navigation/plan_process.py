@@ -20,6 +20,7 @@ import logging
 import multiprocessing
 import multiprocessing.connection
 import os
+from multiprocessing.process import BaseProcess
 from typing import Any, Callable
 
 import numpy as np
@@ -46,9 +47,9 @@ class ProcessPlanWorker:
         self.latency_s = latency_s
         self._plan_fn = plan_fn
         self._ctx = multiprocessing.get_context("fork")
-        self._proc = None
+        self._proc: BaseProcess | None = None
         self._conn: multiprocessing.connection.Connection | None = None
-        self._pending: tuple[float, Any] | None = None
+        self._pending: tuple[float, Any, BaseException | None] | None = None  # (t, tag, failure)
         self._start()
 
     def _start(self) -> None:
@@ -71,8 +72,10 @@ class ProcessPlanWorker:
         if self._proc is None or not self._proc.is_alive():
             self._stop_child()
             self._start()
+        conn = self._conn
+        assert conn is not None  # _start sets it with the process
         try:
-            self._conn.send((_pack_grid(grid), tuple(start), tuple(goal), tuple(dynamic_obstacles)))
+            conn.send((_pack_grid(grid), tuple(start), tuple(goal), tuple(dynamic_obstacles)))
         except (OSError, EOFError) as e:  # the child went away; report it as this plan's outcome
             self._pending = (now, tag, RuntimeError(f"planner process unavailable: {e!r}"))
             return True
@@ -102,6 +105,7 @@ class ProcessPlanWorker:
 
     def _receive(self, block: bool):
         conn, proc = self._conn, self._proc
+        assert conn is not None and proc is not None  # a plan is pending: the child was running
         try:
             while not conn.poll(0.5 if block else 0.0):
                 if not block:
@@ -140,6 +144,7 @@ _NOT_YET = object()
 
 def _pack_grid(grid: OccupancyGrid) -> tuple:
     """The grid's defining fields, cells bit-packed (its cached fields are left behind)."""
+    assert grid.unknown is not None  # OccupancyGrid.__post_init__ fills it
     return (grid.occupied.shape, np.packbits(grid.occupied), np.packbits(grid.unknown), grid.resolution,
             grid.origin, grid.unknown_is_occupied, grid.name)
 

@@ -40,7 +40,7 @@ class OscillationDamper:
     def __init__(self, window_s: float, flips: int, hold_s: float) -> None:
         self.window_s, self.flips, self.hold_s = window_s, flips, hold_s
         self._last_sign = {c: 0 for c in self.COMPONENTS}
-        self._flip_times = {c: collections.deque() for c in self.COMPONENTS}
+        self._flip_times: dict[str, collections.deque[float]] = {c: collections.deque() for c in self.COMPONENTS}
         self._hold_until = {c: -math.inf for c in self.COMPONENTS}
         self._held_sign = {c: 0 for c in self.COMPONENTS}
         self.detections = 0

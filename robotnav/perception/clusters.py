@@ -100,7 +100,7 @@ def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.nda
     sel = keep[lu]
     lu, pu, tdt = lu[sel], pu[sel], tdt[sel]
     cnt = np.maximum(count, 1)
-    mean = np.stack([np.bincount(lu, pu[:, 0], nl + 1), np.bincount(lu, pu[:, 1], nl + 1)], axis=-1)
+    mean: np.ndarray = np.stack([np.bincount(lu, pu[:, 0], nl + 1), np.bincount(lu, pu[:, 1], nl + 1)], axis=-1)
     mean /= cnt[:, None]
     los = mean - np.asarray(sensor_xy, dtype=float)
     dist = np.maximum(np.hypot(los[:, 0], los[:, 1]), 1e-6)

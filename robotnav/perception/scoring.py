@@ -10,11 +10,12 @@ from collections import defaultdict
 from typing import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
 
 
-def score_tracks(tracks_per_cycle: Sequence[Sequence], truth_per_cycle: Sequence[Sequence],
-                 *, robot_xy_per_cycle: Sequence | None = None, dt_s: float = 0.1,
+def score_tracks(tracks_per_cycle: Sequence[Sequence], truth_per_cycle: Sequence[npt.ArrayLike],
+                 *, robot_xy_per_cycle: np.ndarray | Sequence | None = None, dt_s: float = 0.1,
                  gate_m: float = 0.5, near_m: float = 4.0,
                  speed_range_mps: tuple[float, float] | None = None,
                  settle_s: float = 0.5, maneuver_mps: float = 0.3) -> dict:
@@ -52,9 +53,9 @@ def score_tracks(tracks_per_cycle: Sequence[Sequence], truth_per_cycle: Sequence
     missed_cycles = 0
     reported: dict = defaultdict(int)
     matched_n: dict = defaultdict(int)
-    for k, (tracks, truth) in enumerate(zip(tracks_per_cycle, truth_per_cycle, strict=True)):
-        tracks = [t for t in tracks if getattr(t, "confirmed", True)]
-        truth = np.asarray(truth, dtype=float).reshape(-1, 5)
+    for k, (tracks_k, truth_k) in enumerate(zip(tracks_per_cycle, truth_per_cycle, strict=True)):
+        tracks = [t for t in tracks_k if getattr(t, "confirmed", True)]
+        truth = np.asarray(truth_k, dtype=float).reshape(-1, 5)
         change = _last_change(truth, recent, k * dt_s, gate_m, maneuver_mps)
         recent = (recent + [(truth, change)])[-max(1, math.ceil(settle_s / dt_s)):]
         for t in tracks:

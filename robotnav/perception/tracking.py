@@ -254,6 +254,8 @@ class Tracker:
         x_p, P_p, t_prev = kf.x.copy(), kf.P.copy(), s.t_upd
         y = z - H @ x_p
         ll0, w0 = _loglik(y, H @ P_p @ H.T + R)
+        # "none", or (hypothesis, x, P, log-likelihood of z) of a maneuver
+        best: str | tuple[str, np.ndarray, np.ndarray, float] | None
         best_ll, best = (-np.inf, None) if outside else (ll0 + self._log_no_maneuver, "none")
         unusual = outside or w0 @ w0 > _UNUSUAL_CHI2
         acc = w0.copy()
@@ -292,6 +294,7 @@ class Tracker:
         if best == "none":
             ll = ll0
         else:
+            assert isinstance(best, tuple)  # outside: "since last" beats -inf
             _, kf.x, kf.P, ll = best
             self.counters["maneuvers"] += 1
             recent.clear()  # filtered again: the old records no longer describe this state

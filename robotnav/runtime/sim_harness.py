@@ -21,9 +21,11 @@ from typing import Any, Callable
 import numpy as np
 
 from drivers.base import Imu, Lidar, MotorController
+from drivers.registry import BackendClass
 from robotnav.core.clock import PacedSimClock, SimClock
 from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
+from robotnav.navigation.params import NavMode
 from robotnav.runtime.loop import ControlLoop
 from robotnav.runtime.wiring import driver_deps
 from robotnav.sim.params import SimParams
@@ -51,7 +53,7 @@ class StackContext:
     lidar: Lidar
     imu: Imu
     motors: MotorController
-    mode: str = "hybrid"
+    mode: NavMode = "hybrid"
 
 
 def _sim_params(config) -> SimParams:
@@ -63,7 +65,7 @@ def _drivers_config(config):
     from drivers.registry import registry
     from robotnav.core.errors import ConfigError
 
-    out: dict[str, tuple[type, Any]] = {}
+    out: dict[str, tuple[BackendClass, Any]] = {}
     for fam in ("lidar", "imu", "motors"):
         d = getattr(config.drivers, fam)
         if d.backend != "sim":
@@ -102,12 +104,12 @@ class Mission:
         self.stack = None
         self.world_clock = WorldClock(self.world, self.clock)
 
-    def context(self, mode: str = "hybrid") -> StackContext:
+    def context(self, mode: NavMode = "hybrid") -> StackContext:
         s = self.scenario
         return StackContext(self.config, s.map, s.start, s.goal_xy, s.goal_yaw, self.clock,
                             self.lidar, self.imu, self.motors, mode)
 
-    def run(self, stack_factory: Callable[[StackContext], Any], mode: str = "hybrid",
+    def run(self, stack_factory: Callable[[StackContext], Any], mode: NavMode = "hybrid",
             progress: Callable[[Mission], None] | None = None,
             progress_every_s: float = 0.5) -> dict:
         """Run to the stack's finish or the time limit; return the metrics (JSON-ready).

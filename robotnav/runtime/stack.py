@@ -160,7 +160,8 @@ class Stack:
         """Within the first timeout after start, before the lidar and the motor controller have
         both delivered once: holding still then is start-up, not a fault to count."""
         never = self.lidar.health().age_s is None or self.motors.link_health().age_s is None
-        return never and now - self._t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
+        t_start = now if self._t_start is None else self._t_start  # set by cycle() before the call
+        return never and now - t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
 
     def _input_fault(self, now: float, est) -> str:
         h = self.lidar.health()

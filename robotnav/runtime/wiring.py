@@ -17,6 +17,7 @@ from robotnav.control.safety import SafetyLayer
 from robotnav.core.clock import Clock
 from robotnav.core.types import Pose2D
 from robotnav.navigation.navigator import Navigator
+from robotnav.navigation.params import NavMode
 from robotnav.runtime.stack import MissionPlan, Stack
 
 log = logging.getLogger(__name__)
@@ -88,7 +89,7 @@ def make_plan_fn(cfg: RobotConfig, planner_name: str):
 
 
 def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2D, t0: float,
-                mission: MissionPlan, deterministic: bool, mode: str | None = None) -> Stack:
+                mission: MissionPlan, deterministic: bool, mode: NavMode | None = None) -> Stack:
     from robotnav.control.dwa import DWAController
     from robotnav.localization import Localizer
     from robotnav.perception import Perception

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robotnav.sim.raycast import ray_boxes, ray_circles
+from robotnav.sim.raycast import PackedShapes, ray_boxes, ray_circles
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,12 +134,12 @@ class ObstacleSet:
         self._radius = np.array([o.radius_m for o in self._circles])
         self._hx = np.array([o.half_x_m for o in self._boxes])
         self._hy = np.array([o.half_y_m for o in self._boxes])
-        self._packed: tuple | None = None
+        self._packed: PackedShapes | None = None
 
     def __len__(self) -> int:
         return len(self.obstacles)
 
-    def packed(self) -> tuple:
+    def packed(self) -> PackedShapes:
         """The shapes as flat arrays for the compiled scan (:func:`robotnav.sim.raycast.scan_kernel`).
 
         ``kind`` (0 circle, 1 box), ``mode`` (0 once, 1 loop, 2 pingpong), ``par`` rows (a, b,

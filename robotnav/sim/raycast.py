@@ -36,6 +36,9 @@ from robotnav.maps.grid import DistanceField, OccupancyGrid
 _SQRT2 = math.sqrt(2.0)
 _INF = math.inf
 _PAD = 2  # blocked cells around the map: outside is solid, and no step leaves the array
+# moving shapes as ObstacleSet.packed() gives them: kind, mode, par, first, count, cum, xs, ys
+PackedShapes = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                     np.ndarray]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -296,7 +299,7 @@ class RayCaster:
         return out
 
     def scan(self, history: np.ndarray, times, angles, mount_xyyaw, max_range_m: float,
-             packed_obstacles) -> np.ndarray:
+             packed_obstacles: PackedShapes) -> np.ndarray:
         """Ranges (m) of a scan whose beams start from a moving laser, each at its own time.
 
         ``history``: (K, >= 4) rows t, x, y, yaw (unwrapped) of the robot's true pose, times

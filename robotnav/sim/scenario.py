@@ -25,6 +25,8 @@ import math
 import pathlib
 from typing import Literal
 
+import numpy as np
+
 from robotnav.core.configschema import Context, Invalid, load_section, param, read_yaml
 from robotnav.core.errors import ConfigError, MapError
 from robotnav.core.types import Pose2D
@@ -151,7 +153,7 @@ def _check_free(src, key, grid: OccupancyGrid, adds, moving, xy, radius) -> None
     if not bool(grid.contains((x, y))):
         raise ConfigError(src, key, f"a point inside the map ({_extent(grid)})", f"({x:g}, {y:g})")
     # distance to the nearest blocked cell's edge, as the world measures it
-    d = float(grid.distance.distance_at((x, y))) - 0.5 * grid.resolution
+    d = float(grid.distance.distance_at(np.array((x, y)))) - 0.5 * grid.resolution
     what = "the map"
     for o in list(adds) + list(moving):
         od = o.signed_distance(x, y, 0.0)

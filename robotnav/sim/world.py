@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -95,7 +95,7 @@ class World:
     """Truth: the world's geometry, the robot's physical state, collisions, pose history."""
 
     def __init__(self, static_map: OccupancyGrid, robot: RobotSpec, start: Pose2D, *,
-                 static_additions: list[Obstacle] = (), obstacles: list[Obstacle] = (),
+                 static_additions: Sequence[Obstacle] = (), obstacles: Sequence[Obstacle] = (),
                  params: SimParams | None = None, rng: np.random.Generator | None = None,
                  t0: float = 0.0) -> None:
         params = SimParams() if params is None else params
