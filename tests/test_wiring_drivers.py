@@ -96,3 +96,22 @@ def _grid():
     from robotnav.maps.io import load_map
 
     return load_map(ROOT / "config/maps/lab.yaml")
+
+
+def test_the_robot_geometry_and_limits_reach_the_mock_motors(tmp_path):
+    """The mock MCU counts with the robot's encoder resolution (the localiser turns counts into
+    wheel angles with it) and clips at the robot's wheel-speed limit."""
+    p = tmp_path / "robot.yaml"
+    p.write_text((ROOT / "tests/data/mock.yaml").read_text().replace("max_wheel_speed_radps: 30.0",
+                                                                     "max_wheel_speed_radps: 12.0"))
+    cfg = load_config(p)
+    clock = SimClock()
+    motors = build_drivers(cfg, clock).motors
+    with motors:
+        motors.command([2 * np.pi, 2 * np.pi, 40.0, 0.0])  # over the limit: scaled together
+        clock.advance(0.1)
+        state = motors.latest_state()
+    assert state is not None
+    np.testing.assert_allclose(state.wheel_speeds_radps, [2 * np.pi * 12 / 40, 2 * np.pi * 12 / 40, 12.0, 0.0])
+    turns = 0.1 * state.wheel_speeds_radps[2] / (2 * np.pi)
+    assert state.encoder_counts[2] == int(np.floor(turns * cfg.geometry.encoder_counts_per_rev))
