@@ -1,7 +1,7 @@
 """The ``mpu9250`` backend: an MPU-9250 / MPU-9255 / MPU-6500 IMU on I2C, through smbus2.
 
-The SMBus object is injected (``Mpu9250(params, clock=clock, bus=fake)``); with ``bus=None`` the
-driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`drivers.imu.registers`.
+The SMBus object is injected (``Mpu9250(params, DriverDeps(clock, smbus=fake))``); with
+``smbus=None`` the driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`drivers.imu.registers`.
 
 * **Probe**: WHO_AM_I 0x71 is an MPU-9250, 0x73 an MPU-9255, 0x70 an MPU-6500 (no magnetometer:
   said plainly, and the driver runs without one); anything else is a DeviceError naming the value.
@@ -15,7 +15,7 @@ driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`driver
 * **Output**: SI units (m/s², rad/s, T), calibrated (:mod:`drivers.imu.calibration`), then rotated
   into base_link by ``mount_rpy_rad``.
 * **Sampling**: a thread at ``rate_hz`` (timestamps from the injected clock). With
-  ``threaded=False`` the driver samples on demand instead (one sample per period of the clock,
+  ``DriverDeps(threaded=False)`` the driver samples on demand instead (one sample per period of the clock,
   when a getter is called): deterministic tests and single-threaded simulation.
 * **Errors**: an I2C error (OSError: 121 NACK, 5 EIO, ...) is counted; after
   ``max_consecutive_errors`` in a row the IMU is reported failed (the stack degrades to odometry
@@ -34,10 +34,9 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from drivers.base import Imu
+from drivers.base import DriverDeps, Imu, SMBusLike
 from drivers.imu import registers as R
 from drivers.imu.calibration import NO_CALIBRATION, ImuCalibration, load_calibration
-from robotnav.core.clock import Clock
 from robotnav.core.configschema import Invalid, param
 from robotnav.core.errors import DeviceError
 from robotnav.core.types import DeviceInfo, ImuSample
@@ -70,16 +69,14 @@ class Mpu9250(Imu):
             if any(not math.isfinite(a) or abs(a) > 2 * math.pi for a in self.mount_rpy_rad):
                 raise Invalid("mount_rpy_rad", "three angles in radians within ±2π", list(self.mount_rpy_rad))
 
-    def __init__(self, params: Params, *, clock: Clock, bus=None, threaded: bool = True,
-                 calibration: ImuCalibration | None = None, stale_after_s: float | None = None, **_) -> None:
-        super().__init__(clock, params.stale_after_s if stale_after_s is None else stale_after_s)
+    def __init__(self, params: Params, deps: DriverDeps) -> None:
+        super().__init__(deps.clock, deps.stale_or(params.stale_after_s))
         self.params = params
-        self._bus = bus
-        self._owns_bus = bus is None
-        self.threaded = threaded
-        if calibration is None:
-            calibration = load_calibration(params.calibration_file) if params.calibration_file else NO_CALIBRATION
-        self.calibration = calibration
+        self._bus: SMBusLike | None = deps.smbus
+        self._owns_bus = deps.smbus is None
+        self.threaded = deps.threaded
+        self.calibration: ImuCalibration = (load_calibration(params.calibration_file)
+                                            if params.calibration_file else NO_CALIBRATION)
         self._rot = Rotation.from_euler("xyz", params.mount_rpy_rad).as_matrix()  # chip → base_link
         self._a_scale = R.GRAVITY_MPS2 / R.ACCEL_FULL_SCALE[params.accel_range_g][1]
         self._g_scale = math.radians(1.0) / R.GYRO_FULL_SCALE[params.gyro_range_dps][1]
@@ -143,11 +140,17 @@ class Mpu9250(Imu):
             self._thread = None
         try:  # leave the chips powered down
             if self.has_magnetometer:
-                self._bus.write_byte_data(R.AK8963_ADDRESS, R.AK_CNTL1, R.AK_MODE_POWER_DOWN)
-            self._bus.write_byte_data(self.params.address, R.PWR_MGMT_1, R.PWR_SLEEP)
+                self._i2c().write_byte_data(R.AK8963_ADDRESS, R.AK_CNTL1, R.AK_MODE_POWER_DOWN)
+            self._i2c().write_byte_data(self.params.address, R.PWR_MGMT_1, R.PWR_SLEEP)
         except OSError as e:
             log.debug("imu: could not power down: %s", e)
         self._release_bus()
+
+    def _i2c(self) -> SMBusLike:
+        """The open bus (called only between _open and _release_bus)."""
+        if self._bus is None:
+            raise RuntimeError(f"{self.where}: the I2C bus is not open")
+        return self._bus
 
     def _release_bus(self) -> None:
         if self._owns_bus and self._bus is not None:
@@ -166,7 +169,7 @@ class Mpu9250(Imu):
     # setup -----------------------------------------------------------------------------------
     def _init_device(self) -> None:
         """Probe, reset and configure the chip (and the magnetometer). Raises OSError or DeviceError."""
-        p, bus, a = self.params, self._bus, self.params.address
+        p, bus, a = self.params, self._i2c(), self.params.address
         who = bus.read_byte_data(a, R.WHO_AM_I)
         chip = R.CHIPS.get(who)
         if chip is None:
@@ -201,7 +204,7 @@ class Mpu9250(Imu):
 
     def _init_magnetometer(self) -> bool:
         """Bypass on, check WIA, read ASA in fuse-ROM mode, start 16-bit 100 Hz. False if absent."""
-        bus, a = self._bus, self.params.address
+        bus, a = self._i2c(), self.params.address
         bus.write_byte_data(a, R.USER_CTRL, 0x00)  # the MPU's I2C master off, or bypass does nothing
         bus.write_byte_data(a, R.INT_PIN_CFG, R.INT_PIN_BYPASS_EN)
         try:
@@ -288,7 +291,7 @@ class Mpu9250(Imu):
 
     def _config_intact(self) -> bool:
         """Does the chip still hold the full scales we set? (A reset or brown-out clears them.)"""
-        got = self._bus.read_i2c_block_data(self.params.address, R.GYRO_CONFIG, 2)
+        got = self._i2c().read_i2c_block_data(self.params.address, R.GYRO_CONFIG, 2)
         return tuple(got) == self._want_config
 
     def _reinitialise(self, why: str) -> None:
@@ -309,7 +312,7 @@ class Mpu9250(Imu):
             if not self._config_intact():
                 self._reinitialise("the chip lost its configuration (reset or brown-out)")
                 raise _Reinitialised()
-        raw = self._bus.read_i2c_block_data(self.params.address, R.ACCEL_XOUT_H, R.DATA_LEN)
+        raw = self._i2c().read_i2c_block_data(self.params.address, R.ACCEL_XOUT_H, R.DATA_LEN)
         v = np.frombuffer(bytes(raw), dtype=">i2").astype(float)
         accel = self.calibration.accel(v[0:3] * self._a_scale)
         gyro = self.calibration.gyro(v[4:7] * self._g_scale)
@@ -324,7 +327,7 @@ class Mpu9250(Imu):
     def _read_mag(self) -> np.ndarray | None:
         """A fresh magnetometer reading in the accel/gyro frame (T), or None."""
         try:
-            b = self._bus.read_i2c_block_data(R.AK8963_ADDRESS, R.AK_ST1, 8)  # ST1, data, ST2
+            b = self._i2c().read_i2c_block_data(R.AK8963_ADDRESS, R.AK_ST1, 8)  # ST1, data, ST2
         except OSError as e:
             self.count("mag_errors")
             self._mag_errors_in_row += 1

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 from robotnav.bench import median_ms
 from robotnav.maps.bundled import TASKS, bundled_map_path
@@ -95,7 +96,7 @@ print(json.dumps({"import_s": t1 - t0, "first_plans_s": t2 - t1}))
 """
 
 
-def _subprocess_json(code: str, args: list[str], env_extra: dict) -> object:
+def _subprocess_json(code: str, args: list[str], env_extra: dict) -> Any:
     env = dict(os.environ, **env_extra)
     out = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
                          text=True, timeout=600, check=True)
@@ -158,8 +159,8 @@ def _quality(quick: bool) -> dict:
     out = {}
     for name, (start, goal) in TASKS.items():
         grid = load_map(bundled_map_path(name))
-        row = {planner: _quality_of(planner, grid, params, start, goal, repeat)
-               for planner in ("astar", "improved")}
+        row: dict[str, Any] = {planner: _quality_of(planner, grid, params, start, goal, repeat)
+                               for planner in ("astar", "improved")}
         a, b = row["astar"], row["improved"]
         row["turning_points_reduction"] = 1 - b["turning_points"] / max(a["turning_points"], 1)
         row["path_nodes_reduction"] = 1 - b["path_nodes"] / max(a["path_nodes"], 1)
@@ -178,7 +179,7 @@ def _quality(quick: bool) -> dict:
 def _quality_of(planner: str, grid, params, start, goal, repeat: int) -> dict:
     p = make_planner(planner, grid, params, INFLATION_RADIUS_M)
     r = p.plan(start, goal)
-    m = dict(r.metrics)
+    m: dict[str, Any] = r.metrics.as_dict()
     m["plan_time_ms"] = median_ms(lambda: p.plan(start, goal), repeat)
     m["key_points"] = len(r.path.key_points)
     m["fallback"] = r.fallback
