@@ -14,7 +14,7 @@ from robotnav.core.types import Path
 
 
 class LocalGoalSelector:
-    def __init__(self, path: Path, lookahead_m: float, reached_m: float) -> None:
+    def __init__(self, path: Path, lookahead_m: float, reached_m: float, lookbehind_m: float = 0.5) -> None:
         pts = np.asarray(path.points, dtype=float)
         if len(pts) == 0:
             raise ValueError("empty path")
@@ -23,6 +23,7 @@ class LocalGoalSelector:
         self.key_points = kp if len(kp) else pts[[0, -1]]
         self.lookahead_m = lookahead_m
         self.reached_m = reached_m
+        self.lookbehind_m = lookbehind_m
         seg = np.diff(pts, axis=0)
         self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
@@ -53,7 +54,7 @@ class LocalGoalSelector:
         proj = a + d * t[:, None]
         dist = np.hypot(*(proj - xy).T)
         # only look a little behind the current progress: never jump back along a looping path
-        window = (self._cum[:-1] + t * self._seg_len) >= self._s - 0.5
+        window = (self._cum[:-1] + t * self._seg_len) >= self._s - self.lookbehind_m
         dist_w = np.where(window, dist, np.inf)
         i = int(np.argmin(dist_w))
         return float(self._cum[i] + t[i] * self._seg_len[i]), float(dist_w[i])

@@ -1,150 +1,146 @@
 """The hybrid navigator (paper §V, Figs. 13-14): global plan → local goals → DWA, plus replanning,
-goal checking, stuck recovery and oscillation damping. Also the comparison modes:
+goal checking, stuck recovery and oscillation damping.
 
-- ``hybrid``: improved A* on the current costmap (static map + local obstacle layer, dynamic
-  obstacles passed for d in eqs. 3-4), replanned on triggers; DWA drives to local goals taken
-  from the path's key points and avoids the tracked moving obstacles.
-- ``astar`` / ``improved``: that planner's path on the static map followed by a pure-pursuit
-  tracker, no DWA (the safety layer still stops the robot).
-- ``dwa``: DWA straight at the goal, no global path (falls into local minima, as the paper shows).
+Each cycle, in this order: apply a finished plan; stop if the goal is reached; ask for a new plan
+if the mode wants one; run the recovery behaviour in progress, or start the next one if no
+progress was made for ``progress_window_s``; inside ``approach_radius_m`` of the goal (holonomic
+base) drive the precise final approach; wait for the first path; else drive as the mode says.
 
-The navigator never sees the true pose: it is handed the localisation estimate and a view of the
-perceived world each cycle.
+The mode (:mod:`robotnav.navigation.modes`) is a strategy object handed in by wiring; the
+behaviours (recovery, final approach, wait) are the classes of
+:mod:`robotnav.navigation.behaviours`. The navigator never sees the true pose: it is handed the
+localisation estimate and a view of the perceived world each cycle.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import enum
+import collections
 import logging
 import math
-from typing import Any, Callable, Sequence
-
-import numpy as np
+from typing import Any, Iterator, Protocol
 
 from robotnav.core.errors import NoPath, PlanningError
-from robotnav.core.types import ZERO_TWIST, Path, Pose2D, Twist2D, wrap_angle
+from robotnav.core.types import ZERO_TWIST, Path, Pose2D, Twist2D
+from robotnav.navigation.behaviours import (
+    BehaviourResult,
+    BehaviourStatus,
+    FinalApproach,
+    RecoverySequence,
+    Wait,
+    at_goal,
+)
 from robotnav.navigation.local_goal import LocalGoalSelector
+from robotnav.navigation.modes import Mode
 from robotnav.navigation.params import NavigationParams
 from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
 from robotnav.navigation.plan_worker import PlanWorker
 from robotnav.navigation.progress import OscillationDamper, ProgressChecker
-from robotnav.navigation.tracker import PurePursuit
+from robotnav.navigation.types import Goal, MotionLimits, NavCommand, PlanFn, Status, WorldView
+
+__all__ = ["Goal", "NavCommand", "Navigator", "PathHistory", "PlanFn", "Status", "WorldView"]
 
 log = logging.getLogger(__name__)
 
 
-class Status(enum.Enum):
-    IDLE = "idle"
-    PLANNING = "planning"
-    DRIVING = "driving"
-    APPROACH = "approach"
-    RECOVERING = "recovering"
-    REACHED = "reached"
-    FAILED = "failed"
-
-
-@dataclasses.dataclass(frozen=True)
-class Goal:
-    x: float
-    y: float
-    yaw: float | None = None
-
-
-class WorldView:
-    """What perception knows this cycle (all in the map frame).
-
-    ``static_field`` is the static map's clearance (free to read every cycle); the costmap (static
-    map + local obstacle layer) and its field are built only when asked for, since a distance
-    transform of the whole map is too dear for every cycle: the navigator reads them at the
-    planner's rate, and DWA sees unmapped things through the scan points instead.
-    """
-
-    def __init__(self, static_field, costmap_fn: Callable[[], Any], field_fn: Callable[[], Any],
-                 scan_points_xy: np.ndarray | None, moving_obstacles: Sequence[tuple]) -> None:
-        self.static_field = static_field
-        self._costmap_fn, self._field_fn = costmap_fn, field_fn
-        self.scan_points_xy = scan_points_xy
-        self.moving_obstacles = moving_obstacles  # (x, y, vx, vy, radius_m), predicted to now
-
-    @classmethod
-    def fixed(cls, costmap, scan_points_xy=None, moving_obstacles=()) -> WorldView:
-        """A view of an unchanging costmap (tests, tools)."""
-        return cls(costmap.distance, lambda: costmap, lambda: costmap.distance, scan_points_xy,
-                   moving_obstacles)
+class Worker(Protocol):
+    """The planner's worker (:class:`PlanWorker` or :class:`ProcessPlanWorker`)."""
 
     @property
-    def costmap(self):
-        return self._costmap_fn()
-
-    @property
-    def field(self):
-        return self._field_fn()
-
-
-@dataclasses.dataclass(frozen=True)
-class NavCommand:
-    twist: Twist2D
-    status: Status
-    reason: str = ""
-    local_goal: tuple[float, float] | None = None
-    clear_local_layer: bool = False
+    def busy(self) -> bool: ...
+    def submit_plan(self, now: float, grid: Any, start: tuple[float, float], goal: tuple[float, float],
+                    dynamic_obstacles: tuple, tag: Any = None) -> bool: ...
+    def poll(self, now: float) -> tuple[Any, Any] | None: ...
+    def close(self) -> None: ...
 
 
-PlanFn = Callable[[Any, tuple[float, float], tuple[float, float], Sequence[tuple]], Any]
-"""plan_fn(grid, start_xy, goal_xy, dynamic_obstacles) -> result with ``.path`` (Path)."""
-
-
-def _make_worker(params: NavigationParams, plan_fn: PlanFn | None, deterministic: bool):
+def make_worker(params: NavigationParams, plan_fn: PlanFn | None, plans: bool, deterministic: bool) -> Worker:
     """The planner's worker: a child process (no lock shared with the loop) where the platform
     forks and ``plan_in_process`` is on, else a thread."""
-    if plan_fn is not None and params.mode != "dwa" and params.plan_in_process and fork_available():
+    if plan_fn is not None and plans and params.plan_in_process and fork_available():
         return ProcessPlanWorker(deterministic, params.plan_latency_s, plan_fn)
     return PlanWorker(deterministic, params.plan_latency_s, plan_fn)
 
 
-class Navigator:
-    RECOVERY_STEPS = ("clear", "rotate", "backup", "replan")
-    BLOCKED_CHECK_PERIOD_S = 0.25  # the costmap check runs at 4 Hz, not every cycle
+class PathHistory:
+    """The paths applied, in bounded memory: the first of the current goal, the latest, the
+    ``keep`` most recent, and how many there were."""
 
-    def __init__(self, params: NavigationParams, *, plan_fn: PlanFn | None, static_grid,
-                 controller, limits, footprint_radius_m: float, holonomic: bool,
-                 deterministic: bool) -> None:
+    def __init__(self, keep: int) -> None:
+        self.first: Path | None = None
+        self.recent: collections.deque[Path] = collections.deque(maxlen=keep)
+        self.count = 0
+
+    @property
+    def latest(self) -> Path | None:
+        return self.recent[-1] if self.recent else None
+
+    def add(self, path: Path) -> None:
+        if self.first is None:
+            self.first = path
+        self.recent.append(path)
+        self.count += 1
+
+    def new_goal(self) -> None:
+        self.first = None
+
+    def __iter__(self) -> Iterator[Path]:
+        """The first path of the current goal (if no longer among the recent ones), then the recent."""
+        if self.first is not None and not any(p is self.first for p in self.recent):
+            yield self.first
+        yield from self.recent
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
+class Navigator:
+    def __init__(self, params: NavigationParams, *, mode: Mode, plan_fn: PlanFn | None, static_grid: Any,
+                 limits: MotionLimits, footprint_radius_m: float, holonomic: bool,
+                 deterministic: bool, worker: Worker | None = None) -> None:
         self.p = params
-        self.mode = params.mode
+        self.mode = mode
         self.plan_fn = plan_fn
         self.static_grid = static_grid
-        self.controller = controller
         self.limits = limits
         self.footprint_radius_m = footprint_radius_m
         self.holonomic = holonomic
-        self.worker = _make_worker(params, plan_fn, deterministic)
+        self.worker = worker if worker is not None else make_worker(params, plan_fn, mode.plans, deterministic)
         self.progress = ProgressChecker(params.progress_window_s, params.progress_min_m)
         self.damper = OscillationDamper(params.oscillation_window_s, params.oscillation_flips,
-                                        params.oscillation_hold_s)
+                                        params.oscillation_hold_s,
+                                        deadband_mps=params.oscillation_deadband_mps,
+                                        deadband_radps=params.oscillation_deadband_radps,
+                                        damped_fraction=params.oscillation_damped_fraction)
+        self.recovery = RecoverySequence.from_params(params, limits, footprint_radius_m)
         self.goal: Goal | None = None
         self.path: Path | None = None
-        self.paths: list[Path] = []  # every path applied, for plots and metrics
+        self.paths = PathHistory(params.history_paths)  # for plots and metrics, bounded
         self.selector: LocalGoalSelector | None = None
-        self.tracker: PurePursuit | None = None
+        self._approach: FinalApproach | None = None
+        self._wait_for_path = Wait(lambda: self.selector is not None, "waiting for the first path")
         self.status = Status.IDLE
         self.reason = ""
         self._last_plan_t = -math.inf
-        self._last_blocked_check_t = -math.inf
-        self._recovery_index = 0
-        self._recovery: dict | None = None
         self._progress_mark = 0.0
         self.counters = {"replans": 0, "plan_failures": 0, "recoveries": 0, "no_admissible": 0,
                          "oscillations": 0}
 
+    @property
+    def controller(self) -> Any:
+        """The local controller the mode drives with (DWA)."""
+        return self.mode.controller
+
     # goals -----------------------------------------------------------------------------------
     def set_goal(self, goal: Goal, now: float, pose: Pose2D) -> None:
         self.goal = goal
-        self.path, self.selector, self.tracker = None, None, None
-        self.status = Status.PLANNING if self.mode != "dwa" else Status.DRIVING
+        self.path, self.selector = None, None
+        self.mode.new_goal()
+        self.paths.new_goal()
+        self._approach = FinalApproach(goal, self.p, self.limits)
+        self.status = Status.PLANNING if self.mode.plans else Status.DRIVING
         self.reason = ""
-        self._recovery_index = 0
-        self._recovery = None
+        self.recovery.reset()
+        self.recovery.cancel()
         self.progress.reset(now, pose.x, pose.y)
         self._progress_mark = self._progress_measure(pose)
         self._last_plan_t = -math.inf
@@ -154,13 +150,14 @@ class Navigator:
 
     # the cycle ---------------------------------------------------------------------------------
     def step(self, now: float, pose: Pose2D, velocity: Twist2D, view: WorldView) -> NavCommand:
-        if self.goal is None or self.status in (Status.REACHED, Status.FAILED, Status.IDLE):
-            return NavCommand(ZERO_TWIST, self.status if self.goal else Status.IDLE, self.reason)
-        self._collect_plan(now, pose)
         g = self.goal
+        if g is None or self.status in (Status.REACHED, Status.FAILED, Status.IDLE):
+            return NavCommand(ZERO_TWIST, self.status if g else Status.IDLE, self.reason)
+        self._collect_plan(now, pose)
+        if self.status is Status.FAILED:
+            return NavCommand(ZERO_TWIST, self.status, self.reason)
         d_goal = math.hypot(g.x - pose.x, g.y - pose.y)
-        yaw_ok = g.yaw is None or abs(wrap_angle(g.yaw - pose.yaw)) <= self.p.yaw_goal_tolerance_rad
-        if d_goal <= self.p.xy_goal_tolerance_m and yaw_ok:
+        if at_goal(g, pose, self.p):
             self.status, self.reason = Status.REACHED, f"goal reached ({d_goal * 100:.1f} cm)"
             log.info("navigator: %s", self.reason)
             return NavCommand(ZERO_TWIST, self.status, self.reason)
@@ -168,42 +165,31 @@ class Navigator:
         self._maybe_replan(now, pose, view)
 
         # stuck detection and recovery
-        if self._recovery is not None:
-            return self._run_recovery(now, pose, view)
+        if self.recovery.active is not None:
+            return self._recover(now, pose, view)
         measure = self._progress_measure(pose)
-        if measure - self._progress_mark >= 1.0:
-            self._recovery_index = 0  # real progress since the last recovery: start afresh
+        if measure - self._progress_mark >= self.p.recovery_reset_progress_m:
+            self.recovery.reset()  # real progress since the last recovery: start afresh
             self._progress_mark = measure
         if self.progress.stuck(now, pose.x, pose.y):
             return self._start_recovery(now, pose, view)
 
-        if d_goal <= self.p.approach_radius_m and self.holonomic:
+        if d_goal <= self.p.approach_radius_m and self.holonomic and self._approach is not None:
             self.status = Status.APPROACH
-            return NavCommand(self._approach(pose, d_goal), self.status, "final approach", (g.x, g.y))
+            res = self._approach.step(now, pose, view)
+            return NavCommand(res.twist, self.status, res.reason, (g.x, g.y))
 
-        if self.mode in ("astar", "improved"):
-            if self.tracker is None:
-                return NavCommand(ZERO_TWIST, Status.PLANNING, "waiting for the first path")
-            self.status = Status.DRIVING
-            tw = self.tracker.command(pose, self._speed_limit(d_goal))
-            return NavCommand(self.damper_apply(now, tw), self.status, "", None)
-
-        if self.mode == "hybrid":
-            if self.selector is None:
-                return NavCommand(ZERO_TWIST, Status.PLANNING, "waiting for the first path")
-            local = self.selector.update((pose.x, pose.y))
-        else:  # dwa: straight at the goal
-            local = np.array([g.x, g.y])
+        if self.mode.plans:
+            wait = self._wait_for_path.step(now, pose, view)
+            if wait.status is BehaviourStatus.RUNNING:
+                self.status = Status.PLANNING
+                return NavCommand(wait.twist, self.status, wait.reason)
         self.status = Status.DRIVING
-        res = self.controller.compute(pose, velocity, local, static_field=view.static_field,
-                                      scan_points_xy=view.scan_points_xy,
-                                      dynamic_obstacles=view.moving_obstacles,
-                                      speed_limit_mps=self._speed_limit(d_goal))
-        if not res.ok:
+        cmd = self.mode.drive(now, pose, velocity, view, g, self.selector, self._speed_limit(d_goal))
+        if not cmd.admissible:
             self.counters["no_admissible"] += 1
-            return NavCommand(ZERO_TWIST, self.status, res.reason, (float(local[0]), float(local[1])))
-        return NavCommand(self.damper_apply(now, res.twist), self.status, "",
-                          (float(local[0]), float(local[1])))
+            return NavCommand(ZERO_TWIST, self.status, cmd.reason, cmd.local_goal)
+        return NavCommand(self.damper_apply(now, cmd.twist), self.status, cmd.reason, cmd.local_goal)
 
     def damper_apply(self, now: float, tw: Twist2D) -> Twist2D:
         before = self.damper.detections
@@ -222,31 +208,17 @@ class Navigator:
         return -math.hypot(self.goal.x - pose.x, self.goal.y - pose.y)
 
     def _speed_limit(self, d_goal: float) -> float:
-        a = min(self.limits.max_ax_mps2, self.limits.max_ay_mps2)
-        return max(self.p.approach_speed_mps, math.sqrt(2.0 * 0.5 * a * max(d_goal - self.p.xy_goal_tolerance_m, 0.0)))
-
-    def _approach(self, pose: Pose2D, d_goal: float) -> Twist2D:
-        """Precise holonomic final approach: P control on position (and yaw if the goal has one)."""
-        g = self.goal
-        speed = min(self.p.approach_speed_mps, 1.2 * d_goal)
-        bearing = math.atan2(g.y - pose.y, g.x - pose.x) - pose.yaw
-        vx, vy = speed * math.cos(bearing), speed * math.sin(bearing)
-        wz = 0.0
-        if g.yaw is not None:
-            wz = max(-self.limits.max_wz_radps, min(self.limits.max_wz_radps, 1.5 * wrap_angle(g.yaw - pose.yaw)))
-        return Twist2D(vx, vy, wz)
+        """Slow down to stop at the goal (at ``goal_decel_fraction`` of the acceleration limit)."""
+        a = self.p.goal_decel_fraction * min(self.limits.max_ax_mps2, self.limits.max_ay_mps2)
+        return max(self.p.approach_speed_mps, math.sqrt(2.0 * a * max(d_goal - self.p.xy_goal_tolerance_m, 0.0)))
 
     # planning ----------------------------------------------------------------------------------
-    def _planning_grid(self, view: WorldView):
-        return self.static_grid if self.mode in ("astar", "improved") else view.costmap
-
     def _request_plan(self, now: float, pose: Pose2D, view: WorldView, why: str) -> None:
-        if self.plan_fn is None or self.mode == "dwa" or self.goal is None:
+        if self.plan_fn is None or not self.mode.plans or self.goal is None:
             return
-        grid = self._planning_grid(view)
+        grid = self.mode.planning_grid(self.static_grid, view)
         start, goal = (pose.x, pose.y), (self.goal.x, self.goal.y)
-        dyn = tuple((o[0], o[1], o[-1]) for o in view.moving_obstacles) if self.mode == "hybrid" else ()
-        if self.worker.submit_plan(now, grid, start, goal, dyn, tag=why):
+        if self.worker.submit_plan(now, grid, start, goal, self.mode.planner_obstacles(view), tag=why):
             self._last_plan_t = now
             log.debug("navigator: replan (%s)", why)
 
@@ -257,109 +229,55 @@ class Navigator:
         outcome, why = got
         if isinstance(outcome, BaseException):
             self.counters["plan_failures"] += 1
-            if self.path is None and isinstance(outcome, (PlanningError,)):
+            if self.path is None and isinstance(outcome, PlanningError):
                 log.warning("navigator: planning failed (%s): %s", why, outcome)
             if not isinstance(outcome, PlanningError):
                 log.error("navigator: planner crashed: %r", outcome)
-            if self.path is None and isinstance(outcome, NoPath) and self.mode in ("astar", "improved"):
+            if self.path is None and isinstance(outcome, NoPath) and self.mode.no_path_is_final:
                 self.status, self.reason = Status.FAILED, f"no path: {outcome}"
             return
         self.counters["replans"] += 1
         self.path = outcome.path
-        self.paths.append(outcome.path)
-        self.selector = LocalGoalSelector(self.path, self.p.lookahead_m, self.p.key_point_reached_m)
+        self.paths.add(outcome.path)
+        p = self.p
+        self.selector = LocalGoalSelector(outcome.path, p.lookahead_m, p.key_point_reached_m, p.path_lookbehind_m)
         self.selector.update((pose.x, pose.y))
-        if self.mode in ("astar", "improved"):
-            self.tracker = PurePursuit(LocalGoalSelector(self.path, self.p.lookahead_m, self.p.key_point_reached_m),
-                                       self.p.tracker_lookahead_m, self.limits.max_vx_mps,
-                                       self.limits.max_wz_radps, self.holonomic)
+        self.mode.on_path(outcome.path)
         self._progress_mark = self.selector.progress_m()
 
     def _maybe_replan(self, now: float, pose: Pose2D, view: WorldView) -> None:
-        if self.mode == "dwa" or self.worker.busy:
+        if not self.mode.plans or self.worker.busy:
             return
-        if self.path is None:
-            if now - self._last_plan_t >= 1.0:  # first plan, retried each second while failing
+        if self.selector is None:
+            if now - self._last_plan_t >= self.p.plan_retry_s:  # first plan, retried while failing
                 self._request_plan(now, pose, view, "new goal")
             return
-        if self.mode in ("astar", "improved"):
-            if self.selector.distance_from_path((pose.x, pose.y)) > self.p.replan_deviation_m:
-                self._request_plan(now, pose, view, "strayed from the path")
-            return
-        if self.selector.distance_from_path((pose.x, pose.y)) > self.p.replan_deviation_m:
-            self._request_plan(now, pose, view, "strayed from the path")
-        elif now - self._last_blocked_check_t >= self.BLOCKED_CHECK_PERIOD_S and self._path_blocked(now, view):
-            self._request_plan(now, pose, view, "path blocked")
-        elif self.p.planner_frequency_hz > 0 and now - self._last_plan_t >= 1.0 / self.p.planner_frequency_hz:
-            self._request_plan(now, pose, view, "periodic")
-
-    def _path_blocked(self, now: float, view: WorldView) -> bool:
-        self._last_blocked_check_t = now
-        s0 = self.selector.progress_m()
-        s = np.arange(s0 + 0.2, s0 + self.p.blocked_check_m, 0.1)
-        if not len(s):
-            return False
-        pts = self.selector.points_at(s)
-        return bool(np.any(view.field.distance_at(pts) < self.footprint_radius_m))
+        why = self.mode.replan_reason(now, pose, self.selector, self._last_plan_t, view)
+        if why is not None:
+            self._request_plan(now, pose, view, why)
 
     # recovery ----------------------------------------------------------------------------------
     def _start_recovery(self, now: float, pose: Pose2D, view: WorldView) -> NavCommand:
-        total = self.p.recovery_rounds * len(self.RECOVERY_STEPS)
-        if self._recovery_index >= total:
+        rec = self.recovery
+        if rec.exhausted:
             self.status = Status.FAILED
             self.reason = (f"stuck: less than {self.p.progress_min_m:g} m in {self.p.progress_window_s:g} s "
                            f"after {self.p.recovery_rounds} recovery rounds")
             log.error("navigator: %s", self.reason)
             return NavCommand(ZERO_TWIST, self.status, self.reason)
-        step = self.RECOVERY_STEPS[self._recovery_index % len(self.RECOVERY_STEPS)]
-        self._recovery_index += 1
+        behaviour = rec.begin(now)
         self.counters["recoveries"] += 1
         log.warning("navigator: no progress for %.0f s; recovery %d/%d: %s", self.p.progress_window_s,
-                    self._recovery_index, total, step)
-        self._recovery = {"step": step, "t0": now, "yaw": pose.yaw, "turned": 0.0, "x": pose.x, "y": pose.y}
-        clear = False
-        if step == "clear":
-            clear = True
-            self._finish_recovery(now, pose)
-            self._request_plan(now, pose, view, "recovery: cleared local layer")
-        elif step == "replan":
-            self._finish_recovery(now, pose)
-            self._request_plan(now, pose, view, "recovery: replan")
-        elif step == "backup" and not self._space_behind(pose, view):
-            log.info("navigator: no room to back up; skipping")
-            self._finish_recovery(now, pose)
+                    rec.attempts, rec.total, behaviour.name)
+        return self._recover(now, pose, view)
+
+    def _recover(self, now: float, pose: Pose2D, view: WorldView) -> NavCommand:
+        res: BehaviourResult = self.recovery.step(now, pose, view)
         self.status = Status.RECOVERING
-        return NavCommand(ZERO_TWIST, self.status, f"recovery: {step}", clear_local_layer=clear)
-
-    def _finish_recovery(self, now: float, pose: Pose2D) -> None:
-        self._recovery = None
-        self.progress.reset(now, pose.x, pose.y)
-
-    def _space_behind(self, pose: Pose2D, view: WorldView) -> bool:
-        d = np.linspace(0.05, self.p.backup_distance_m + 0.05, 8)
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        pts = np.stack([pose.x - c * d, pose.y - s * d], axis=-1)
-        return bool(np.all(view.field.distance_at(pts) > self.footprint_radius_m + 0.02))
-
-    def _run_recovery(self, now: float, pose: Pose2D, view: WorldView) -> NavCommand:
-        r = self._recovery
-        self.status = Status.RECOVERING
-        if now - r["t0"] > 15.0:  # a behaviour that cannot complete is abandoned
-            self._finish_recovery(now, pose)
-            return NavCommand(ZERO_TWIST, self.status, "recovery timed out")
-        if r["step"] == "rotate":
-            r["turned"] += abs(wrap_angle(pose.yaw - r["yaw"]))
-            r["yaw"] = pose.yaw
-            if r["turned"] >= self.p.rotate_recovery_rad:
-                self._finish_recovery(now, pose)
-                self._request_plan(now, pose, view, "recovery: rotated")
-                return NavCommand(ZERO_TWIST, self.status, "recovery: rotate done")
-            return NavCommand(Twist2D(0.0, 0.0, 0.8 * self.limits.max_wz_radps), self.status, "recovery: rotate")
-        if r["step"] == "backup":
-            if math.hypot(pose.x - r["x"], pose.y - r["y"]) >= self.p.backup_distance_m:
-                self._finish_recovery(now, pose)
-                self._request_plan(now, pose, view, "recovery: backed up")
-                return NavCommand(ZERO_TWIST, self.status, "recovery: backup done")
-            return NavCommand(Twist2D(max(-0.1, self.limits.min_vx_mps), 0.0, 0.0), self.status, "recovery: backup")
-        self._finish_recovery(now, pose)
-        return NavCommand(ZERO_TWIST, self.status, "")
+        if res.done:
+            if res.status is BehaviourStatus.FAILED:
+                log.info("navigator: %s", res.reason)
+            self.progress.reset(now, pose.x, pose.y)
+            if res.replan:
+                self._request_plan(now, pose, view, res.replan)
+        return NavCommand(res.twist, self.status, res.reason, clear_local_layer=res.clear_local_layer)

@@ -38,6 +38,8 @@ class PlanWorker:
         """``submit`` of ``plan_fn(grid, start, goal, dynamic_obstacles)`` (the interface of
         :class:`robotnav.navigation.plan_process.ProcessPlanWorker`)."""
         fn = self._plan_fn
+        if fn is None:
+            raise RuntimeError("this worker was made without a plan function")
         return self.submit(now, lambda: fn(grid, start, goal, dynamic_obstacles), tag=tag)
 
     def poll(self, now: float) -> tuple[Any, Any] | None:

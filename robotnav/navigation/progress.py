@@ -35,12 +35,17 @@ class ProgressChecker:
 
 class OscillationDamper:
     COMPONENTS = ("vx", "vy", "wz")
-    THRESHOLDS = {"vx": 0.03, "vy": 0.03, "wz": 0.15}
 
-    def __init__(self, window_s: float, flips: int, hold_s: float) -> None:
+    def __init__(self, window_s: float, flips: int, hold_s: float, *, deadband_mps: float = 0.03,
+                 deadband_radps: float = 0.15, damped_fraction: float = 0.5) -> None:
+        """The defaults are :class:`robotnav.navigation.params.NavigationParams`' ``oscillation_*``:
+        a component below its deadband has no direction; while damping it keeps ``damped_fraction``
+        of its magnitude."""
         self.window_s, self.flips, self.hold_s = window_s, flips, hold_s
+        self.thresholds = {"vx": deadband_mps, "vy": deadband_mps, "wz": deadband_radps}
+        self.damped_fraction = damped_fraction
         self._last_sign = {c: 0 for c in self.COMPONENTS}
-        self._flip_times = {c: collections.deque() for c in self.COMPONENTS}
+        self._flip_times: dict[str, collections.deque[float]] = {c: collections.deque() for c in self.COMPONENTS}
         self._hold_until = {c: -math.inf for c in self.COMPONENTS}
         self._held_sign = {c: 0 for c in self.COMPONENTS}
         self.detections = 0
@@ -49,10 +54,10 @@ class OscillationDamper:
         out = {}
         for c in self.COMPONENTS:
             v = getattr(twist, c)
-            sign = 0 if abs(v) < self.THRESHOLDS[c] else (1 if v > 0 else -1)
+            sign = 0 if abs(v) < self.thresholds[c] else (1 if v > 0 else -1)
             if t < self._hold_until[c]:
-                # while damping: never reverse, and go at half magnitude
-                out[c] = 0.5 * v if sign in (0, self._held_sign[c]) else 0.0
+                # while damping: never reverse, and go at reduced magnitude
+                out[c] = self.damped_fraction * v if sign in (0, self._held_sign[c]) else 0.0
                 continue
             q = self._flip_times[c]
             if sign and self._last_sign[c] and sign != self._last_sign[c]:

@@ -19,17 +19,20 @@ from robotnav.navigation.local_goal import LocalGoalSelector
 
 
 class PurePursuit:
-    preview_m = 0.6
-    cross_track_gain_per_s = 2.0
-    corner_speed_mps = 0.12  # speed through a right-angle corner
-
     def __init__(self, selector: LocalGoalSelector, lookahead_m: float, max_speed_mps: float,
-                 max_wz_radps: float, holonomic: bool) -> None:
+                 max_wz_radps: float, holonomic: bool, *, preview_m: float = 0.6,
+                 cross_track_gain_per_s: float = 2.0, heading_gain_per_s: float = 1.5,
+                 corner_speed_mps: float = 0.12) -> None:
+        """The defaults are :class:`robotnav.navigation.params.NavigationParams`' ``tracker_*``."""
         self.selector = selector
         self.lookahead_m = lookahead_m
         self.max_speed_mps = max_speed_mps
         self.max_wz_radps = max_wz_radps
         self.holonomic = holonomic
+        self.preview_m = preview_m
+        self.cross_track_gain_per_s = cross_track_gain_per_s
+        self.heading_gain_per_s = heading_gain_per_s
+        self.corner_speed_mps = corner_speed_mps  # speed through a right-angle corner
 
     def command(self, pose: Pose2D, speed_limit_mps: float | None = None) -> Twist2D:
         xy = np.array([pose.x, pose.y])
@@ -55,7 +58,7 @@ class PurePursuit:
                 vel *= v / sp
             c, si = math.cos(pose.yaw), math.sin(pose.yaw)
             heading_err = wrap_angle(math.atan2(t[1], t[0]) - pose.yaw)
-            wz = max(-self.max_wz_radps, min(self.max_wz_radps, 1.5 * heading_err))
+            wz = max(-self.max_wz_radps, min(self.max_wz_radps, self.heading_gain_per_s * heading_err))
             return Twist2D(c * vel[0] + si * vel[1], -si * vel[0] + c * vel[1], wz)
         dist = max(math.hypot(dx, dy), 1e-6)
         if abs(alpha) > math.pi / 2:  # turn in place towards the path first

@@ -14,7 +14,9 @@ from drivers.registry import registry
 from robotnav.config import RobotConfig
 from robotnav.control.kinematics import kinematics_for
 from robotnav.control.safety import SafetyLayer
+from robotnav.core.errors import ConfigError
 from robotnav.core.types import Pose2D
+from robotnav.navigation.modes import MODES
 from robotnav.navigation.navigator import Navigator
 from robotnav.runtime.stack import MissionPlan, Stack
 
@@ -87,17 +89,22 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     from robotnav.localization import Localizer
     from robotnav.perception import Perception
 
-    nav_params = cfg.navigation if mode is None else dataclasses.replace(cfg.navigation, mode=mode)
+    mode_cls = MODES.get(cfg.navigation.mode if mode is None else mode)
+    if mode_cls is None:
+        raise ConfigError(cfg.source, "navigation.mode", "one of " + ", ".join(MODES), repr(mode))
+    nav_params = dataclasses.replace(cfg.navigation, mode=mode_cls.name)
     period = 1.0 / cfg.loop.rate_hz
     g = cfg.geometry
     kin = kinematics_for(cfg.drive, g.wheel_radius_m, g.lx_m, g.ly_m)
     localizer = Localizer(cfg.localization, kin, grid, initial_pose, t0, g.encoder_counts_per_rev)
     perception = Perception(cfg.perception, grid, g.footprint_radius_m)
     dwa = DWAController(cfg.dwa, cfg.limits, kin, g.footprint_radius_m, period)
-    planner_name = {"hybrid": "improved", "improved": "improved", "astar": "astar", "dwa": "improved"}[nav_params.mode]
-    navigator = Navigator(nav_params, plan_fn=make_plan_fn(cfg, planner_name), static_grid=grid,
-                          controller=dwa, limits=cfg.limits, footprint_radius_m=g.footprint_radius_m,
-                          holonomic=kin.holonomic, deterministic=deterministic)
+    strategy = mode_cls(nav_params, controller=dwa, limits=cfg.limits, holonomic=kin.holonomic,
+                        footprint_radius_m=g.footprint_radius_m)
+    plan_fn = make_plan_fn(cfg, strategy.planner) if strategy.planner is not None else None
+    navigator = Navigator(nav_params, mode=strategy, plan_fn=plan_fn, static_grid=grid, limits=cfg.limits,
+                          footprint_radius_m=g.footprint_radius_m, holonomic=kin.holonomic,
+                          deterministic=deterministic)
     safety = SafetyLayer(cfg.limits, g.footprint_radius_m, cfg.safety.stop_margin_m, period, kin.holonomic)
     return Stack(drivers=drivers, localizer=localizer, perception=perception, navigator=navigator,
                  safety=safety, kinematics=kin, mission=mission,
