@@ -190,3 +190,20 @@ class ScanMatcher:
         cost = np.where(inside, np.minimum(r * r, cap), cap).reshape(qx.shape).sum(axis=2)
         i_th, i_t = np.unravel_index(int(np.argmin(cost)), cost.shape)
         return float(tx[i_t]), float(ty[i_t]), float(ths[i_th])
+
+
+def deskew(pts: np.ndarray, dts: np.ndarray, vx: float, vy: float, wz: float) -> np.ndarray:
+    """Move base-frame points measured ``dts`` (s) after the reference time into the reference
+    base frame, assuming the body twist (vx, vy, wz) is constant over the revolution."""
+    dts = np.asarray(dts, dtype=float)
+    th = wz * dts
+    c, s = np.cos(th), np.sin(th)
+    if abs(wz) < 1e-9:
+        dx, dy = vx * dts, vy * dts
+    else:
+        dx = (vx * s - vy * (1.0 - c)) / wz
+        dy = (vx * (1.0 - c) + vy * s) / wz
+    out = np.empty_like(pts)
+    out[:, 0] = dx + c * pts[:, 0] - s * pts[:, 1]
+    out[:, 1] = dy + s * pts[:, 0] + c * pts[:, 1]
+    return out
