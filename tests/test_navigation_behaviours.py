@@ -220,3 +220,19 @@ def test_navigator_replanning_for_ever_keeps_a_bounded_path_history():
     assert nav.counters["replans"] > 100
     assert nav.paths.count == nav.counters["replans"] and len(nav.paths.recent) == 4
     assert nav.path is nav.paths.latest
+
+
+def test_the_recovery_sequence_is_configured_by_name_and_a_wrong_name_is_a_config_error():
+    from robotnav.core.configschema import Context, load_section
+    from robotnav.core.errors import ConfigError
+    from robotnav.navigation.params import NavigationParams
+
+    ctx = Context("robot.yaml")
+    p = load_section(NavigationParams, {"recovery_behaviours": ["backup", "spin"]}, ctx, "navigation")
+    assert p.recovery_behaviours == ("backup", "spin")
+    with pytest.raises(ConfigError, match=r"navigation.recovery_behaviours\[1\]: expected one of clear, spin"):
+        load_section(NavigationParams, {"recovery_behaviours": ["spin", "dance"]}, ctx, "navigation")
+    with pytest.raises(ConfigError, match="navigation.recovery_behaviours: expected a list of at least one"):
+        load_section(NavigationParams, {"recovery_behaviours": []}, ctx, "navigation")
+    with pytest.raises(ConfigError, match="navigation.spin_speed_fraction: expected a number > 0 and <= 1"):
+        load_section(NavigationParams, {"spin_speed_fraction": 1.5}, ctx, "navigation")
