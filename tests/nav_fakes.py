@@ -46,10 +46,13 @@ class FakePlanner:
         return SimpleNamespace(path=Path(np.linspace(start, goal, n), key_points=[start, goal]))
 
 
+CRUISE = Twist2D(0.3, 0.0, 0.0)
+
+
 class FakeController:
     """The DWA's interface: answers a fixed twist (or no admissible command) and records calls."""
 
-    def __init__(self, twist: Twist2D = Twist2D(0.3, 0.0, 0.0), ok: bool = True, reason: str = "ok") -> None:
+    def __init__(self, twist: Twist2D = CRUISE, ok: bool = True, reason: str = "ok") -> None:
         self.twist, self.ok, self.reason = twist, ok, reason
         self.calls: list[SimpleNamespace] = []
 

@@ -5,8 +5,8 @@ bounded path history. No simulator: small grids, fake planner and controller."""
 import math
 
 import pytest
-
 from nav_fakes import LIMITS, FakeController, FakePlanner, move, navigator, params, room, view_of
+
 from robotnav.core.types import Pose2D, Twist2D
 from robotnav.navigation.behaviours import (
     BackUp,

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
 from nav_fakes import FOOTPRINT_M, LIMITS, FakeController, FakePlanner, navigator, room, view_of
+
 from robotnav.core.errors import ConfigError, NoPath
 from robotnav.core.types import Pose2D, Twist2D
 from robotnav.navigation.modes import MODES, AStarMode, DWAMode, HybridMode, ImprovedMode

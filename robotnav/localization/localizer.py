@@ -39,7 +39,6 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 from scipy.special import chdtri

@@ -218,7 +218,7 @@ class RecoverySequence:
     def begin(self, now: float) -> Behaviour:
         if self.exhausted:
             raise RuntimeError("recovery sequence exhausted")
-        name, make = self._factories[self._index % len(self._factories)]
+        _, make = self._factories[self._index % len(self._factories)]
         self._index += 1
         self._current = make()
         self._t0 = now
