@@ -16,8 +16,10 @@ positive definite, so it is only symmetrised and checked for overflow.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -55,6 +57,8 @@ class LinearModel:
     name: str
     H: np.ndarray
     angle_index: int | None = None
+    residual: Callable[[np.ndarray, np.ndarray], np.ndarray] = dataclasses.field(init=False, repr=False,
+                                                                                 compare=False)
 
     def __post_init__(self) -> None:
         self.H.setflags(write=False)
@@ -150,6 +154,9 @@ def repair_covariance(P: np.ndarray) -> tuple[np.ndarray, bool]:
 
 class MecanumEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the mecanum process model (``predict_dt``) and a gated update."""
+
+    x: np.ndarray
+    P: np.ndarray
 
     def __init__(self, noise: ProcessNoise) -> None:
         super().__init__(dim_x=N_STATE, dim_z=3)

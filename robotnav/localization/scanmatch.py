@@ -181,8 +181,8 @@ class ScanMatcher:
         c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
         rx = c * sub[:, 0] - s * sub[:, 1]          # (K_th, M)
         ry = s * sub[:, 0] + c * sub[:, 1]
-        tx, ty = np.meshgrid(x0 + dxy, y0 + dxy, indexing="ij")
-        tx, ty = tx.ravel(), ty.ravel()              # (K_t,)
+        gx, gy = np.meshgrid(x0 + dxy, y0 + dxy, indexing="ij")
+        tx, ty = gx.ravel(), gy.ravel()              # (K_t,)
         qx = rx[:, None, :] + tx[None, :, None]      # (K_th, K_t, M)
         qy = ry[:, None, :] + ty[None, :, None]
         r, _, _, inside = self.field.lookup(qx.ravel(), qy.ravel())
