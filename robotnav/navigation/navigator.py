@@ -149,6 +149,13 @@ class Navigator:
         self._progress_mark = self._progress_measure(pose)
         self._last_plan_t = -math.inf
 
+    def cancel(self) -> None:
+        """Drop the goal: stand still (IDLE) until the next :meth:`set_goal`."""
+        self.goal = None
+        self.path, self.selector, self.tracker = None, None, None
+        self.status, self.reason = Status.IDLE, "cancelled"
+        self._recovery = None
+
     def close(self) -> None:
         self.worker.close()
 

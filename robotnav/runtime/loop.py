@@ -8,6 +8,7 @@ a cycle whose compute time exceeds the period is an overrun (on the robot it mis
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import threading
@@ -24,15 +25,19 @@ log = logging.getLogger(__name__)
 class Stages:
     """Timing of named stages within one cycle: ``with stages("perception"): ...``."""
 
-    def __init__(self, timer: Callable[[], float]) -> None:
+    def __init__(self, timer: Callable[[], float], history: int | None = None) -> None:
         self._timer = timer
-        self.samples: dict[str, list[float]] = {}
+        self.history = history
+        self.samples: dict[str, collections.deque[float]] = {}
 
     def __call__(self, name: str) -> _StageTimer:
         return _StageTimer(self, name)
 
     def add(self, name: str, seconds: float) -> None:
-        self.samples.setdefault(name, []).append(seconds)
+        q = self.samples.get(name)
+        if q is None:
+            q = self.samples[name] = collections.deque(maxlen=self.history)
+        q.append(seconds)
 
 
 class _StageTimer:
@@ -68,16 +73,20 @@ class LoopReport:
 
 
 class ControlLoop:
+    """``history``: keep only the last N cycle and stage timings (a service that runs for days);
+    None keeps them all (a mission's report)."""
+
     def __init__(self, clock: Clock, body: CycleBody, rate_hz: float,
-                 timer: Callable[[], float] = time.perf_counter) -> None:
+                 timer: Callable[[], float] = time.perf_counter, history: int | None = None) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be > 0")
         self.clock = clock
         self.body = body
         self.period_s = 1.0 / rate_hz
         self.timer = timer
-        self.stages = Stages(timer)
-        self.cycle_s: list[float] = []
+        self.stages = Stages(timer, history)
+        self.cycle_s: collections.deque[float] = collections.deque(maxlen=history)
+        self.cycles_run = 0
         self.overruns = 0
         self._stop = threading.Event()
 
@@ -97,6 +106,7 @@ class ControlLoop:
             keep_going = self.body.cycle(self.clock.now(), self.stages)
             took = self.timer() - start
             self.cycle_s.append(took)
+            self.cycles_run += 1
             k += 1
             if took > self.period_s:
                 self.overruns += 1

@@ -9,6 +9,7 @@ time only from the ``now`` it is handed. It never sees the simulator's true pose
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 from typing import Sequence
@@ -44,7 +45,7 @@ class CycleRecord:
 class Stack:
     def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
                  mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float,
-                 static_grid) -> None:
+                 static_grid, max_records: int | None = None) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer = localizer
         self.perception = perception
@@ -62,7 +63,8 @@ class Stack:
         self._imu_failed_logged = False
         self._t_start: float | None = None
         self.static_field = static_grid.distance
-        self.records: list[CycleRecord] = []
+        # every cycle's record for a mission's plots; a service keeps the last few (max_records)
+        self.records: collections.deque[CycleRecord] = collections.deque(maxlen=max_records)
         self.current_tracks: list = []
         self.finished = False
         self.outcome = ""
@@ -91,6 +93,22 @@ class Stack:
         self.navigator.close()
 
     # mission ---------------------------------------------------------------------------------
+    @property
+    def goal_index(self) -> int:
+        """Index of the mission's current goal (-1 before the first)."""
+        return self._goal_index
+
+    def set_mission(self, mission: MissionPlan) -> None:
+        """Replace the mission (the service's goals): its first goal is taken on the next cycle."""
+        self.mission = mission
+        self._goal_index = -1
+        self.finished, self.outcome = False, ""
+
+    def cancel(self) -> None:
+        """Drop the mission: the navigator goes idle (zero twist), localisation keeps running."""
+        self.navigator.cancel()
+        self.set_mission(MissionPlan(()))
+
     def _next_goal(self, now: float, pose: Pose2D) -> bool:
         self._goal_index += 1
         goals = self.mission.goals

@@ -82,7 +82,8 @@ def make_plan_fn(cfg: RobotConfig, planner_name: str):
 
 
 def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2D, t0: float,
-                mission: MissionPlan, deterministic: bool, mode: str | None = None) -> Stack:
+                mission: MissionPlan, deterministic: bool, mode: str | None = None,
+                max_records: int | None = None) -> Stack:
     from robotnav.control.dwa import DWAController
     from robotnav.localization import Localizer
     from robotnav.perception import Perception
@@ -102,7 +103,7 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     return Stack(drivers=drivers, localizer=localizer, perception=perception, navigator=navigator,
                  safety=safety, kinematics=kin, mission=mission,
                  scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s,
-                 static_grid=grid)
+                 static_grid=grid, max_records=max_records)
 
 
 def build_sim_stack(ctx) -> Stack:

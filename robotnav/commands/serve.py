@@ -1,0 +1,155 @@
+"""``robotnav serve``: the robot as a service, idle until told where to go over a local socket.
+
+    robotnav serve --config robot [--map MAP] [--initial-pose X Y YAW] [--socket PATH]
+
+Opens the drivers, loads the map (``--map``, else the config's ``map.file``) and waits idle
+(motors stopped, localisation running) for requests from ``robotnav goto / mission / cancel /
+pose / status / estop / resume`` (protocol: README, "The service"). The initial pose is
+``--initial-pose`` (with simulated drivers also where the simulated robot starts), else the pose
+saved on the last clean stop, else unknown (goals are refused until ``robotnav pose``).
+SIGINT / SIGTERM: motors stopped, drivers closed in reverse order, exit 0. Under systemd
+(``Type=notify``) it reports READY, WATCHDOG, STATUS and STOPPING.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import pathlib
+import signal
+
+log = logging.getLogger("robotnav.serve")
+
+RECORDS_KEPT = 8
+TIMINGS_KEPT = 1200  # cycles of timing kept for the status's p50 / p99 (a minute at 20 Hz)
+
+
+def add_parser(sub):
+    p = sub.add_parser("serve", help="run the robot as a service: goals and status over a local socket")
+    p.add_argument("--config", default="robot",
+                   help="robot configuration: a file or a bundled name (robot, sim; default: %(default)s)")
+    p.add_argument("--map", metavar="MAP", help="map_server YAML or a bundled map's name (default: the config's map.file)")
+    p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
+                   help="initial pose (default: the pose saved on the last clean stop, else unknown)")
+    p.add_argument("--socket", metavar="PATH",
+                   help="Unix socket (default: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR or /tmp/robotnav-$UID, /robotnav.sock)")
+    p.add_argument("--state-dir", metavar="DIR",
+                   help="where the last pose is kept (default: $STATE_DIRECTORY, else ~/.local/state/robotnav)")
+    p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
+    return p
+
+
+def _state_dir(arg: str | None) -> pathlib.Path | None:
+    if arg:
+        return pathlib.Path(arg)
+    if os.environ.get("STATE_DIRECTORY"):
+        return pathlib.Path(os.environ["STATE_DIRECTORY"].split(":")[0])
+    base = os.environ.get("XDG_STATE_HOME") or (os.path.expanduser("~/.local/state") if os.environ.get("HOME") else "")
+    return pathlib.Path(base) / "robotnav" if base else None
+
+
+def _map_path(args, cfg) -> pathlib.Path:
+    from robotnav.core import resources
+    from robotnav.core.errors import UsageError
+
+    if args.map:
+        return resources.resolve("map", args.map, "--map")
+    if not cfg.map.file:
+        raise UsageError(f"--map: required ({cfg.source} has no map.file)")
+    if resources.is_bare_name(cfg.map.file):
+        return resources.resolve("map", cfg.map.file, f"{cfg.source}: map.file")
+    p = pathlib.Path(cfg.map.file)
+    return p if p.is_absolute() else pathlib.Path(cfg.source).resolve().parent / p
+
+
+def run(args) -> int:
+    from robotnav.config import load_config
+    from robotnav.core import resources
+    from robotnav.core.clock import MonotonicClock
+    from robotnav.core.errors import UsageError
+    from robotnav.core.types import Pose2D
+    from robotnav.maps.io import load_map
+    from robotnav.planning import inflation_radius_m
+    from robotnav.runtime.notify import Notifier
+    from robotnav.runtime.protocol import default_socket_path
+    from robotnav.runtime.service import (
+        GoalCheck,
+        RequestServer,
+        Service,
+        StatePaths,
+        service_summary_for_log,
+    )
+    from robotnav.runtime.stack import MissionPlan
+    from robotnav.runtime.wiring import build_drivers, build_stack
+
+    cfg = load_config(resources.resolve("config", args.config, "--config"))
+    map_path = _map_path(args, cfg)
+    grid = load_map(map_path, unknown_is_occupied=cfg.map.unknown_is_occupied)
+    map_key = str(map_path.resolve())
+    state = StatePaths(_state_dir(args.state_dir))
+    goal_check = GoalCheck(grid, inflation_radius_m(cfg))
+    if args.initial_pose is not None:
+        initial, pose_known = Pose2D(*args.initial_pose), True
+        goal_check.check_pose((initial.x, initial.y))
+    else:
+        saved = state.load_pose(map_key)
+        initial, pose_known = (saved, True) if saved is not None else (Pose2D(0.0, 0.0, 0.0), False)
+        if saved is not None:
+            log.info("initial pose from %s: (%.2f, %.2f, %.2f)", state.pose_file, saved.x, saved.y, saved.yaw)
+
+    simulated = "sim" in {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend}
+    if simulated:
+        if not pose_known:
+            raise UsageError("--initial-pose: required with simulated drivers (where the simulated robot starts)")
+        from robotnav.sim.realtime import realtime_world_clock
+
+        clock, world = realtime_world_clock(cfg, grid, initial)
+    else:
+        clock, world = MonotonicClock(), None
+    if not pose_known:
+        log.warning("the robot's pose is unknown: goals are refused until `robotnav pose X Y YAW`")
+
+    notifier = Notifier.from_environ()
+    drivers = build_drivers(cfg, clock, world=world, seed=0)
+    # the stack first: its planner process is forked before any driver or socket thread exists
+    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(), mission=MissionPlan(()),
+                        deterministic=False, max_records=RECORDS_KEPT)
+    try:
+        drivers.open_all()
+    except BaseException:
+        stack.navigator.close()
+        raise
+    stack.cancel()  # idle: no mission until a goal arrives
+    service = Service(stack=stack, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
+                      notifier=notifier, map_path=map_key, pose_known=pose_known, state=state,
+                      timings_kept=TIMINGS_KEPT)
+    loop = service.loop
+    server = RequestServer(pathlib.Path(args.socket) if args.socket else default_socket_path(), service.submit,
+                           service.book)
+
+    def on_signal(signum, _frame):  # compact on purpose: the lead routes this through one lifecycle
+        log.info("%s: stopping", signal.Signals(signum).name)
+        loop.request_stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        server.start()
+        loop.run(max_cycles=args.max_cycles)
+    finally:
+        stack.stop_motors()
+        notifier.stopping("stopping: motors stopped")
+        final = service.status(clock.now())
+        pose = service.final_pose(clock.now())
+        service.fail_pending()
+        server.close()
+        service.fail_pending()
+        stack.navigator.close()
+        drivers.close_all()
+        if pose is not None:
+            state.save_pose(pose, map_key)
+        notifier.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    log.info("serve ended: %s", service_summary_for_log(final))
+    return 0

@@ -1,0 +1,745 @@
+"""The robot as a service (``robotnav serve``): the stack and its control loop, waiting idle for
+goals that arrive over a local Unix socket (:mod:`robotnav.runtime.protocol`).
+
+Threads: the control loop runs in the caller's thread and owns the stack; the socket server has an
+accept thread and one thread per client. A client thread never touches the stack: it puts the
+request on a queue with a future, and the loop answers every queued request at the start of its
+next cycle (a bounded number per cycle, each a constant-time check), so no request can hold up a
+control cycle. ``wait`` is answered from the :class:`GoalBook` without the loop.
+
+Each cycle also tells systemd how things are (:mod:`robotnav.runtime.notify`): ``READY=1`` once the
+drivers are open and delivering and localisation is healthy (or the pose is still unknown: that is
+a status, and the service is ready to be told it); ``WATCHDOG=1`` only while cycles meet their
+deadline and the lidar and the wheel state are fresh, so a stalled loop or a dead sensor ends in a
+restart by the watchdog; ``STATUS=`` a one-line summary; ``STOPPING=1`` on the way out.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import dataclasses
+import errno
+import json
+import logging
+import math
+import os
+import pathlib
+import queue
+import selectors
+import socket
+import stat
+import threading
+from typing import Any, Callable
+
+import numpy as np
+
+from robotnav.core.errors import (
+    GoalOccupied,
+    NoPath,
+    OutsideMap,
+    PlanningError,
+    StartOccupied,
+    UsageError,
+)
+from robotnav.core.types import Pose2D
+from robotnav.navigation.navigator import Goal, Status
+from robotnav.runtime import protocol
+from robotnav.runtime.loop import ControlLoop
+from robotnav.runtime.notify import Notifier
+from robotnav.runtime.stack import MissionPlan, Stack
+
+log = logging.getLogger(__name__)
+
+MAX_REQUESTS_PER_CYCLE = 32
+STATUS_PERIOD_S = 1.0
+
+
+# ------------------------------------------------------------------------------------------------
+# goal checks
+class GoalCheck:
+    """Refuse a goal before the robot moves: outside the map, in (or too close to) an obstacle,
+    or with no free connection to the robot (8-connected components of the planner's free cells,
+    labelled once: each check is a lookup)."""
+
+    def __init__(self, grid, inflation_radius_m: float) -> None:
+        from scipy import ndimage
+
+        from robotnav.planning.prepared import PlanningGrid
+
+        self.grid = grid
+        self.pg = PlanningGrid(grid, inflation_radius_m)
+        self.labels, _ = ndimage.label(self.pg.free, structure=np.ones((3, 3), dtype=int))
+
+    def _component(self, xy, what: str) -> int:
+        ix, iy = self.pg.attach(xy, what)
+        return int(self.labels[iy, ix])
+
+    def check_goal(self, xy: tuple[float, float], robot_xy: tuple[float, float] | None) -> None:
+        """Raises OutsideMap / GoalOccupied (bad input) or NoPath."""
+        goal_c = self._component(xy, "goal")
+        if robot_xy is None:
+            return
+        try:
+            start_c = self._component(robot_xy, "start")
+        except StartOccupied:
+            return  # the robot stands in the inflation zone: the planner's recovery will tell
+        except OutsideMap:
+            return
+        if start_c != goal_c:
+            raise NoPath(f"goal ({xy[0]:g}, {xy[1]:g}) is not reachable from the robot at "
+                         f"({robot_xy[0]:.2f}, {robot_xy[1]:.2f}): no free connection on the map")
+
+    def check_pose(self, xy: tuple[float, float]) -> None:
+        """A pose the robot can stand at: inside the map, not in an occupied cell."""
+        if not bool(self.grid.contains(xy)):
+            raise OutsideMap(f"pose ({xy[0]:g}, {xy[1]:g}) is outside the map ({self.pg.extent_text()})")
+        if not bool(self.grid.is_free(xy)):
+            raise StartOccupied(f"pose ({xy[0]:g}, {xy[1]:g}) is inside an obstacle")
+
+
+# ------------------------------------------------------------------------------------------------
+# goals and their outcomes, shared between the loop and the client threads
+@dataclasses.dataclass
+class Task:
+    id: int
+    goals: tuple[Goal, ...]
+    loop: bool
+    outcome: str = ""      # "", reached, failed, cancelled
+    reason: str = ""
+
+    def as_dict(self) -> dict:
+        return {"id": self.id, "waypoints": [[g.x, g.y, g.yaw] for g in self.goals], "loop": self.loop,
+                "outcome": self.outcome or None, "reason": self.reason}
+
+
+class GoalBook:
+    """Goal ids and outcomes; ``wait`` blocks a client thread until a goal has ended. Keeps the
+    last :attr:`KEEP` ended goals (bounded)."""
+
+    KEEP = 64
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._next_id = 1
+        self._active: Task | None = None
+        self._ended: collections.OrderedDict[int, Task] = collections.OrderedDict()
+        self._closed = False
+
+    def start(self, goals: tuple[Goal, ...], loop: bool) -> Task:
+        with self._cond:
+            task = Task(self._next_id, goals, loop)
+            self._next_id += 1
+            self._active = task
+            return task
+
+    def end(self, task: Task, outcome: str, reason: str) -> None:
+        with self._cond:
+            task.outcome, task.reason = outcome, reason
+            if self._active is task:
+                self._active = None
+            self._ended[task.id] = task
+            while len(self._ended) > self.KEEP:
+                self._ended.popitem(last=False)
+            self._cond.notify_all()
+
+    @property
+    def active(self) -> Task | None:
+        with self._cond:
+            return self._active
+
+    def last_ended(self) -> Task | None:
+        with self._cond:
+            return next(reversed(self._ended.values()), None)
+
+    def wait(self, goal_id: int, timeout_s: float | None = None) -> Task | None:
+        """The ended task, or None if the service closes (or ``timeout_s`` passes) first.
+        Raises KeyError for an id that was never issued or is forgotten."""
+        with self._cond:
+            known = goal_id in self._ended or (self._active is not None and self._active.id == goal_id)
+            if not known:
+                raise KeyError(goal_id)
+            self._cond.wait_for(lambda: goal_id in self._ended or self._closed, timeout_s)
+            return self._ended.get(goal_id)
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+
+# ------------------------------------------------------------------------------------------------
+# the socket
+class RequestServer:
+    """A Unix stream socket (mode 0660), JSON lines, a thread per client (at most ``max_clients``).
+    Requests go to ``submit`` (returns a future the loop completes); ``wait`` goes to the book."""
+
+    def __init__(self, path: pathlib.Path, submit: Callable[[dict], concurrent.futures.Future],
+                 book: GoalBook, *, max_clients: int = 16, reply_timeout_s: float = 5.0,
+                 idle_timeout_s: float = 600.0) -> None:
+        self.path = pathlib.Path(path)
+        self.submit = submit
+        self.book = book
+        self.max_clients = max_clients
+        self.reply_timeout_s = reply_timeout_s
+        self.idle_timeout_s = idle_timeout_s
+        self._listener: socket.socket | None = None
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._stop = threading.Event()
+        self._accept_thread: threading.Thread | None = None
+        self._clients: dict[threading.Thread, socket.socket] = {}
+        self._lock = threading.Lock()
+
+    # lifecycle ------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._prepare_path()
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
+        try:
+            s.bind(str(self.path))
+            os.chmod(self.path, 0o660)  # before listen(): nobody can connect in between
+            s.listen(16)
+        except OSError as e:
+            s.close()
+            raise UsageError(f"--socket: cannot listen on {self.path}: {e.strerror}") from None
+        s.setblocking(False)
+        self._listener = s
+        self._accept_thread = threading.Thread(target=self._accept_loop, name="socket-accept", daemon=True)
+        self._accept_thread.start()
+        log.info("listening on %s", self.path)
+
+    def _prepare_path(self) -> None:
+        parent = self.path.parent
+        if not parent.exists():
+            parent.mkdir(mode=0o750, parents=True)
+        elif str(parent).startswith("/tmp/robotnav-"):  # our own fallback directory: must be ours
+            st = parent.lstat()
+            if stat.S_ISLNK(st.st_mode) or st.st_uid != os.getuid():
+                raise UsageError(f"--socket: {parent} is not a directory owned by this user")
+        if self.path.exists() or self.path.is_symlink():
+            if not stat.S_ISSOCK(self.path.lstat().st_mode):
+                raise UsageError(f"--socket: {self.path} exists and is not a socket")
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                probe.connect(str(self.path))
+            except OSError:
+                self.path.unlink()  # a socket left behind by a service that is gone
+            else:
+                raise UsageError(f"--socket: another service answers on {self.path}")
+            finally:
+                probe.close()
+
+    def close(self) -> None:
+        """Stop accepting, disconnect every client, join every thread, remove the socket file."""
+        self._stop.set()
+        self.book.close()
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+        if self._accept_thread is not None:
+            self._accept_thread.join()
+        with self._lock:
+            clients = dict(self._clients)
+        for conn in clients.values():
+            try:
+                conn.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        for t in clients:
+            t.join()
+        if self._listener is not None:
+            self._listener.close()
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                pass
+        self._wake_r.close()
+        self._wake_w.close()
+
+    # threads --------------------------------------------------------------------------------
+    def _accept_loop(self) -> None:
+        assert self._listener is not None
+        with selectors.DefaultSelector() as sel:
+            sel.register(self._listener, selectors.EVENT_READ)
+            sel.register(self._wake_r, selectors.EVENT_READ)
+            while not self._stop.is_set():
+                for key, _ in sel.select():
+                    if key.fileobj is self._wake_r or self._stop.is_set():
+                        return
+                    try:
+                        conn, _addr = self._listener.accept()
+                    except (BlockingIOError, InterruptedError):
+                        continue
+                    except OSError as e:
+                        if e.errno in (errno.EMFILE, errno.ENFILE):
+                            log.warning("socket: cannot accept a client: %s", e)
+                            continue
+                        raise
+                    self._admit(conn)
+
+    def _admit(self, conn: socket.socket) -> None:
+        conn.setblocking(True)
+        with self._lock:
+            self._reap_locked()
+            if len(self._clients) >= self.max_clients:
+                _send_quietly(conn, protocol.error("busy", f"too many clients (at most {self.max_clients})"))
+                conn.close()
+                return
+            t = threading.Thread(target=self._serve_client, args=(conn,), name="socket-client", daemon=True)
+            self._clients[t] = conn
+        t.start()
+
+    def _reap_locked(self) -> None:
+        for t in [t for t in self._clients if not t.is_alive() and t.ident is not None]:
+            t.join()
+            del self._clients[t]
+
+    def _serve_client(self, conn: socket.socket) -> None:
+        conn.settimeout(self.idle_timeout_s)
+        try:
+            with conn, conn.makefile("rb") as f:
+                while not self._stop.is_set():
+                    line = f.readline(protocol.MAX_LINE_BYTES + 1)
+                    if not line:
+                        return  # the client hung up (possibly mid-request)
+                    if len(line) > protocol.MAX_LINE_BYTES:
+                        _send_quietly(conn, protocol.error(
+                            "bad_request", f"request longer than {protocol.MAX_LINE_BYTES} bytes"))
+                        return
+                    if not line.strip():
+                        continue
+                    conn.sendall(protocol.encode(self._answer(line)))
+        except (OSError, ValueError):  # reset, timed out, shut down by close()
+            return
+
+    def _answer(self, line: bytes) -> dict:
+        try:
+            req = protocol.decode(line)
+        except protocol.ProtocolError as e:
+            return protocol.error("bad_request", str(e))
+        reply = self._reply_to(req)
+        if "id" in req:
+            reply["id"] = req["id"]
+        return reply
+
+    def _reply_to(self, req: dict) -> dict:
+        cmd = req.get("cmd")
+        if cmd not in protocol.COMMANDS:
+            known = ", ".join(protocol.COMMANDS)
+            return protocol.error("bad_request", f"unknown command {cmd!r} (known: {known})")
+        if cmd == "wait":
+            goal_id = req.get("goal_id")
+            if not isinstance(goal_id, int) or isinstance(goal_id, bool):
+                return protocol.error("bad_request", "wait: goal_id: expected an integer")
+            try:
+                task = self.book.wait(goal_id)
+            except KeyError:
+                return protocol.error("bad_request", f"wait: no goal {goal_id}")
+            if task is None:
+                return protocol.error("unavailable", "the service is stopping")
+            return {"ok": True, "goal": task.as_dict()}
+        fut = self.submit(req)
+        try:
+            return fut.result(timeout=self.reply_timeout_s)
+        except concurrent.futures.TimeoutError:
+            fut.cancel()
+            return protocol.error("busy", f"the control loop did not answer within {self.reply_timeout_s:g} s")
+        except concurrent.futures.CancelledError:
+            return protocol.error("unavailable", "the service is stopping")
+
+
+def _send_quietly(conn: socket.socket, obj: dict) -> None:
+    try:
+        conn.sendall(protocol.encode(obj))
+    except OSError:
+        pass
+
+
+# ------------------------------------------------------------------------------------------------
+# the service
+def _number(req: dict, key: str, *, optional: bool = False) -> float | None:
+    v = req.get(key)
+    if v is None and optional:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{req.get('cmd')}: {key}: expected a finite number, got {json.dumps(v)}")
+    return float(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class StatePaths:
+    """Where the last pose is kept between runs (``$STATE_DIRECTORY`` under systemd)."""
+
+    state_dir: pathlib.Path | None
+
+    @property
+    def pose_file(self) -> pathlib.Path | None:
+        return None if self.state_dir is None else self.state_dir / "last_pose.json"
+
+    def load_pose(self, map_path: str) -> Pose2D | None:
+        f = self.pose_file
+        if f is None or not f.exists():
+            return None
+        try:
+            d = json.loads(f.read_text())
+            if d.get("map") != map_path:
+                log.info("last pose in %s is for another map (%s): not used", f, d.get("map"))
+                return None
+            pose = Pose2D(float(d["x"]), float(d["y"]), float(d["yaw"]))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            log.warning("last pose in %s unreadable (%s): not used", f, e)
+            return None
+        return pose
+
+    def save_pose(self, pose: Pose2D, map_path: str) -> None:
+        f = self.pose_file
+        if f is None:
+            return
+        try:
+            f.parent.mkdir(parents=True, exist_ok=True)
+            tmp = f.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"x": pose.x, "y": pose.y, "yaw": pose.yaw, "map": map_path}))
+            tmp.replace(f)
+        except OSError as e:
+            log.warning("could not save the last pose to %s: %s", f, e)
+
+
+class Service:
+    """The loop body: answers queued requests, runs the stack's cycle, reports to systemd."""
+
+    def __init__(self, *, stack: Stack, clock, rate_hz: float, goal_check: GoalCheck,
+                 notifier: Notifier, map_path: str, pose_known: bool,
+                 state: StatePaths | None = None, timings_kept: int | None = 1200) -> None:
+        self.stack = stack
+        self.clock = clock
+        self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept)
+        self.goal_check = goal_check
+        self.notifier = notifier
+        self.map_path = map_path
+        self.pose_known = pose_known
+        self.state = state or StatePaths(None)
+        self.rate_hz = rate_hz
+        self.book = GoalBook()
+        self.requests: queue.SimpleQueue[tuple[dict, concurrent.futures.Future]] = queue.SimpleQueue()
+        self.estop = False
+        self.ready = False
+        self.t_start = clock.now()
+        self._task: Task | None = None
+        self._last_watchdog = -math.inf
+        self._last_status_t = -math.inf
+        self._overruns_seen = 0
+        self._on_time = True
+        self._last_fault = ""
+
+    # the client threads' side ---------------------------------------------------------------
+    def submit(self, req: dict) -> concurrent.futures.Future:
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        self.requests.put((req, fut))
+        return fut
+
+    # the loop's side -------------------------------------------------------------------------
+    def cycle(self, now: float, stages) -> bool:
+        with stages("requests"):
+            self._drain(now)
+        self.stack.cycle(now, stages)
+        self._after_cycle(now)
+        return True
+
+    def _drain(self, now: float) -> None:
+        for _ in range(MAX_REQUESTS_PER_CYCLE):
+            try:
+                req, fut = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            if not fut.set_running_or_notify_cancel():
+                continue  # the client gave up waiting
+            try:
+                reply = self.handle(req, now)
+            except Exception as e:  # a bug in a handler must not take the robot down
+                log.exception("request %r failed", req.get("cmd"))
+                reply = protocol.error("bad_request", f"internal error: {e!r}")
+            fut.set_result(reply)
+
+    def fail_pending(self) -> None:
+        """On the way out: every request still queued is answered 'unavailable'."""
+        while True:
+            try:
+                _req, fut = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            if fut.set_running_or_notify_cancel():
+                fut.set_result(protocol.error("unavailable", "the service is stopping"))
+
+    def handle(self, req: dict, now: float) -> dict:
+        handler = getattr(self, f"_cmd_{req.get('cmd')}", None)
+        if handler is None:
+            return protocol.error("bad_request", f"unknown command {req.get('cmd')!r}")
+        try:
+            return handler(req, now)
+        except ValueError as e:
+            return protocol.error("bad_request", str(e))
+        except OutsideMap as e:
+            return protocol.error("outside_map", str(e))
+        except (GoalOccupied, StartOccupied) as e:
+            return protocol.error("occupied", str(e))
+        except NoPath as e:
+            return protocol.error("no_path", str(e))
+        except PlanningError as e:
+            return protocol.error("no_path", str(e))
+
+    def _robot_xy(self, now: float) -> tuple[float, float]:
+        p = self.stack.localizer.estimate(now).pose
+        return (p.x, p.y)
+
+    def _accepting_goals(self) -> dict | None:
+        if self.estop:
+            return protocol.error("estop", "e-stop is latched: `robotnav resume` first")
+        if not self.pose_known:
+            return protocol.error("pose_unknown", "the robot's pose is unknown: set it with `robotnav pose X Y YAW`")
+        return None
+
+    def _start_task(self, goals: tuple[Goal, ...], loop: bool, now: float) -> Task:
+        task = self.book.start(goals, loop)
+        if self._task is not None:
+            log.info("goal %d cancelled: replaced by goal %d", self._task.id, task.id)
+            self.book.end(self._task, "cancelled", f"replaced by goal {task.id}")
+        self._task = task
+        self.stack.set_mission(MissionPlan(goals, loop))
+        log.info("goal %d: %s%s", task.id, ", ".join(f"({g.x:g}, {g.y:g})" for g in goals),
+                 " (loop)" if loop else "")
+        return task
+
+    def _end_task(self, outcome: str, reason: str) -> Task | None:
+        task, self._task = self._task, None
+        if task is not None:
+            log.info("goal %d %s%s", task.id, outcome, f": {reason}" if reason else "")
+            self.book.end(task, outcome, reason)
+        self.stack.cancel()
+        return task
+
+    def _cmd_status(self, req: dict, now: float) -> dict:
+        return {"ok": True, "status": self.status(now)}
+
+    def _cmd_goto(self, req: dict, now: float) -> dict:
+        x, y = _number(req, "x"), _number(req, "y")
+        yaw = _number(req, "yaw", optional=True)
+        assert x is not None and y is not None
+        refused = self._accepting_goals()
+        if refused:
+            return refused
+        self.goal_check.check_goal((x, y), self._robot_xy(now))
+        task = self._start_task((Goal(x, y, yaw),), False, now)
+        return {"ok": True, "goal": task.as_dict()}
+
+    def _cmd_mission(self, req: dict, now: float) -> dict:
+        wps = req.get("waypoints")
+        if not isinstance(wps, list) or not wps:
+            raise ValueError("mission: waypoints: expected a non-empty list of [x, y] or [x, y, yaw]")
+        loop = req.get("loop", False)
+        if not isinstance(loop, bool):
+            raise ValueError("mission: loop: expected true or false")
+        mission_map = req.get("map")
+        if mission_map is not None and os.path.realpath(str(mission_map)) != os.path.realpath(self.map_path):
+            raise ValueError(f"mission: map: it is for {mission_map}, the service runs {self.map_path}")
+        goals = []
+        for i, w in enumerate(wps):
+            if not isinstance(w, list) or len(w) not in (2, 3):
+                raise ValueError(f"mission: waypoints[{i}]: expected [x, y] or [x, y, yaw]")
+            fields = {"cmd": "mission", **{f"waypoints[{i}][{k}]": v for k, v in enumerate(w)}}
+            xs = [float(_number(fields, f"waypoints[{i}][{k}]") or 0.0) for k in range(len(w))]
+            goals.append(Goal(xs[0], xs[1], xs[2] if len(xs) > 2 else None))
+        refused = self._accepting_goals()
+        if refused:
+            return refused
+        robot = self._robot_xy(now)
+        for i, g in enumerate(goals):
+            try:
+                self.goal_check.check_goal((g.x, g.y), robot)
+            except PlanningError as e:
+                raise type(e)(f"waypoint {i + 1}: {e}") from None
+        task = self._start_task(tuple(goals), loop, now)
+        return {"ok": True, "goal": task.as_dict()}
+
+    def _cmd_cancel(self, req: dict, now: float) -> dict:
+        task = self._end_task("cancelled", "cancelled by request") if self._task else None
+        self.stack.stop_motors()
+        return {"ok": True, "cancelled": None if task is None else task.id}
+
+    def _cmd_pose(self, req: dict, now: float) -> dict:
+        x, y, yaw = _number(req, "x"), _number(req, "y"), _number(req, "yaw")
+        assert x is not None and y is not None and yaw is not None
+        self.goal_check.check_pose((x, y))
+        if self._task is not None:
+            self._end_task("cancelled", "the pose was reset")
+        pose = Pose2D(x, y, yaw)
+        self.stack.localizer.reset(pose, now)
+        self.pose_known = True
+        log.info("pose set to (%.2f, %.2f, %.2f)", x, y, yaw)
+        return {"ok": True, "pose": {"x": pose.x, "y": pose.y, "yaw": pose.yaw}}
+
+    def _cmd_estop(self, req: dict, now: float) -> dict:
+        if self._task is not None:
+            self._end_task("cancelled", "e-stop")
+        self.estop = True
+        self.stack.cancel()
+        self.stack.stop_motors()
+        hw = getattr(self.stack.motors, "estop", None)  # the MCU latches its own e-stop too
+        if callable(hw):
+            try:
+                hw("host: robotnav estop")
+            except Exception as e:
+                log.warning("motor controller e-stop failed: %s", e)
+        log.warning("e-stop latched by request")
+        return {"ok": True, "estop": True}
+
+    def _cmd_resume(self, req: dict, now: float) -> dict:
+        was = self.estop
+        self.estop = False
+        clear = getattr(self.stack.motors, "clear_faults", None)
+        if was and callable(clear):
+            try:
+                clear(["estop"])
+            except Exception as e:
+                log.warning("motor controller did not clear its e-stop: %s", e)
+        if was:
+            log.info("e-stop cleared by request")
+        return {"ok": True, "estop": False, "was_latched": was}
+
+    # after each cycle ------------------------------------------------------------------------
+    def _after_cycle(self, now: float) -> None:
+        st = self.stack
+        if self._task is not None and st.finished:
+            outcome = st.outcome
+            if outcome == "reached":
+                self._end_task("reached", "")
+            else:
+                self._end_task("failed", outcome.removeprefix("failed: "))
+        if self.estop:
+            st.stop_motors()
+        overruns = self.loop.overruns
+        self._on_time = overruns == self._overruns_seen
+        self._overruns_seen = overruns
+        fault = self.input_fault()
+        if fault != self._last_fault:
+            if fault and self.ready:
+                log.warning("watchdog pings withheld: %s", fault)
+            elif self._last_fault and self.ready:
+                log.info("sensors fresh again: watchdog pings resume")
+            self._last_fault = fault
+        if not self.ready and not fault:
+            est = st.localizer.estimate(now)
+            if est.healthy or not self.pose_known:
+                self.ready = True
+                self.notifier.ready(self.summary(now))
+                log.info("ready: %s", self.summary(now))
+        if self.ready and not fault and self._on_time:
+            interval = self.notifier.watchdog_interval_s or 1.0
+            if now - self._last_watchdog >= interval:
+                self._last_watchdog = now
+                self.notifier.watchdog()
+        if now - self._last_status_t >= STATUS_PERIOD_S:
+            self._last_status_t = now
+            self.notifier.status(self.summary(now))
+
+    def input_fault(self) -> str:
+        """Why the sensors are not fresh ('' when they are): the watchdog's condition."""
+        h = self.stack.lidar.health()
+        if not h.ok:
+            return f"lidar: {h.status}"
+        h = self.stack.motors.link_health()
+        if not h.ok:
+            return f"wheel state: {h.status}"
+        return ""
+
+    # status ----------------------------------------------------------------------------------
+    def state_name(self, now: float) -> str:
+        if self.estop:
+            return "e-stop"
+        if self.input_fault() and self.ready:
+            return "fault"
+        if not self.ready:
+            return "starting"
+        if self._task is None:
+            return "idle"
+        nav = self.stack.navigator.status
+        if nav is Status.RECOVERING:
+            return "recovering"
+        rec = self.stack.records[-1] if self.stack.records else None
+        if rec is not None and rec.safety_cause:
+            return "stopped"
+        return "navigating"
+
+    def _current_goal(self) -> tuple[Goal | None, int]:
+        """The active task's current waypoint and its index (the first before the stack takes it)."""
+        if self._task is None or not self._task.goals:
+            return None, -1
+        i = min(max(self.stack.goal_index, 0), len(self._task.goals) - 1)
+        return self._task.goals[i], i
+
+    def summary(self, now: float) -> str:
+        """The one-line STATUS= for systemctl."""
+        p = self.stack.estimated_pose
+        where = "pose unknown" if not self.pose_known or p is None else f"at ({p.x:.2f}, {p.y:.2f})"
+        state = self.state_name(now)
+        line = f"{state}, {where}"
+        g, _i = self._current_goal()
+        if self._task is not None and g is not None:
+            line += f", goal {self._task.id} ({g.x:g}, {g.y:g})"
+        fault = self.input_fault()
+        if fault:
+            line += f"; {fault}"
+        return line
+
+    def status(self, now: float) -> dict:
+        st = self.stack
+        est = st.localizer.estimate(now)
+        p, tw = est.pose, est.twist
+        goal = None
+        g, i = self._current_goal()
+        if self._task is not None and g is not None:
+            goal = {"id": self._task.id, "x": g.x, "y": g.y, "yaw": g.yaw,
+                    "distance_m": math.hypot(g.x - p.x, g.y - p.y),
+                    "waypoint": i + 1, "waypoints": len(self._task.goals), "loop": self._task.loop}
+        last = self.book.last_ended()
+        rep = self.loop.report()
+        drivers = {}
+        for name, h in (("lidar", st.lidar.health()), ("imu", st.imu.health()),
+                        ("motors", st.motors.link_health())):
+            drivers[name] = {"ok": h.ok, "status": h.status,
+                             "age_s": None if h.age_s is None else round(h.age_s, 4),
+                             "counters": dict(h.counters)}
+        rec = st.records[-1] if st.records else None
+        return {
+            "state": self.state_name(now),
+            "pose": {"x": p.x, "y": p.y, "yaw": p.yaw, "known": self.pose_known},
+            "covariance_xy_yaw": np.asarray(est.cov)[:3, :3].tolist(),
+            "localization": {"healthy": est.healthy, "reason": est.reason},
+            "goal": goal,
+            "last_goal": None if last is None else last.as_dict(),
+            "speed": {"vx_mps": tw.vx, "vy_mps": tw.vy, "wz_radps": tw.wz},
+            "navigator": {"status": st.navigator.status.value, "reason": st.navigator.reason,
+                          "counters": dict(st.navigator.counters)},
+            "drivers": drivers,
+            "safety": {"cause": rec.safety_cause if rec is not None else "",
+                       "stops": st.safety.stop_counts()},
+            "loop": {"rate_hz": self.rate_hz, "cycles": self.loop.cycles_run, "overruns": rep.overruns,
+                     "cycle_ms_p50": rep.cycle_ms_p50, "cycle_ms_p99": rep.cycle_ms_p99},
+            "estop": self.estop,
+            "map": self.map_path,
+            "uptime_s": now - self.t_start,
+        }
+
+    # shutdown --------------------------------------------------------------------------------
+    def final_pose(self, now: float) -> Pose2D | None:
+        """The pose worth saving on a clean stop: known and healthy."""
+        if not self.pose_known:
+            return None
+        est = self.stack.localizer.estimate(now)
+        return est.pose if est.healthy else None
+
+
+def service_summary_for_log(status: dict[str, Any]) -> str:
+    """One log line at the end of ``robotnav serve``."""
+    lp = status["loop"]
+    return (f"{lp['cycles']} cycles, p50 {lp['cycle_ms_p50']:.2f} ms, p99 {lp['cycle_ms_p99']:.2f} ms, "
+            f"{lp['overruns']} overruns, safety stops {status['safety']['stops']}")
