@@ -335,3 +335,38 @@ def test_requests_are_answered_between_cycles(sim_service):
     assert r[3]["ok"] and svc.book.last_ended().outcome == "cancelled"  # the e-stop ended goal 1
     assert r[4]["code"] == "estop" and r[5]["was_latched"]
     assert r[6]["code"] == "outside_map"
+
+
+# Ctrl-C ------------------------------------------------------------------------------------------
+def _echo_plan(grid, start, goal, dyn):
+    return ("planned", tuple(goal))
+
+
+def test_ctrl_c_does_not_kill_the_planner_child(capfd):
+    import signal
+    import time
+
+    from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
+
+    if not fork_available():
+        pytest.skip("no fork on this platform")
+    grid = OccupancyGrid(np.zeros((4, 4), dtype=bool), 0.1)
+    w = ProcessPlanWorker(False, 0.0, _echo_plan)
+
+    def plan(goal):
+        assert w.submit_plan(0.0, grid, (0.1, 0.1), goal, ())
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            got = w.poll(0.0)
+            if got is not None:
+                return got[0]
+            time.sleep(0.01)
+        raise AssertionError("no answer from the planner child")
+
+    try:
+        assert plan((0.3, 0.3)) == ("planned", (0.3, 0.3))  # the child is in its loop
+        os.kill(w._proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C sends the process group
+        assert plan((0.2, 0.2)) == ("planned", (0.2, 0.2))  # still there, same process
+    finally:
+        w.close()
+    assert "KeyboardInterrupt" not in capfd.readouterr().err

@@ -20,6 +20,7 @@ import logging
 import multiprocessing
 import multiprocessing.connection
 import os
+import signal
 from typing import Any, Callable
 
 import numpy as np
@@ -153,6 +154,9 @@ def _unpack_grid(packed: tuple) -> OccupancyGrid:
 
 def _serve(conn, plan_fn, niceness: int = 0) -> None:
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
+    # Ctrl-C reaches the whole process group: the parent stops the child (None, or the pipe
+    # closing), so the child ignores it instead of dying with a KeyboardInterrupt traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if niceness:
         os.nice(niceness)
     while True:
