@@ -14,6 +14,7 @@ import sys
 
 from robotnav import __version__
 from robotnav.core.errors import RobotnavError
+from robotnav.runtime import numba_cache
 
 COMMANDS = ("check_config", "plan", "sim", "run", "serve", "goto", "mission", "cancel", "pose", "status",
             "estop", "resume", "bench", "probe")
@@ -59,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
+    numba_cache.setup()  # before any command imports numba: a home-less service user must not crash
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
