@@ -2,6 +2,10 @@
 # motor MCU on USB serial. Units are in the key names; angles in rad.
 drive: mecanum
 
+map:
+  file: lab   # the map `robotnav serve` loads without --map: your map_server YAML (a path relative
+              # to this file, or absolute), or a bundled map's name
+
 geometry:
   wheel_radius_m: 0.0485
   lx_m: 0.095                 # half wheelbase (centre to front axle)
@@ -22,14 +26,14 @@ limits:
 drivers:
   lidar:
     backend: rplidar
-    port: /dev/ttyUSB0
+    port: /dev/rplidar          # config/udev/99-robotnav.rules names it (was /dev/ttyUSB0)
   imu:
     backend: mpu9250
     bus: 1
     address: 0x68
   motors:
     backend: mcu_serial
-    port: /dev/ttyACM0
+    port: /dev/robotnav-mcu     # ditto (was /dev/ttyACM0)
 
 # The Pi 3B+ is about 10x slower than the development machine, where a 20 Hz cycle of the full
 # stack measures ~3.9 ms p50 / ~8.5 ms p99 (README, Benchmarks): ~39 ms / ~85 ms on the Pi.

@@ -1,6 +1,9 @@
 # The same robot as config/robot.yaml, with every driver backend simulated.
 drive: mecanum
 
+map:
+  file: lab   # the map `robotnav serve` loads without --map
+
 geometry:
   wheel_radius_m: 0.0485
   lx_m: 0.095

@@ -17,7 +17,7 @@ from robotnav.core.errors import RobotnavError
 from robotnav.runtime import numba_cache
 
 COMMANDS = ("check_config", "plan", "sim", "run", "serve", "goto", "mission", "cancel", "pose", "status",
-            "estop", "resume", "bench", "probe")
+            "estop", "resume", "install_service", "bench", "probe")
 
 log = logging.getLogger("robotnav")
 

@@ -146,7 +146,7 @@ def test_robot_yaml_lidar_section_validates(repo_root):
     cfg = DriverConfig.for_family("lidar", sec, Context(repo_root / "config/robot.yaml"), "drivers.lidar")
     assert cfg.backend == "rplidar"
     assert isinstance(cfg.params, RPLidarBackend.Params)
-    assert cfg.params.port == "/dev/ttyUSB0" and cfg.params.baudrate == 115200
+    assert cfg.params.port == "/dev/rplidar" and cfg.params.baudrate == 115200  # named by config/udev
 
 
 @pytest.mark.parametrize("key, value, needle", [

@@ -216,7 +216,7 @@ def test_params_validate_the_robot_config_and_reject_bad_values(repo_root):
     data = yaml.safe_load((repo_root / "config" / "robot.yaml").read_text())["drivers"]["motors"]
     assert data.pop("backend") == "mcu_serial"
     p = load_section(McuSerial.Params, data, Context("config/robot.yaml"), "drivers.motors")
-    assert p.port == "/dev/ttyACM0" and p.baud == 115200
+    assert p.port == "/dev/robotnav-mcu" and p.baud == 115200  # named by config/udev
     with pytest.raises(ConfigError) as ei:
         load_section(McuSerial.Params, {"heartbeat_hz": 2.0}, Context("robot.yaml"), "drivers.motors")
     assert "drivers.motors.heartbeat_hz" in str(ei.value)

@@ -21,14 +21,15 @@ class ServiceRefused(RobotnavError):
 
 
 def add_common(p) -> None:
-    p.add_argument("--socket", metavar="PATH", help="the service's socket (default: as robotnav serve)")
+    p.add_argument("--socket", metavar="PATH", help="the service's socket (default: the first that exists of robotnav serve's default, "
+                   "/run/robotnav/robotnav.sock, $XDG_RUNTIME_DIR/robotnav.sock, /tmp/robotnav-$UID/robotnav.sock)")
     p.add_argument("--json", action="store_true", help="print the service's replies as JSON lines")
 
 
 def connect(args):
-    from robotnav.runtime.protocol import Client, Unavailable, default_socket_path
+    from robotnav.runtime.protocol import Client, Unavailable, client_socket_path
 
-    path = args.socket or default_socket_path()
+    path = args.socket or client_socket_path()
     try:
         return Client(path)
     except Unavailable as e:

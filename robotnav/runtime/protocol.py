@@ -52,6 +52,22 @@ def default_socket_path(environ: Mapping[str, str] | None = None) -> pathlib.Pat
     return pathlib.Path(f"/tmp/robotnav-{os.getuid()}") / SOCKET_NAME
 
 
+SYSTEM_SOCKET = pathlib.Path("/run/robotnav") / SOCKET_NAME  # the systemd unit's RuntimeDirectory
+
+
+def client_socket_path(environ: Mapping[str, str] | None = None) -> pathlib.Path:
+    """Where a client looks without ``--socket``: the first that exists of the service's default,
+    the system service's ``/run/robotnav/robotnav.sock``, ``$XDG_RUNTIME_DIR`` and ``/tmp``."""
+    env = os.environ if environ is None else environ
+    candidates = [default_socket_path(env), SYSTEM_SOCKET,
+                  default_socket_path({"XDG_RUNTIME_DIR": env.get("XDG_RUNTIME_DIR", "")}),
+                  default_socket_path({})]
+    for c in candidates:
+        if c.exists():
+            return c
+    return candidates[0]
+
+
 def encode(obj: Mapping[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode() + b"\n"
 
