@@ -21,7 +21,6 @@ initial error.
 from __future__ import annotations
 
 import math
-import pathlib
 import time
 
 import numpy as np
@@ -30,6 +29,7 @@ from scipy.optimize import least_squares
 
 from robotnav.bench import median_ms
 from robotnav.control.kinematics import MecanumKinematics
+from robotnav.core import resources
 from robotnav.core.types import Pose2D
 from robotnav.localization.ekf import ODOM, MecanumEKF, ProcessNoise
 from robotnav.localization.localizer import Localizer
@@ -47,7 +47,7 @@ from robotnav.localization.synthetic import (
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320
-LAB_YAML = pathlib.Path(__file__).resolve().parents[2] / "config" / "maps" / "lab.yaml"
+LAB_YAML = resources.bundled("map") / "lab.yaml"
 CLUTTER = [(7.5, 7.9, 1.0, 1.4), (0.1, 0.5, 4.0, 4.6), (2.9, 3.3, 5.5, 5.9)]
 PEOPLE = [Person((3.0, 1.5), (3.0, 4.5), 0.5), Person((6.0, 5.2), (7.5, 1.5), 0.4)]
 

@@ -15,6 +15,8 @@ import multiprocessing as mp
 import pathlib
 import statistics
 
+from robotnav.core import resources
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCENARIOS = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "unmapped_box")
 MODES = ("astar", "improved", "dwa", "hybrid")
@@ -31,8 +33,8 @@ def _one(job: tuple[str, str, int]) -> dict:
     from robotnav.runtime.wiring import build_sim_stack
     from robotnav.sim.scenario import load_scenario
 
-    cfg = load_config(ROOT / "config/sim.yaml")
-    sc = load_scenario(ROOT / f"config/scenarios/{scenario}.yaml", cfg.geometry.footprint_radius_m)
+    cfg = load_config(resources.resolve("config", "sim"))
+    sc = load_scenario(resources.resolve("scenario", scenario), cfg.geometry.footprint_radius_m)
     m = Mission(cfg, sc, seed=seed)
     r = m.run(build_sim_stack, mode=mode)
     keep = ("scenario", "mode", "seed", "reached", "collisions", "turning_points", "max_curvature_inv_m",
@@ -124,8 +126,8 @@ def plot(runs: list[dict], scenario: str, out: pathlib.Path) -> None:
     from robotnav.config import load_config
     from robotnav.sim.scenario import load_scenario
 
-    cfg = load_config(ROOT / "config/sim.yaml")
-    sc = load_scenario(ROOT / f"config/scenarios/{scenario}.yaml", cfg.geometry.footprint_radius_m)
+    cfg = load_config(resources.resolve("config", "sim"))
+    sc = load_scenario(resources.resolve("scenario", scenario), cfg.geometry.footprint_radius_m)
     g = sc.map
     o = g.origin
     fig, ax = plt.subplots(figsize=(7, 7))
@@ -154,7 +156,7 @@ def run(quick: bool = False) -> dict:
     import yaml
 
     for sc in SCENARIOS:
-        base[sc] = int(yaml.safe_load((ROOT / f"config/scenarios/{sc}.yaml").read_text()).get("seed", 0))
+        base[sc] = int(yaml.safe_load(resources.resolve("scenario", sc).read_text()).get("seed", 0))
     jobs = [(sc, mode, base[sc] + i) for sc in SCENARIOS for mode in MODES for i in range(seeds)]
     # the longest runs first, so the two workers finish together
     jobs.sort(key=lambda j: (j[1] != "dwa", j[1] in ("astar", "improved")))

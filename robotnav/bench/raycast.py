@@ -161,10 +161,11 @@ class _ReadDriversStack:
 
 def _mission_setup():
     from robotnav.config import load_config
+    from robotnav.core import resources
     from robotnav.sim.scenario import load_scenario
 
-    cfg = load_config(ROOT / "config" / "sim.yaml")
-    sc = load_scenario(ROOT / "config" / "scenarios" / "lab_dynamic.yaml", cfg.geometry.footprint_radius_m)
+    cfg = load_config(resources.resolve("config", "sim"))
+    sc = load_scenario(resources.resolve("scenario", "lab_dynamic"), cfg.geometry.footprint_radius_m)
     return cfg, dataclasses.replace(sc, time_limit_s=MISSION_S)
 
 

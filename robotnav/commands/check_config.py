@@ -7,15 +7,16 @@ import yaml
 
 def add_parser(sub):
     p = sub.add_parser("check-config", help="validate a config file and print the resolved values")
-    p.add_argument("file", help="robot configuration YAML (e.g. config/robot.yaml)")
+    p.add_argument("file", help="robot configuration YAML or a bundled name (robot, sim)")
     return p
 
 
 def run(args) -> int:
     from robotnav.config import load_config
+    from robotnav.core import resources
     from robotnav.core.configschema import to_plain
 
-    cfg = load_config(args.file)
+    cfg = load_config(resources.resolve("config", args.file, "config"))
     plain = to_plain(cfg)
     for fam in ("lidar", "imu", "motors"):
         d = plain["drivers"][fam]

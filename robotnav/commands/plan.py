@@ -13,14 +13,13 @@ import math
 import pathlib
 import statistics
 
-DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parents[2] / "config" / "sim.yaml"
 JSON_KEYS = ("length_m", "turning_points", "total_turn_rad", "max_curvature_inv_m",
              "min_clearance_m", "path_nodes", "expanded_nodes", "plan_time_ms")
 
 
 def add_parser(sub):
     p = sub.add_parser("plan", help="plan a path on a map (astar or improved A*) and print its metrics")
-    p.add_argument("map", help="map_server YAML (e.g. config/maps/lab.yaml)")
+    p.add_argument("map", help="map_server YAML or a bundled map's name (e.g. lab)")
     p.add_argument("--start", nargs=2, type=float, required=True, metavar=("X", "Y"), help="start (m, map frame)")
     p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"), help="goal (m, map frame)")
     p.add_argument("--planner", choices=("astar", "improved"), help="default: the config's planner.planner")
@@ -29,7 +28,7 @@ def add_parser(sub):
     p.add_argument("--repeat", type=int, default=1, metavar="N", help="plan N times, report the median time")
     p.add_argument("--json", metavar="OUT", help="write the path and metrics as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="draw the map, inflation, raw and final path, key points")
-    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="robot config (default: config/sim.yaml)")
+    p.add_argument("--config", default="sim", help="robot config: a file or a bundled name (default: %(default)s)")
     return p
 
 
@@ -43,7 +42,10 @@ def run(args) -> int:
         raise UsageError(f"--repeat: expected a whole number >= 1, got {args.repeat}")
     if args.inflate is not None and not (math.isfinite(args.inflate) and args.inflate >= 0):
         raise UsageError(f"--inflate: expected a radius >= 0 (m), got {args.inflate:g}")
-    cfg = load_config(args.config)
+    from robotnav.core import resources
+
+    cfg = load_config(resources.resolve("config", args.config, "--config"))
+    args.map = str(resources.resolve("map", args.map, "map"))
     radius = inflation_radius_m(cfg) if args.inflate is None else float(args.inflate)
     grid = load_map(args.map, unknown_is_occupied=cfg.map.unknown_is_occupied)
     name = args.planner or cfg.planner.planner

@@ -19,11 +19,11 @@ log = logging.getLogger("robotnav.run")
 
 def add_parser(sub):
     p = sub.add_parser("run", help="run the navigation stack on the robot (real clock)")
-    p.add_argument("--config", default="config/robot.yaml", help="robot configuration (default: %(default)s)")
+    p.add_argument("--config", default="robot", help="robot configuration: a file or a bundled name (default: %(default)s)")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--goal", nargs="+", type=float, metavar="V", help="X Y [YAW] in the map frame")
-    g.add_argument("--mission", metavar="FILE", help="mission YAML: map, waypoints, loop")
-    p.add_argument("--map", metavar="MAP.yaml", help="map (required with --goal; a mission names its own)")
+    g.add_argument("--mission", metavar="FILE", help="mission YAML or a bundled mission's name: map, waypoints, loop")
+    p.add_argument("--map", metavar="MAP", help="map YAML or a bundled map's name (required with --goal; a mission names its own)")
     p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                    help="initial pose estimate (default: the mission's, else 0 0 0)")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
@@ -32,32 +32,39 @@ def add_parser(sub):
 
 def run(args) -> int:
     from robotnav.config import load_config
+    from robotnav.core import resources
     from robotnav.core.clock import MonotonicClock
     from robotnav.core.errors import UsageError
     from robotnav.core.types import Pose2D
     from robotnav.maps.io import load_map
+    from robotnav.planning import inflation_radius_m
+    from robotnav.runtime.goal_check import GoalCheck
     from robotnav.runtime.loop import ControlLoop
     from robotnav.runtime.mission_file import load_mission
     from robotnav.runtime.stack import MissionPlan, goals_from
     from robotnav.runtime.wiring import build_drivers, build_stack
 
-    cfg = load_config(args.config)
+    cfg = load_config(resources.resolve("config", args.config, "--config"))
     if args.goal is not None and len(args.goal) not in (2, 3):
         raise UsageError(f"--goal: expected X Y [YAW], got {len(args.goal)} numbers")
     if args.mission:
-        mf = load_mission(args.mission)
+        mf = load_mission(resources.resolve("mission", args.mission, "--mission"))
         map_path, goals, loop = mf.map, goals_from(mf.waypoints), mf.loop
         init = args.initial_pose or mf.initial_pose or (0.0, 0.0, 0.0)
     else:
         if not args.map:
             raise UsageError("--map: required with --goal (the map the goal is given in)")
-        map_path, goals, loop = args.map, goals_from([args.goal]), False
+        map_path, goals, loop = resources.resolve("map", args.map, "--map"), goals_from([args.goal]), False
         init = args.initial_pose or (0.0, 0.0, 0.0)
     grid = load_map(map_path, unknown_is_occupied=cfg.map.unknown_is_occupied)
     initial = Pose2D(*init)
     for i, g in enumerate(goals):
         if not grid.contains([[g.x, g.y]])[0]:
             raise UsageError(f"goal {i + 1} ({g.x:g}, {g.y:g}) is outside the map {map_path}")
+    check = GoalCheck(grid, inflation_radius_m(cfg))
+    check.check_pose((initial.x, initial.y))  # a start in a wall: exit 2, not a robot stuck for minutes
+    for i, g in enumerate(goals):  # in an obstacle (exit 2) or cut off from the start (exit 1)
+        check.refuse(f"{map_path}: goal {i + 1}", (g.x, g.y), (initial.x, initial.y))
 
     simulated = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend} & {"sim"}
     if simulated:

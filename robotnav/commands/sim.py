@@ -11,8 +11,8 @@ MODES = ("hybrid", "astar", "improved", "dwa")
 
 def add_parser(sub):
     p = sub.add_parser("sim", help="run a scenario in the simulator and report ground-truth metrics")
-    p.add_argument("scenario", help="scenario YAML (e.g. config/scenarios/lab_static.yaml)")
-    p.add_argument("--config", default="config/sim.yaml", help="robot config with sim backends")
+    p.add_argument("scenario", help="scenario YAML or a bundled scenario's name (e.g. lab_static)")
+    p.add_argument("--config", default="sim", help="robot config with sim backends: a file or a bundled name (default: %(default)s)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
     p.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
@@ -30,8 +30,10 @@ def run(args) -> int:
 
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed: expected a whole number >= 0, got {args.seed}")
-    cfg = load_config(args.config)
-    scenario = load_scenario(args.scenario, cfg.geometry.footprint_radius_m,
+    from robotnav.core import resources
+
+    cfg = load_config(resources.resolve("config", args.config, "--config"))
+    scenario = load_scenario(resources.resolve("scenario", args.scenario, "scenario"), cfg.geometry.footprint_radius_m,
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
     from robotnav.runtime.wiring import build_sim_stack
 

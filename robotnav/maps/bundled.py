@@ -27,10 +27,11 @@ import pathlib
 from types import MappingProxyType
 from typing import Callable
 
+from robotnav.core import resources
 from robotnav.maps.generate import Canvas, maze
 from robotnav.maps.grid import OccupancyGrid
 
-MAPS_DIR = pathlib.Path(__file__).resolve().parents[2] / "config" / "maps"
+MAPS_DIR = resources.bundled("map")  # config/maps in a checkout, package data when installed
 WALL_M = 0.1
 
 
