@@ -163,7 +163,10 @@ def test_server_serves_clients_at_once_and_bounds_them(server):
             s.connect(str(server.path))
             s.sendall(b'{"cmd": "status"}\n')
             assert json.loads(s.makefile("rb").readline())["ok"]  # all four open at once
-        over = _lines(server.path, b"", 1)[0]
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:  # a fifth: told so, then closed
+            s.settimeout(10)
+            s.connect(str(server.path))
+            over = json.loads(s.makefile("rb").readline())
         assert over["code"] == "busy" and "too many clients" in over["error"]
     finally:
         for s in held:
@@ -370,3 +373,22 @@ def test_ctrl_c_does_not_kill_the_planner_child(capfd):
     finally:
         w.close()
     assert "KeyboardInterrupt" not in capfd.readouterr().err
+
+
+def test_missions_are_checked_waypoint_by_waypoint(sim_service):
+    svc, _drivers, _notifier = sim_service
+    futs = [svc.submit({"cmd": "mission", "waypoints": [[1.5, 1.0], [1.0, 1.5, 0.5]], "loop": True, "map": "lab"}),
+            svc.submit({"cmd": "status"}),
+            svc.submit({"cmd": "mission", "waypoints": [[1.5, 1.0], [4.0, 6.0]]}),
+            svc.submit({"cmd": "mission", "waypoints": [[1.5, 1.0]], "map": "/elsewhere/other.yaml"}),
+            svc.submit({"cmd": "mission", "waypoints": []}),
+            svc.submit({"cmd": "cancel"})]
+    svc.loop.run(max_cycles=1)
+    r = [f.result(timeout=0) for f in futs]
+    assert r[0]["ok"] and r[0]["goal"]["loop"] and len(r[0]["goal"]["waypoints"]) == 2
+    g = r[1]["status"]["goal"]
+    assert g["id"] == r[0]["goal"]["id"] and g["waypoints"] == 2 and g["loop"]
+    assert r[2]["code"] == "occupied" and "waypoint 2" in r[2]["error"]
+    assert r[3]["code"] == "bad_request" and "/elsewhere/other.yaml" in r[3]["error"]
+    assert r[4]["code"] == "bad_request"
+    assert r[5]["cancelled"] == r[0]["goal"]["id"]

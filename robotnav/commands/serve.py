@@ -122,8 +122,7 @@ def run(args) -> int:
         raise
     stack.cancel()  # idle: no mission until a goal arrives
     service = Service(stack=stack, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
-                      notifier=notifier, map_path=map_key, pose_known=pose_known, state=state,
-                      timings_kept=TIMINGS_KEPT)
+                      notifier=notifier, map_path=map_key, pose_known=pose_known, timings_kept=TIMINGS_KEPT)
     loop = service.loop
     server = RequestServer(pathlib.Path(args.socket) if args.socket else default_socket_path(), service.submit,
                            service.book)

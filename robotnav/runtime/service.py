@@ -367,7 +367,7 @@ class Service:
 
     def __init__(self, *, stack: Stack, clock, rate_hz: float, goal_check: GoalCheck,
                  notifier: Notifier, map_path: str, pose_known: bool,
-                 state: StatePaths | None = None, timings_kept: int | None = 1200) -> None:
+                 timings_kept: int | None = 1200) -> None:
         self.stack = stack
         self.clock = clock
         self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept)
@@ -375,7 +375,6 @@ class Service:
         self.notifier = notifier
         self.map_path = map_path
         self.pose_known = pose_known
-        self.state = state or StatePaths(None)
         self.rate_hz = rate_hz
         self.book = GoalBook()
         self.requests: queue.SimpleQueue[tuple[dict, concurrent.futures.Future]] = queue.SimpleQueue()
