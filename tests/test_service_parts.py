@@ -392,3 +392,19 @@ def test_missions_are_checked_waypoint_by_waypoint(sim_service):
     assert r[3]["code"] == "bad_request" and "/elsewhere/other.yaml" in r[3]["error"]
     assert r[4]["code"] == "bad_request"
     assert r[5]["cancelled"] == r[0]["goal"]["id"]
+
+
+def test_an_unknown_pose_refuses_goals_until_it_is_set(sim_service):
+    svc, _drivers, _notifier = sim_service
+    svc.pose_known = False  # as after a start without --initial-pose and no saved pose
+    futs = [svc.submit({"cmd": "goto", "x": 1.5, "y": 1.0}), svc.submit({"cmd": "status"}),
+            svc.submit({"cmd": "pose", "x": 4.0, "y": 6.0, "yaw": 0.0}),  # in the wall
+            svc.submit({"cmd": "pose", "x": 1.0, "y": 1.0, "yaw": 0.0}),
+            svc.submit({"cmd": "goto", "x": 1.5, "y": 1.0}), svc.submit({"cmd": "cancel"})]
+    svc.loop.run(max_cycles=1)
+    r = [f.result(timeout=0) for f in futs]
+    assert r[0]["code"] == "pose_unknown" and "robotnav pose" in r[0]["error"]
+    assert r[1]["status"]["pose"]["known"] is False
+    assert r[2]["code"] == "occupied"
+    assert r[3]["ok"] and svc.pose_known
+    assert r[4]["ok"] and r[5]["cancelled"] == r[4]["goal"]["id"]

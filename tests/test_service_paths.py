@@ -45,9 +45,12 @@ def test_a_built_package_carries_the_bundled_files(tmp_path):
     assert (lib / "robotnav/_bundled/maps/lab.pgm").is_file()
     assert (lib / "robotnav/_bundled/systemd/robotnav.service").is_file()
     env = {**os.environ, "PYTHONPATH": str(lib)}
-    r = _cli("plan", "lab", "--start", "1", "1", "--goal", "7", "9", cwd=tmp_path, env=env)
+    r = _cli("check-config", "sim", cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr
-    assert f"{lib}/robotnav/_bundled/maps/lab.yaml" in r.stdout
+    # the map is found in the built package (refused before anything is compiled for this copy)
+    r = _cli("run", "--config", "sim", "--map", "lab", "--goal", "50", "1", cwd=tmp_path, env=env)
+    assert r.returncode == 2
+    assert f"outside the map {lib}/robotnav/_bundled/maps/lab.yaml" in r.stderr, r.stderr
 
 
 def test_run_refuses_a_goal_in_an_obstacle_or_a_start_in_a_wall(tmp_path):
