@@ -208,14 +208,16 @@ print("HEAVY", heavy)
 """
 
 
+STATUS = {"state": "idle", "pose": {"x": 1.0, "y": 1.0, "yaw": 0.0, "known": True},
+          "covariance_xy_yaw": [[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]],
+          "localization": {"healthy": True, "reason": ""}, "goal": None, "last_goal": None,
+          "speed": {"vx_mps": 0.0, "vy_mps": 0.0, "wz_radps": 0.0},
+          "drivers": {"lidar": {"ok": True, "status": "ok"}}, "safety": {"cause": "", "stops": {}},
+          "loop": {"rate_hz": 20.0, "cycles": 5, "overruns": 0, "cycle_ms_p50": 1.0, "cycle_ms_p99": 2.0},
+          "estop": False, "uptime_s": 3.0}
+
+
 def test_client_commands_import_neither_numpy_nor_scipy(tmp_path):
-    status = {"state": "idle", "pose": {"x": 1.0, "y": 1.0, "yaw": 0.0, "known": True},
-              "covariance_xy_yaw": [[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]],
-              "localization": {"healthy": True, "reason": ""}, "goal": None, "last_goal": None,
-              "speed": {"vx_mps": 0.0, "vy_mps": 0.0, "wz_radps": 0.0},
-              "drivers": {"lidar": {"ok": True, "status": "ok"}}, "safety": {"cause": "", "stops": {}},
-              "loop": {"rate_hz": 20.0, "cycles": 5, "overruns": 0, "cycle_ms_p50": 1.0, "cycle_ms_p99": 2.0},
-              "estop": False, "uptime_s": 3.0}
     book = GoalBook()
 
     def answer(req):
@@ -225,7 +227,7 @@ def test_client_commands_import_neither_numpy_nor_scipy(tmp_path):
             task = book.start((Goal(1.0, 2.0),), False)
             book.end(task, "reached", "")
             return {"ok": True, "goal": task.as_dict()}
-        return {"ok": True, "status": status, "cancelled": None, "pose": {"x": 1, "y": 1, "yaw": 0},
+        return {"ok": True, "status": STATUS, "cancelled": None, "pose": {"x": 1, "y": 1, "yaw": 0},
                 "was_latched": True}
 
     loop = FakeLoop(answer)
@@ -408,3 +410,25 @@ def test_an_unknown_pose_refuses_goals_until_it_is_set(sim_service):
     assert r[2]["code"] == "occupied"
     assert r[3]["ok"] and svc.pose_known
     assert r[4]["ok"] and r[5]["cancelled"] == r[4]["goal"]["id"]
+
+
+def test_status_watch_repeats_until_ctrl_c(tmp_path):
+    import signal
+
+    loop = FakeLoop(lambda req: {"ok": True, "status": STATUS})
+    srv = RequestServer(tmp_path / "s.sock", loop.submit, GoalBook())
+    srv.start()
+    p = subprocess.Popen([sys.executable, "-c", "import sys; from robotnav.cli import main; sys.exit(main(sys.argv[1:]))",
+                          "status", "--watch", "--interval", "0.1", "--json", "--socket", str(srv.path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = [json.loads(p.stdout.readline()) for _ in range(3)]  # it keeps asking
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=30) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        srv.close()
+        loop.close()
+    assert all(x["state"] == "idle" for x in lines)

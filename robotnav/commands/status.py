@@ -20,20 +20,19 @@ def add_parser(sub):
 
 def run(args) -> int:
     with connect(args) as client:
-        while True:
-            st = request(client, {"cmd": "status"})["status"]
-            if args.json:
-                print(json.dumps(st), flush=True)
-            else:
-                print(render(st), flush=True)
-            if not args.watch:
-                return 0
-            try:
+        try:
+            while True:
+                st = request(client, {"cmd": "status"})["status"]
+                print(json.dumps(st) if args.json else render(st), flush=True)
+                if not args.watch:
+                    return 0
                 time.sleep(max(args.interval, 0.1))
-            except KeyboardInterrupt:
-                return 0
-            if not args.json:
-                print()
+                if not args.json:
+                    print()
+        except KeyboardInterrupt:  # the way out of --watch
+            if not args.watch:
+                raise
+            return 0
 
 
 def render(st: dict) -> str:
