@@ -16,8 +16,9 @@ import pytest
 from robotnav.core.errors import GoalOccupied, NoPath, OutsideMap
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.runtime import protocol
+from robotnav.runtime.goal_check import GoalCheck
 from robotnav.runtime.notify import Notifier
-from robotnav.runtime.service import GoalBook, GoalCheck, RequestServer
+from robotnav.runtime.socket_server import GoalBook, RequestServer
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 

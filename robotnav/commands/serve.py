@@ -71,15 +71,11 @@ def run(args) -> int:
     from robotnav.core.types import Pose2D
     from robotnav.maps.io import load_map
     from robotnav.planning import inflation_radius_m
+    from robotnav.runtime.goal_check import GoalCheck
     from robotnav.runtime.notify import Notifier
     from robotnav.runtime.protocol import default_socket_path
-    from robotnav.runtime.service import (
-        GoalCheck,
-        RequestServer,
-        Service,
-        StatePaths,
-        service_summary_for_log,
-    )
+    from robotnav.runtime.service import Service, StatePaths, service_summary_for_log
+    from robotnav.runtime.socket_server import RequestServer
     from robotnav.runtime.stack import MissionPlan
     from robotnav.runtime.wiring import build_drivers, build_stack
 

@@ -6,7 +6,7 @@ namespace). Without ``$NOTIFY_SOCKET`` (not started by systemd) every call does 
 should ping at least twice per timeout. ``$WATCHDOG_PID``, when set, names the process meant to
 ping: any other process (a forked child) stays silent.
 
-No numpy here: the client commands share nothing with this module, but it stays import-light.
+Every call is one ``sendto``: cheap enough for the control loop, which calls it between cycles.
 """
 
 from __future__ import annotations
