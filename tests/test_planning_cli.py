@@ -101,7 +101,7 @@ GOOD_YAML = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\noccup
     ("truncated", "truncated PGM"),
     ("not_pgm", "not a PGM image"),
     ("missing_image", "cannot read image"),
-    ("resolution", "resolution: expected a number > 0"),
+    ("resolution", "resolution: expected a number in [0.005, 1.0]"),
 ])
 def test_bad_map_files(capsys, tmp_path, case, text):
     pgm = b"P5\n60 40\n255\n" + bytes([254]) * 2400

@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import json
-import pathlib
 import threading
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from drivers.imu.mpu9250 import Mpu9250
 from robotnav.core.clock import MonotonicClock
 from robotnav.core.errors import UsageError
+from robotnav.core.outputs import check_output, write_output
 
 FAKE_CHIPS = {"mpu9250": 0x71, "mpu9255": 0x73, "mpu6500": 0x70}
 AXES = ("x", "y", "z")
@@ -46,6 +46,7 @@ def run(args) -> int:
         raise UsageError(f"--address: expected 0x68 or 0x69, got 0x{args.address:02X}")
     if not 1 <= args.rate_hz <= 200:
         raise UsageError(f"--rate-hz: expected a number from 1 to 200, got {args.rate_hz}")
+    json_out = check_output(args.json, "--json")
     clock = MonotonicClock()
     bus = None
     if args.fake:
@@ -93,9 +94,6 @@ def run(args) -> int:
         cells = "  ".join(f"{ax} {st[ax]['mean']:+.4g} ± {st[ax]['std']:.2g}" for ax in AXES)
         print(f"{name:5s} ({unit}, mean ± std, {len(rows)} samples): {cells}")
     print(f"health:       {health.status}; counters {counters}")
-    if args.json:
-        out = pathlib.Path(args.json)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=2))
-        print(f"wrote {out}")
+    if json_out is not None:
+        print(f"wrote {write_output(json_out, json.dumps(report, indent=2), '--json')}")
     return 0 if accel else 1

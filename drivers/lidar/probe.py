@@ -8,13 +8,13 @@ resynchronisations, restarts and reconnects the driver needed meanwhile.
 from __future__ import annotations
 
 import json
-import pathlib
 
 import numpy as np
 
 from drivers.lidar.rplidar_backend import RPLidarBackend
 from robotnav.core.clock import MonotonicClock
 from robotnav.core.errors import DeviceError, UsageError
+from robotnav.core.outputs import check_output, write_output
 
 
 def add_arguments(p) -> None:
@@ -34,6 +34,7 @@ def run(args) -> int:
         raise UsageError(f"--baud: expected a whole number > 0, got {args.baud}")
     if not args.timeout_s > 0:
         raise UsageError(f"--timeout-s: expected a number > 0, got {args.timeout_s}")
+    json_out = check_output(args.json, "--json")
     params = RPLidarBackend.Params(port=args.port, baudrate=args.baud, scan_mode=args.mode)
     backend = RPLidarBackend(params, clock=MonotonicClock())
     report: dict = {"port": args.port, "mode": args.mode}
@@ -73,9 +74,6 @@ def run(args) -> int:
                   errors_recovered=recovered, counters=counters)
     print(f"rate: {report['mean_hz']} Hz (rotation), {report['delivered_hz']} revolutions/s delivered")
     print(f"errors_recovered: {recovered}  (counters: {counters})")
-    if args.json:
-        out = pathlib.Path(args.json)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=2))
-        print(f"wrote {out}")
+    if json_out is not None:
+        print(f"wrote {write_output(json_out, json.dumps(report, indent=2), '--json')}")
     return 0

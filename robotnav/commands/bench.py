@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import pathlib
 
 BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar")
 
@@ -18,6 +17,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from robotnav.core.outputs import check_output, write_output
+
+    json_out = check_output(args.json, "--json")
     names = BENCHES if args.name == "all" else (args.name,)
     results = {}
     for name in names:
@@ -29,10 +31,7 @@ def run(args) -> int:
             raise
         print(f"== bench {name} ==", flush=True)
         results[name] = module.run(quick=args.quick)
-    if args.json:
-        out = pathlib.Path(args.json)
-        out.parent.mkdir(parents=True, exist_ok=True)
+    if json_out is not None:
         data = results if args.name == "all" else results[args.name]
-        out.write_text(json.dumps(data, indent=2))
-        print(f"wrote {out}")
+        print(f"wrote {write_output(json_out, json.dumps(data, indent=2), '--json')}")
     return 0

@@ -36,6 +36,7 @@ def add_parser(sub):
 def run(args) -> int:
     from robotnav.config import load_config
     from robotnav.core.errors import UsageError
+    from robotnav.core.outputs import PLOT_SUFFIXES, check_output, write_output, writing
     from robotnav.maps.io import load_map
     from robotnav.planning import inflation_radius_m, make_planner, warm_up
 
@@ -43,6 +44,8 @@ def run(args) -> int:
         raise UsageError(f"--repeat: expected a whole number >= 1, got {args.repeat}")
     if args.inflate is not None and not (math.isfinite(args.inflate) and args.inflate >= 0):
         raise UsageError(f"--inflate: expected a radius >= 0 (m), got {args.inflate:g}")
+    json_out = check_output(args.json, "--json")
+    plot_out = check_output(args.plot, "--plot", PLOT_SUFFIXES)
     cfg = load_config(args.config)
     radius = inflation_radius_m(cfg) if args.inflate is None else float(args.inflate)
     grid = load_map(args.map, unknown_is_occupied=cfg.map.unknown_is_occupied)
@@ -67,19 +70,17 @@ def run(args) -> int:
         print("  (the adaptive-step lattice missed a passage: unit-step grid search used)")
     if args.repeat > 1:
         print(f"  median of {args.repeat} runs")
-    if args.json:
-        out = pathlib.Path(args.json)
-        out.parent.mkdir(parents=True, exist_ok=True)
+    if json_out is not None:
         data = {"path": result.path.points.tolist(), "key_points": result.path.key_points.tolist(),
                 **{k: metrics[k] for k in JSON_KEYS},
                 "raw_path": result.raw_points.tolist(), "planner": name,
                 "smoothed": result.smoothed, "inflation_radius_m": radius,
                 "start": list(args.start), "goal": list(args.goal), "map": str(args.map)}
-        out.write_text(json.dumps(data))
-        print(f"wrote {out}")
-    if args.plot:
+        print(f"wrote {write_output(json_out, json.dumps(data), '--json')}")
+    if plot_out is not None:
         from robotnav.planning.plot import plot_plans
 
-        out = plot_plans(args.plot, grid, radius, [result], title=f"{pathlib.Path(args.map).stem}: {label}")
+        with writing(plot_out, "--plot"):
+            out = plot_plans(plot_out, grid, radius, [result], title=f"{pathlib.Path(args.map).stem}: {label}")
         print(f"wrote {out}")
     return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import pathlib
 import sys
 
 MODES = ("hybrid", "astar", "improved", "dwa")
@@ -25,11 +24,14 @@ def add_parser(sub):
 def run(args) -> int:
     from robotnav.config import load_config
     from robotnav.core.errors import UsageError
+    from robotnav.core.outputs import PLOT_SUFFIXES, check_output, write_output, writing
     from robotnav.runtime.sim_harness import Mission
     from robotnav.sim.scenario import load_scenario
 
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed: expected a whole number >= 0, got {args.seed}")
+    json_out = check_output(args.json, "--json")
+    plot_out = check_output(args.plot, "--plot", PLOT_SUFFIXES)
     cfg = load_config(args.config)
     scenario = load_scenario(args.scenario, cfg.geometry.footprint_radius_m,
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
@@ -53,14 +55,12 @@ def run(args) -> int:
                f"{result['end_error_m']:.3f} m, wall {result['wall_s']:.2f} s "
                f"({result['time_s'] / max(result['wall_s'], 1e-9):.0f}x real time)")
     print(summary)
-    if args.json:
-        out = pathlib.Path(args.json)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {out}")
-    if args.plot:
+    if json_out is not None:
+        print(f"wrote {write_output(json_out, json.dumps(result, indent=2) + chr(10), '--json')}")
+    if plot_out is not None:
         from robotnav.sim.plot import plot_mission
 
-        plot_mission(mission, args.plot)
-        print(f"wrote {args.plot}")
+        with writing(plot_out, "--plot"):
+            plot_mission(mission, plot_out)
+        print(f"wrote {plot_out}")
     return 0
