@@ -22,9 +22,9 @@ GRAVITY_MPS2 = 9.80665
 class MockLidar(Lidar):
     @dataclasses.dataclass(frozen=True)
     class Params:
-        beams: int = param(360, ge=8)
-        rate_hz: float = param(10.0, gt=0)
-        room_radius_m: float = param(3.0, gt=0)
+        beams: int = param(360, ge=8, le=8192)
+        rate_hz: float = param(10.0, ge=1.0, le=50.0)
+        room_radius_m: float = param(3.0, gt=0, le=100.0)
 
     def __init__(self, params: Params, *, clock, stale_after_s: float = 0.5, **_) -> None:
         super().__init__(clock, stale_after_s)
@@ -59,8 +59,8 @@ class MockLidar(Lidar):
 class MockImu(Imu):
     @dataclasses.dataclass(frozen=True)
     class Params:
-        rate_hz: float = param(100.0, gt=0)
-        gyro_z_radps: float = 0.0
+        rate_hz: float = param(100.0, ge=1.0, le=1000.0)
+        gyro_z_radps: float = param(0.0, ge=-50.0, le=50.0)
 
     def __init__(self, params: Params, *, clock, stale_after_s: float = 0.1, **_) -> None:
         super().__init__(clock, stale_after_s)
@@ -89,8 +89,8 @@ class MockMotors(MotorController):
 
     @dataclasses.dataclass(frozen=True)
     class Params:
-        counts_per_rev: int = param(2048, gt=0)
-        watchdog_s: float = param(0.2, gt=0)
+        counts_per_rev: int = param(2048, ge=1, le=1 << 20)
+        watchdog_s: float = param(0.2, ge=0.01, le=5.0)
 
     def __init__(self, params: Params, *, clock, max_wheel_speed_radps: float = 30.0,
                  stale_after_s: float = 0.2, **_) -> None:

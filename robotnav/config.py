@@ -9,6 +9,7 @@ Driver sections name a backend, and the backend's own ``Params`` validate the re
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 from typing import Any, Literal
 
@@ -23,26 +24,32 @@ from robotnav.perception.params import PerceptionParams
 from robotnav.planning.params import PlannerParams
 from robotnav.sim.params import SimParams
 
+# The DWA's clearance window (a distance transform every cycle): 500 x 500 cells is ~60x the
+# default's 62 x 62 (0.64 m/s x 1.5 s plus margins, at 5 cm).
+MAX_DWA_WINDOW_CELLS = 250_000
+
 
 @dataclasses.dataclass(frozen=True)
 class GeometryConfig:
-    wheel_radius_m: float = param(gt=0, lt=1)
-    lx_m: float = param(gt=0, doc="half wheelbase: centre to front axle")
-    ly_m: float = param(gt=0, doc="half track: centre to wheel contact, sideways")
-    footprint_radius_m: float = param(gt=0)
-    encoder_counts_per_rev: int = param(gt=0)
+    wheel_radius_m: float = param(ge=0.005, le=0.5)
+    lx_m: float = param(ge=0.01, le=2.0, doc="half wheelbase: centre to front axle")
+    ly_m: float = param(ge=0.01, le=2.0, doc="half track: centre to wheel contact, sideways")
+    footprint_radius_m: float = param(ge=0.02, le=3.0)
+    # 1 048 576 = a 4096-line quadrature encoder (16 384 counts) behind a 64:1 gearbox
+    encoder_counts_per_rev: int = param(ge=1, le=1 << 20)
 
 
 @dataclasses.dataclass(frozen=True)
 class LimitsConfig:
-    max_vx_mps: float = param(gt=0)
-    max_vy_mps: float = param(ge=0)
-    max_wz_radps: float = param(gt=0)
-    max_ax_mps2: float = param(gt=0)
-    max_ay_mps2: float = param(gt=0)
-    max_alpha_radps2: float = param(gt=0, doc="angular acceleration limit")
-    max_wheel_speed_radps: float = param(gt=0)
-    min_vx_mps: float = param(0.0, le=0, doc="most negative forward speed (reversing)")
+    # an indoor robot: 5 m/s is a sprint, 20 rad/s three turns a second, 20 m/s^2 two g
+    max_vx_mps: float = param(gt=0, le=5.0)
+    max_vy_mps: float = param(ge=0, le=5.0)
+    max_wz_radps: float = param(gt=0, le=20.0)
+    max_ax_mps2: float = param(gt=0, le=20.0)
+    max_ay_mps2: float = param(gt=0, le=20.0)
+    max_alpha_radps2: float = param(gt=0, le=100.0, doc="angular acceleration limit")
+    max_wheel_speed_radps: float = param(gt=0, le=500.0)
+    min_vx_mps: float = param(0.0, ge=-5.0, le=0, doc="most negative forward speed (reversing)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,14 +98,18 @@ class DriversConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SafetyParams:
-    stop_margin_m: float = param(0.02, ge=0, doc="stop zone = footprint radius + this (+ braking distance), along the motion; keep it below map.inflation_margin_m so a robot on its path is not stopped")
-    scan_timeout_s: float = param(0.5, gt=0)
-    wheel_timeout_s: float = param(0.2, gt=0)
+    stop_margin_m: float = param(0.02, ge=0, le=2.0, doc="stop zone = footprint radius + this (+ braking distance), along the motion; keep it below map.inflation_margin_m so a robot on its path is not stopped")
+    scan_timeout_s: float = param(0.5, ge=0.01, le=10.0)
+    wheel_timeout_s: float = param(0.2, ge=0.01, le=10.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class LoopParams:
-    rate_hz: float = param(20.0, gt=0, le=200)
+    # Below 1 Hz the robot (up to max_vx_mps, 0.5 m/s here) moves farther than its footprint
+    # between two decisions and every timeout of the safety layer (0.2-0.5 s) and of the MCU's
+    # watchdog expires within one cycle: it could not stop in time. Above 200 Hz a cycle of the
+    # stack (~4 ms here, ~40 ms on the Pi) no longer fits.
+    rate_hz: float = param(20.0, ge=1.0, le=200, doc="control loop rate; 1-200 Hz")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +138,16 @@ class RobotConfig:
         if need > lim.max_wheel_speed_radps + 1e-9:
             raise Invalid("limits.max_wheel_speed_radps",
                           f"a number >= max_vx_mps / wheel_radius_m ({need:.3g})", lim.max_wheel_speed_radps)
+        # the DWA's clearance window, built every cycle, spans the farthest rollout plus margins
+        d = self.dwa
+        speed = math.hypot(max(lim.max_vx_mps, -lim.min_vx_mps), lim.max_vy_mps)
+        side_m = 2 * (speed * d.sim_time_s + d.stob_cap_m + g.footprint_radius_m + 2 * d.local_resolution_m)
+        cells = round(side_m / d.local_resolution_m) ** 2
+        if cells > MAX_DWA_WINDOW_CELLS:
+            raise Invalid("dwa.local_resolution_m",
+                          f"a clearance window of at most {MAX_DWA_WINDOW_CELLS} cells a cycle "
+                          "(side 2 (max speed x dwa.sim_time_s + margins) / dwa.local_resolution_m)",
+                          f"{d.local_resolution_m:g}: {side_m:.1f} m sides, {cells} cells")
 
 
 def load_config(path: str | pathlib.Path) -> RobotConfig:

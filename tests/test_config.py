@@ -30,17 +30,17 @@ def test_good_config_loads_typed(repo_root):
 
 
 @pytest.mark.parametrize("mutate, key, expected", [
-    (lambda d: d["limits"].update(max_vx_mps=-0.5), "limits.max_vx_mps", "expected a number > 0, got -0.5"),
+    (lambda d: d["limits"].update(max_vx_mps=-0.5), "limits.max_vx_mps", "expected a number > 0 and <= 5, got -0.5"),
     (lambda d: d["limits"].update(max_vxx_mps=0.5), "limits.max_vxx_mps", "expected a known key"),
     (lambda d: d["geometry"].pop("wheel_radius_m"), "geometry.wheel_radius_m", "missing key"),
-    (lambda d: d["geometry"].update(encoder_counts_per_rev="many"), "geometry.encoder_counts_per_rev", "expected a whole number > 0, got 'many'"),
+    (lambda d: d["geometry"].update(encoder_counts_per_rev="many"), "geometry.encoder_counts_per_rev", "expected a whole number >= 1 and <= 1048576, got 'many'"),
     (lambda d: d.update(drive="tank"), "drive", "expected one of mecanum, differential, got 'tank'"),
     (lambda d: d["drivers"]["lidar"].update(backend="velodyne"), "drivers.lidar.backend", "expected one of mock, rplidar, sim, got 'velodyne'"),
-    (lambda d: d["drivers"]["lidar"].update(beams=2), "drivers.lidar.beams", "expected a whole number >= 8, got 2"),
-    (lambda d: d.update(dwa={"sim_time_s": 1.0, "sim_dt_s": 2.0}), "dwa.sim_dt_s", "expected a number <= sim_time_s"),
-    (lambda d: d.update(dwa={"alpha_head": -1}), "dwa.alpha_head", "expected a number >= 0, got -1"),
-    (lambda d: d.update(dwa={"samples_vx": 0}), "dwa.samples_vx", "expected a whole number >= 1, got 0"),
-    (lambda d: d["limits"].update(max_ax_mps2=True), "limits.max_ax_mps2", "expected a number > 0, got True"),
+    (lambda d: d["drivers"]["lidar"].update(beams=2), "drivers.lidar.beams", "expected a whole number >= 8 and <= 8192, got 2"),
+    (lambda d: d.update(dwa={"sim_time_s": 0.5, "sim_dt_s": 0.8}), "dwa.sim_dt_s", "expected a number <= sim_time_s"),
+    (lambda d: d.update(dwa={"alpha_head": -1}), "dwa.alpha_head", "expected a number >= 0 and <= 1000, got -1"),
+    (lambda d: d.update(dwa={"samples_vx": 0}), "dwa.samples_vx", "expected a whole number >= 1 and <= 101, got 0"),
+    (lambda d: d["limits"].update(max_ax_mps2=True), "limits.max_ax_mps2", "expected a number > 0 and <= 20, got True"),
     (lambda d: d.pop("drivers"), "drivers", "missing key"),
 ])
 def test_each_broken_key_gets_one_line(tmp_path, good, mutate, key, expected):
@@ -83,7 +83,7 @@ def test_cli_bad_config_exit_2_one_line_no_traceback(tmp_path, good):
     r = subprocess.run([sys.executable, "-m", "robotnav", "check-config", str(p)],
                        capture_output=True, text=True)
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [f"robotnav: {p}: limits.max_vx_mps: expected a number > 0, got -0.5"]
+    assert r.stderr.strip().splitlines() == [f"robotnav: {p}: limits.max_vx_mps: expected a number > 0 and <= 5, got -0.5"]
     assert "Traceback" not in r.stderr
 
 

@@ -15,18 +15,18 @@ def load(data):
 
 
 @pytest.mark.parametrize("data, key, expected", [
-    ({"sim_time_s": 1.0, "sim_dt_s": 1.5}, "dwa.sim_dt_s", "expected a number <= sim_time_s (1)"),
-    ({"sim_time_s": 10.0, "sim_dt_s": 0.001}, "dwa.sim_dt_s", "expected a number >= sim_time_s / 400"),
-    ({"beta_stob": -0.7}, "dwa.beta_stob", "expected a number >= 0, got -0.7"),
-    ({"gamma_velo": -1}, "dwa.gamma_velo", "expected a number >= 0, got -1"),
-    ({"samples_vx": 0}, "dwa.samples_vx", "expected a whole number >= 1, got 0"),
-    ({"samples_wz": 0}, "dwa.samples_wz", "expected a whole number >= 1, got 0"),
-    ({"samples_vy": 2.5}, "dwa.samples_vy", "expected a whole number >= 1, got 2.5"),
-    ({"sigma": 0}, "dwa.sigma", "expected a number > 0, got 0"),
+    ({"sim_time_s": 0.5, "sim_dt_s": 0.8}, "dwa.sim_dt_s", "expected a number <= sim_time_s (0.5)"),
+    ({"sim_time_s": 10.0, "sim_dt_s": 0.01}, "dwa.sim_dt_s", "expected a number >= sim_time_s / 400"),
+    ({"beta_stob": -0.7}, "dwa.beta_stob", "expected a number >= 0 and <= 1000, got -0.7"),
+    ({"gamma_velo": -1}, "dwa.gamma_velo", "expected a number >= 0 and <= 1000, got -1"),
+    ({"samples_vx": 0}, "dwa.samples_vx", "expected a whole number >= 1 and <= 101, got 0"),
+    ({"samples_wz": 0}, "dwa.samples_wz", "expected a whole number >= 1 and <= 101, got 0"),
+    ({"samples_vy": 2.5}, "dwa.samples_vy", "expected a whole number >= 1 and <= 101, got 2.5"),
+    ({"sigma": 0}, "dwa.sigma", "expected a number > 0 and <= 1000, got 0"),
     ({"alpha_head": 0, "beta_stob": 0, "delta_dyob": 0, "gamma_velo": 0}, "dwa.alpha_head",
      "expected at least one of alpha_head, beta_stob, delta_dyob, gamma_velo > 0"),
     ({"yaw_mode": "spin"}, "dwa.yaw_mode", "expected one of hold, face_goal, got 'spin'"),
-    ({"stob_cap_m": "far"}, "dwa.stob_cap_m", "expected a number > 0, got 'far'"),
+    ({"stob_cap_m": "far"}, "dwa.stob_cap_m", "expected a number > 0 and <= 5, got 'far'"),
     ({"sim_time": 1.0}, "dwa.sim_time", "expected a known key"),
 ])
 def test_bad_parameters_are_one_line_config_errors(data, key, expected):

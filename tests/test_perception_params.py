@@ -20,4 +20,5 @@ def test_cross_field_rules():
     with pytest.raises(ConfigError, match=r"perception.occupied_log_odds: expected a number < max_log_odds"):
         load_section(PerceptionParams, {"occupied_log_odds": 3.0}, Context("x.yaml"), "perception")
     with pytest.raises(ConfigError, match=r"perception.local_resolution_m"):
-        load_section(PerceptionParams, {"local_size_m": 0.1}, Context("x.yaml"), "perception")
+        load_section(PerceptionParams, {"local_size_m": 0.5, "local_resolution_m": 0.2}, Context("x.yaml"),
+                     "perception")

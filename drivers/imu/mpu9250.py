@@ -50,7 +50,7 @@ class Mpu9250(Imu):
 
     @dataclasses.dataclass(frozen=True)
     class Params:
-        bus: int = param(1, ge=0, doc="I2C bus number: /dev/i2c-N")
+        bus: int = param(1, ge=0, le=255, doc="I2C bus number: /dev/i2c-N")
         address: int = param(0x68, doc="0x68 (AD0 low) or 0x69")
         rate_hz: float = param(100.0, ge=1, le=200, doc="sampling rate of the thread")
         dlpf_hz: Literal[5, 10, 20, 41, 92, 184] = 41
@@ -59,10 +59,10 @@ class Mpu9250(Imu):
         use_magnetometer: bool = True
         mount_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
         calibration_file: pathlib.Path | None = None
-        max_consecutive_errors: int = param(5, ge=1)
-        retry_after_s: float = param(1.0, gt=0)
-        stale_after_s: float = param(0.1, gt=0)
-        reset_wait_s: float = param(0.1, ge=0, doc="wait after H_RESET")
+        max_consecutive_errors: int = param(5, ge=1, le=1000)
+        retry_after_s: float = param(1.0, gt=0, le=60.0)
+        stale_after_s: float = param(0.1, ge=0.005, le=10.0)
+        reset_wait_s: float = param(0.1, ge=0, le=5.0, doc="wait after H_RESET")
 
         def check(self) -> None:
             if self.address not in R.MPU_ADDRESSES:

@@ -31,14 +31,14 @@ class SimImu(Imu):
     class Params:
         rate_hz: float = param(100.0, ge=10.0, le=1000.0)
         gyro_bias_radps: tuple[float, float, float] = (0.002, -0.001, 0.004)
-        gyro_noise_radps: float = param(0.003, ge=0.0)
+        gyro_noise_radps: float = param(0.003, ge=0.0, le=10.0)
         accel_bias_mps2: tuple[float, float, float] = (0.05, -0.03, 0.08)
-        accel_noise_mps2: float = param(0.03, ge=0.0)
+        accel_noise_mps2: float = param(0.03, ge=0.0, le=100.0)
         mag_field_t: tuple[float, float, float] = (2.2e-5, 0.0, -4.0e-5)
         mag_hard_iron_t: tuple[float, float, float] = (6.0e-6, -3.0e-6, 1.0e-6)
         mag_soft_iron: tuple[float, ...] = (1.08, 0.04, 0.0, 0.04, 0.93, 0.0, 0.0, 0.0, 1.0)
-        mag_noise_t: float = param(3.0e-7, ge=0.0)
-        stale_after_s: float = param(0.1, gt=0.0)
+        mag_noise_t: float = param(3.0e-7, ge=0.0, le=1e-3)
+        stale_after_s: float = param(0.1, ge=0.005, le=10.0)
 
         def check(self) -> None:
             if len(self.mag_soft_iron) != 9:

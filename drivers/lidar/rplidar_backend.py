@@ -334,25 +334,25 @@ class RPLidarBackend(Lidar):
     @dataclasses.dataclass(frozen=True)
     class Params:
         port: str = param(doc="serial port of the lidar's USB adapter")
-        baudrate: int = param(115200, gt=0)
+        baudrate: int = param(115200, ge=9600, le=4_000_000)
         scan_mode: Literal["standard", "express"] = "standard"
         motor_control: Literal["auto", "dtr", "pwm"] = "auto"
         motor_pwm: int = param(660, ge=0, le=1023, doc="A2/A3 motor PWM duty")
-        mount_x_m: float = 0.0
-        mount_y_m: float = 0.0
+        mount_x_m: float = param(0.0, ge=-5.0, le=5.0)
+        mount_y_m: float = param(0.0, ge=-5.0, le=5.0)
         mount_yaw_rad: float = param(0.0, ge=-math.pi, le=math.pi, doc="the sensor's 0° heading in base_link")
         upside_down: bool = False
-        range_min_m: float = param(0.15, ge=0)
-        range_max_m: float = param(12.0, gt=0)
-        stale_after_s: float = param(0.5, gt=0)
-        timeout_s: float = param(0.5, gt=0, doc="serial read timeout for a reply")
-        silence_restart_s: float = param(1.0, gt=0, doc="restart the scan after this long without a byte")
+        range_min_m: float = param(0.15, ge=0, le=10.0)
+        range_max_m: float = param(12.0, gt=0, le=100.0)
+        stale_after_s: float = param(0.5, ge=0.01, le=10.0)
+        timeout_s: float = param(0.5, gt=0, le=30.0, doc="serial read timeout for a reply")
+        silence_restart_s: float = param(1.0, gt=0, le=60.0, doc="restart the scan after this long without a byte")
         coalesce_s: float = param(0.02, ge=0, le=0.05, doc="let bytes gather this long between reads")
         max_backlog_bytes: int = param(2048, ge=256, le=4000, doc="input-buffer overflow threshold")
-        min_beams: int = param(50, ge=1, doc="shorter revolutions are dropped")
-        open_attempts: int = param(3, ge=1)
-        reset_wait_s: float = param(2.0, ge=0)
-        retry_backoff_s: float = param(0.2, gt=0)
+        min_beams: int = param(50, ge=1, le=8192, doc="shorter revolutions are dropped")
+        open_attempts: int = param(3, ge=1, le=100)
+        reset_wait_s: float = param(2.0, ge=0, le=30.0)
+        retry_backoff_s: float = param(0.2, gt=0, le=60.0)
 
         def check(self) -> None:
             if self.range_max_m <= self.range_min_m:

@@ -31,15 +31,15 @@ class SimLidar(Lidar):
     class Params:
         beams: int = param(720, ge=8, le=8192)
         rate_hz: float = param(10.0, ge=1.0, le=50.0)
-        range_min_m: float = param(0.15, ge=0.0)
-        range_max_m: float = param(12.0, gt=0.0)
+        range_min_m: float = param(0.15, ge=0.0, le=10.0)
+        range_max_m: float = param(12.0, gt=0.0, le=100.0)
         range_noise_frac: float = param(0.01, ge=0.0, lt=0.5)
-        range_noise_floor_m: float = param(0.0, ge=0.0)
+        range_noise_floor_m: float = param(0.0, ge=0.0, le=1.0)
         dropout_prob: float = param(0.01, ge=0.0, lt=1.0)
-        mount_x_m: float = 0.0
-        mount_y_m: float = 0.0
+        mount_x_m: float = param(0.0, ge=-5.0, le=5.0)
+        mount_y_m: float = param(0.0, ge=-5.0, le=5.0)
         mount_yaw_rad: float = param(0.0, ge=-math.pi, le=math.pi)
-        stale_after_s: float = param(0.5, gt=0.0)
+        stale_after_s: float = param(0.5, ge=0.01, le=10.0)
 
         def check(self) -> None:
             if self.range_max_m <= self.range_min_m:

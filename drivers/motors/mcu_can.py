@@ -151,9 +151,9 @@ class McuCan(McuDriver):
         interface: Literal["socketcan", "virtual", "slcan"] = "socketcan"
         channel: str = "can0"
         node_id: int = param(0, ge=0, le=MAX_NODE_ID)
-        bitrate: int = param(500000, gt=0, doc="slcan only; socketcan's is set with `ip link`")
+        bitrate: int = param(500000, ge=10_000, le=1_000_000, doc="slcan only; socketcan's is set with `ip link`")
         # CAN has no byte errors to ride out, and a pulled cable or bus-off shows only as silence
-        link_timeout_s: float = param(0.06, gt=0, doc="no data for this long: link down")
+        link_timeout_s: float = param(0.06, ge=0.005, le=10.0, doc="no data for this long: link down")
 
     def __init__(self, params: Params, *, clock, bus_factory: Callable[[], can.BusABC] | None = None,
                  **kwargs) -> None:

@@ -40,11 +40,11 @@ class McuLinkParams:
 
     watchdog_s: float = param(0.2, ge=0.02, le=5.0, doc="MCU stops the motors after this silence")
     state_rate_hz: float = param(100.0, ge=50.0, le=100.0, doc="wheel state report rate")
-    heartbeat_hz: float = param(20.0, gt=0, le=1000)
-    link_timeout_s: float = param(0.1, gt=0, doc="no data for this long: link down")
-    handshake_timeout_s: float = param(0.5, gt=0)
-    reconnect_initial_s: float = param(0.05, gt=0)
-    reconnect_max_s: float = param(2.0, gt=0)
+    heartbeat_hz: float = param(20.0, ge=0.4, le=1000)
+    link_timeout_s: float = param(0.1, ge=0.005, le=10.0, doc="no data for this long: link down")
+    handshake_timeout_s: float = param(0.5, ge=0.01, le=30.0)
+    reconnect_initial_s: float = param(0.05, ge=0.001, le=60.0)
+    reconnect_max_s: float = param(2.0, ge=0.001, le=600.0)
 
     def check(self) -> None:
         if 1.0 / self.heartbeat_hz > self.watchdog_s / 2:

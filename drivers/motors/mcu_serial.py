@@ -90,7 +90,7 @@ class McuSerial(McuDriver):
     @dataclasses.dataclass(frozen=True)
     class Params(McuLinkParams):
         port: str = "/dev/ttyACM0"
-        baud: int = param(115200, gt=0)
+        baud: int = param(115200, ge=9600, le=4_000_000)
 
     def _make_transport(self) -> Transport:
         return SerialTransport(self.params.port, self.params.baud, count=self.count)

@@ -23,8 +23,8 @@ class SimMotors(MotorController):
     @dataclasses.dataclass(frozen=True)
     class Params:
         report_rate_hz: float = param(50.0, ge=10.0, le=1000.0)
-        watchdog_s: float = param(0.2, gt=0.0)
-        stale_after_s: float = param(0.2, gt=0.0)
+        watchdog_s: float = param(0.2, ge=0.01, le=5.0)
+        stale_after_s: float = param(0.2, ge=0.005, le=10.0)
 
     def __init__(self, params: Params, *, clock, world, rng: np.random.Generator | None = None,
                  max_wheel_speed_radps: float | None = None, **_) -> None:

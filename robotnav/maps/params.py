@@ -10,7 +10,7 @@ from robotnav.core.configschema import param
 @dataclasses.dataclass(frozen=True)
 class MapParams:
     unknown_is_occupied: bool = True  # unknown cells block planning unless switched off
-    inflation_margin_m: float = param(0.05, ge=0, doc="safety margin added to the footprint radius")
+    inflation_margin_m: float = param(0.05, ge=0, le=2.0, doc="safety margin added to the footprint radius")
 
     def inflation_radius_m(self, footprint_radius_m: float) -> float:
         """Inflation radius used by the planners: footprint radius + ``inflation_margin_m``."""
