@@ -33,6 +33,23 @@ def _finite(small: np.ndarray) -> bool:
     return all(map(math.isfinite, small.tolist()))
 
 
+def _within(small: np.ndarray, limit: float) -> bool:
+    """Every element finite and of magnitude at most ``limit`` (NaN fails the comparison)."""
+    return all(abs(v) <= limit for v in small.tolist())
+
+
+# What a device may plausibly report; anything beyond is corrupt data, counted and dropped before
+# it can overflow or poison a filter (a finite 1e300 squared in the EKF is inf). Generous: the
+# MPU9250's ranges are 16 g, 2000 deg/s and 4.9 mT; the wheels turn below 100 rad/s.
+MAX_ACCEL_MPS2 = 1000.0
+MAX_GYRO_RADPS = 200.0
+MAX_MAG_T = 0.01
+MAX_WHEEL_SPEED_RADPS = 1.0e4
+MAX_ENCODER_COUNT = 1 << 62  # int64 with headroom for differences
+MAX_SCAN_BEAMS = 100_000
+MAX_SCAN_SPAN_S = 10.0  # a beam's time offset from the revolution's stamp
+
+
 @dataclasses.dataclass(frozen=True)
 class NoParams:
     """A backend with no configuration keys."""
@@ -152,8 +169,12 @@ class Lidar(Driver):
         return DeviceInfo(model=type(self).__name__)
 
     def _publish_scan(self, scan: LaserScan) -> bool:
-        """Validate and store a revolution; a bad one is counted and dropped."""
-        if len(scan) == 0 or not np.all(np.isfinite(scan.angles)) or not np.all(np.isfinite(scan.time_offsets)):
+        """Validate and store a revolution; a bad one is counted and dropped. Ranges may be
+        NaN, inf or out of [range_min, range_max]: those beams are invalid, not the scan."""
+        if (not 0 < len(scan) <= MAX_SCAN_BEAMS or not math.isfinite(scan.stamp)
+                or not (math.isfinite(scan.range_min) and math.isfinite(scan.range_max))
+                or not np.all(np.isfinite(scan.angles))
+                or not np.all(np.abs(scan.time_offsets) <= MAX_SCAN_SPAN_S)):
             self.count("bad_scans")
             return False
         with self._lock:
@@ -194,8 +215,9 @@ class Imu(Driver):
         return DeviceInfo(model=type(self).__name__)
 
     def _publish_sample(self, sample: ImuSample) -> bool:
-        ok = _finite(sample.accel) and _finite(sample.gyro) and math.isfinite(sample.stamp)
-        if ok and sample.mag is not None and not _finite(sample.mag):
+        ok = (_within(sample.accel, MAX_ACCEL_MPS2) and _within(sample.gyro, MAX_GYRO_RADPS)
+              and math.isfinite(sample.stamp))
+        if ok and sample.mag is not None and not _within(sample.mag, MAX_MAG_T):
             sample = dataclasses.replace(sample, mag=None)
             self.count("bad_mag")
         if not ok:
@@ -247,8 +269,31 @@ class MotorController(Driver, ABC):
     def link_health(self) -> DeviceHealth:
         return self.health()
 
+    def _publish_wheels(self, stamp: float, encoder_counts: Iterable[int | float],
+                        wheel_speeds_radps: Iterable[float]) -> bool:
+        """Validate raw device values, then build and store the state: counts that are not whole
+        numbers or would overflow int64, and a non-finite stamp or speed, are counted and dropped
+        (a WheelState built from them would raise mid-run)."""
+        counts, speeds = list(encoder_counts), list(wheel_speeds_radps)
+        ok = (len(counts) == 4 and len(speeds) == 4 and isinstance(stamp, (int, float))
+              and all(isinstance(c, (int, np.integer)) or (isinstance(c, (float, np.floating))
+                                                            and math.isfinite(c) and c == int(c))
+                      for c in counts)
+              and all(abs(int(c)) <= MAX_ENCODER_COUNT for c in counts))
+        if not ok:
+            self.count("bad_states")
+            return False
+        try:
+            state = WheelState(stamp=float(stamp), encoder_counts=[int(c) for c in counts],
+                               wheel_speeds_radps=speeds)
+        except (TypeError, ValueError, OverflowError):
+            self.count("bad_states")
+            return False
+        return self._publish_state(state)
+
     def _publish_state(self, state: WheelState) -> bool:
-        if not _finite(state.wheel_speeds_radps) or not math.isfinite(state.stamp):
+        if (not _within(state.wheel_speeds_radps, MAX_WHEEL_SPEED_RADPS) or not math.isfinite(state.stamp)
+                or not _within(state.encoder_counts, MAX_ENCODER_COUNT)):
             self.count("bad_states")
             return False
         with self._lock:

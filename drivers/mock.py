@@ -14,7 +14,7 @@ import numpy as np
 
 from drivers.base import Imu, Lidar, MotorController
 from robotnav.core.configschema import param
-from robotnav.core.types import DeviceInfo, ImuSample, LaserScan, WheelState
+from robotnav.core.types import DeviceInfo, ImuSample, LaserScan
 
 GRAVITY_MPS2 = 9.80665
 
@@ -129,6 +129,5 @@ class MockMotors(MotorController):
         if not self._opened:
             return
         self._advance()
-        counts = np.floor(self._angle / (2 * math.pi) * self.params.counts_per_rev).astype(np.int64)
-        self._publish_state(WheelState(stamp=self._t, encoder_counts=counts,
-                                       wheel_speeds_radps=self._speed.copy()))
+        counts = np.floor(self._angle / (2 * math.pi) * self.params.counts_per_rev)
+        self._publish_wheels(self._t, counts.tolist(), self._speed.tolist())

@@ -16,7 +16,7 @@ import numpy as np
 
 from drivers.base import MotorController
 from robotnav.core.configschema import param
-from robotnav.core.types import DeviceInfo, WheelState
+from robotnav.core.types import DeviceInfo
 
 
 class SimMotors(MotorController):
@@ -73,7 +73,7 @@ class SimMotors(MotorController):
                 speeds = [(c - p) * k for c, p in zip(counts, self._prev_counts, strict=True)]
             self._prev_counts, self._prev_t = counts, t
             self._next_report += self._period * max(1, math.floor((t - self._next_report) / self._period) + 1)
-            self._publish_state(WheelState(stamp=t, encoder_counts=counts, wheel_speeds_radps=speeds))
+            self._publish_wheels(t, counts, speeds)
 
     @property
     def watchdog_tripped(self) -> bool:

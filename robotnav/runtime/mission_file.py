@@ -18,13 +18,17 @@ import pathlib
 from robotnav.core.configschema import Invalid, load_file, param
 
 
+MAX_COORD_M = 1e4  # beyond any map the loader accepts
+MAX_WAYPOINTS = 10_000
+
+
 @dataclasses.dataclass(frozen=True)
 class MissionFile:
     map: pathlib.Path
-    waypoints: tuple[tuple[float, ...], ...]
-    initial_pose: tuple[float, float, float] | None = None
+    waypoints: tuple[tuple[float, ...], ...] = param(ge=-MAX_COORD_M, le=MAX_COORD_M, max_items=MAX_WAYPOINTS)
+    initial_pose: tuple[float, float, float] | None = param(None, ge=-MAX_COORD_M, le=MAX_COORD_M)
     loop: bool = False
-    xy_goal_tolerance_m: float | None = param(None, gt=0)
+    xy_goal_tolerance_m: float | None = param(None, gt=0, le=5.0)
 
     def check(self) -> None:
         if not self.waypoints:

@@ -33,12 +33,21 @@ from robotnav.maps.io import load_map
 from robotnav.sim.obstacles import Obstacle
 
 
+# What a scenario may hold: the simulator ray-casts every obstacle for every beam, and a moving
+# obstacle's path is walked every physics step.
+MAX_COORD_M = 1e4  # 10 km: beyond any map the loader accepts (2048 cells x 1 m)
+MAX_STATIC_ADDITIONS = 500
+MAX_OBSTACLES = 100
+MAX_PATH_POINTS = 1000
+MAX_TIME_S = 24 * 3600.0  # simulated time; a scenario's run stops at time_limit_s
+
+
 @dataclasses.dataclass(frozen=True)
 class StaticAddition:
     shape: Literal["box", "circle"]
-    center: tuple[float, float]
-    size_m: tuple[float, float] | None = param(None, gt=0)
-    radius_m: float | None = param(None, gt=0)
+    center: tuple[float, float] = param(ge=-MAX_COORD_M, le=MAX_COORD_M)
+    size_m: tuple[float, float] | None = param(None, gt=0, le=1000.0)
+    radius_m: float | None = param(None, gt=0, le=500.0)
 
     def check(self) -> None:
         _check_shape(self.shape, self.size_m, self.radius_m)
@@ -50,12 +59,12 @@ class StaticAddition:
 @dataclasses.dataclass(frozen=True)
 class MovingObstacle:
     shape: Literal["box", "circle"]
-    path: tuple[tuple[float, float], ...]
-    speed_mps: float = param(ge=0)
-    size_m: tuple[float, float] | None = param(None, gt=0)
-    radius_m: float | None = param(None, gt=0)
+    path: tuple[tuple[float, float], ...] = param(ge=-MAX_COORD_M, le=MAX_COORD_M, max_items=MAX_PATH_POINTS)
+    speed_mps: float = param(ge=0, le=20.0)
+    size_m: tuple[float, float] | None = param(None, gt=0, le=100.0)
+    radius_m: float | None = param(None, gt=0, le=50.0)
     mode: Literal["pingpong", "loop", "once"] = "pingpong"
-    start_delay_s: float = param(0.0, ge=0)
+    start_delay_s: float = param(0.0, ge=0, le=MAX_TIME_S)
 
     def check(self) -> None:
         _check_shape(self.shape, self.size_m, self.radius_m)
@@ -89,12 +98,12 @@ def _shape(shape, size_m, radius_m, **kw) -> Obstacle:
 @dataclasses.dataclass(frozen=True)
 class ScenarioFile:
     map: pathlib.Path
-    start: tuple[float, float, float]
-    goal: tuple[float, ...]
-    time_limit_s: float = param(gt=0)
-    seed: int = param(0, ge=0)
-    static_additions: tuple[StaticAddition, ...] = ()
-    obstacles: tuple[MovingObstacle, ...] = ()
+    start: tuple[float, float, float] = param(ge=-MAX_COORD_M, le=MAX_COORD_M)
+    goal: tuple[float, ...] = param(ge=-MAX_COORD_M, le=MAX_COORD_M, max_items=3)
+    time_limit_s: float = param(gt=0, le=MAX_TIME_S)
+    seed: int = param(0, ge=0, le=2**32 - 1)
+    static_additions: tuple[StaticAddition, ...] = param((), max_items=MAX_STATIC_ADDITIONS)
+    obstacles: tuple[MovingObstacle, ...] = param((), max_items=MAX_OBSTACLES)
 
     def check(self) -> None:
         if len(self.goal) not in (2, 3):
@@ -126,7 +135,7 @@ def load_scenario(path: str | pathlib.Path, footprint_radius_m: float,
     src = str(path)
     data = read_yaml(path)
     spec: ScenarioFile = load_section(ScenarioFile, data, Context(path))
-    if not spec.map.is_file():
+    if not spec.map.exists():
         raise ConfigError(src, "map", "an existing map file (relative to the scenario)",
                           repr(str(data.get("map"))))
     try:
