@@ -14,15 +14,17 @@ LAB_MAP = ROOT / "config" / "maps" / "lab.yaml"
 LAB_SCENARIO = ROOT / "config" / "scenarios" / "lab_static.yaml"
 
 
-def refused(capsys, *argv: str, status: int = 2) -> str:
+def refused(capsys, *argv: str, status: int = 2, before_work: bool = False) -> str:
     """Run ``robotnav ARGV``; assert the exit status and exactly one stderr line, no traceback;
-    return that line."""
+    return that line. ``before_work``: nothing was printed on stdout either (no result)."""
     code = main([str(a) for a in argv])
     out, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert code == status, (code, out, err)
     assert len(lines) == 1, err
     assert lines[0].startswith("robotnav: ") and "Traceback" not in err, err
+    if before_work:
+        assert out == "", out
     return lines[0]
 
 

@@ -17,7 +17,6 @@ import pathlib
 
 from robotnav.core.configschema import Invalid, load_file, param
 
-
 MAX_COORD_M = 1e4  # beyond any map the loader accepts
 MAX_WAYPOINTS = 10_000
 

@@ -32,7 +32,6 @@ from robotnav.maps.grid import OccupancyGrid
 from robotnav.maps.io import load_map
 from robotnav.sim.obstacles import Obstacle
 
-
 # What a scenario may hold: the simulator ray-casts every obstacle for every beam, and a moving
 # obstacle's path is walked every physics step.
 MAX_COORD_M = 1e4  # 10 km: beyond any map the loader accepts (2048 cells x 1 m)
