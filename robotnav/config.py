@@ -68,6 +68,9 @@ class DriverConfig:
             names = ", ".join(registry(family).names())
             raise ConfigError(ctx.source, f"{prefix}.backend", f"a backend name ({names})", "nothing (missing key)")
         name = data["backend"]
+        if not isinstance(name, str):
+            names = ", ".join(registry(family).names())
+            raise ConfigError(ctx.source, f"{prefix}.backend", f"a backend name ({names})", _show(name))
         backend_cls = registry(family).load(str(name), source=ctx.source, key=f"{prefix}.backend")
         rest = {k: v for k, v in data.items() if k != "backend"}
         params = load_section(backend_cls.Params, rest, ctx, prefix)

@@ -121,3 +121,20 @@ def test_slow_but_sane_values_are_accepted(tmp_path, base):
 @pytest.mark.parametrize("name", ["robot.yaml", "sim.yaml"])
 def test_the_bundled_configs_are_within_every_bound(repo_root, name):
     load_config(repo_root / "config" / name)
+
+
+@pytest.mark.parametrize("key", ["drive", "geometry.wheel_radius_m", "drivers.lidar.backend", "dwa.samples_vx"])
+def test_an_integer_past_float_and_text_is_a_config_error(base, key):
+    """Not from a YAML file (the parser refuses 4300+ digits), but through the loading API."""
+    from robotnav.config import RobotConfig
+    from robotnav.core.configschema import Context, load_section
+    from robotnav.core.errors import ConfigError
+
+    data = copy.deepcopy(base)
+    *path, last = key.split(".")
+    target = data
+    for part in path:
+        target = target[part]
+    target[last] = 10**5000
+    with pytest.raises(ConfigError, match=f"{key}: expected .*, got a whole number of about 5000 digits"):
+        load_section(RobotConfig, data, Context("x.yaml"))

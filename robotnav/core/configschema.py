@@ -68,6 +68,8 @@ def _show(v: Any) -> str:
     if isinstance(v, str):
         return repr(v) if len(v) <= 60 else repr(v[:60]) + f"... ({len(v)} characters)"
     if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10**15:
+        if v.bit_length() > 1000:  # past float, and maybe past int-to-text conversion
+            return f"a whole number of about {int(v.bit_length() * 0.30103)} digits"
         return f"{v:.3g}"
     if isinstance(v, Mapping):
         return "a mapping"
@@ -124,7 +126,8 @@ def convert(tp: Any, value: Any, ctx: Context, key: str, meta: Mapping[str, Any]
             raise ConfigError(ctx.source, key, "true or false", _show(value))
         return value
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or (isinstance(value, int) and value.bit_length() > 1000) or not math.isfinite(value)):
             raise ConfigError(ctx.source, key, "a number" + (f" {_bounds_text(meta)}" if _bounds_text(meta) else ""), _show(value))
         _check_bounds(float(value), meta, "a number", ctx, key)
         return float(value)
