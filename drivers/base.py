@@ -284,8 +284,8 @@ class MotorController(Driver, ABC):
             self.count("bad_states")
             return False
         try:
-            state = WheelState(stamp=float(stamp), encoder_counts=[int(c) for c in counts],
-                               wheel_speeds_radps=speeds)
+            state = WheelState(stamp=float(stamp), encoder_counts=np.array([int(c) for c in counts], dtype=np.int64),
+                               wheel_speeds_radps=np.array(speeds, dtype=float))
         except (TypeError, ValueError, OverflowError):
             self.count("bad_states")
             return False

@@ -27,12 +27,13 @@ from yaml.reader import Reader
 from yaml.resolver import Resolver
 from yaml.scanner import Scanner
 
+from robotnav.core.errors import ConfigError
+
+_CParser: Any
 try:
     from yaml._yaml import CParser as _CParser
 except ImportError:  # PyYAML built without libyaml: the pure-Python parser, with the same limits
     _CParser = None
-
-from robotnav.core.errors import ConfigError
 
 MISSING = dataclasses.MISSING
 
@@ -360,7 +361,7 @@ class _BoundedComposer:
             size = 1
         if size > MAX_YAML_NODES:
             raise YamlLimit(f"more than {MAX_YAML_NODES} nodes (aliases counted as expanded)",
-                            node.start_mark)
+                            getattr(node, "start_mark", None))
         sizes[id(node)] = size
         return node
 
@@ -378,7 +379,7 @@ class BoundedSafeLoader(_BoundedComposer, Reader, Scanner, Parser, SafeConstruct
 
 
 if _CParser is not None:
-    class _FastBoundedLoader(_BoundedComposer, _CParser, SafeConstructor, Resolver):  # type: ignore[misc, valid-type]
+    class _FastBoundedLoader(_BoundedComposer, _CParser, SafeConstructor, Resolver):
         """libyaml's parser (8x faster than PyYAML's) under the same bounded composer."""
 
         def __init__(self, stream: Any) -> None:

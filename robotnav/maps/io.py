@@ -94,8 +94,8 @@ def _read_pgm(f, size: int, src: str) -> np.ndarray:
     top = int(img.max())
     if top > maxval:
         raise MapError(src, f"pixel value {top} above the header's maxval {maxval}")
-    img = img.astype(np.float64)
-    return img * (255.0 / maxval) if maxval != 255 else img
+    out: np.ndarray = img.astype(np.float64)
+    return out * (255.0 / maxval) if maxval != 255 else out
 
 
 def _ascii_pixels(body: bytes, n: int, src: str) -> np.ndarray:
