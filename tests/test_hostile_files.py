@@ -143,7 +143,7 @@ def test_a_pgm_header_is_checked_against_the_file_size_before_allocating(capsys,
 
 
 @pytest.mark.parametrize("pgm, problem", [
-    (b"P2\n2 2\n255\n1 2 3 99999999999999999999999\n", "not a whole number 0..65535"),
+    (b"P2\n2 2\n255\n1 2 3 99999999999999999999999\n", "a pixel of more than 5 digits"),
     (b"P2\n2 2\n255\n1 2 3 256\n", "pixel value 256 above the header's maxval 255"),
     (b"P2\n2 2\n100\n1 2 3 -4\n", "not a whole number"),
     (b"P2\n2 2\n255\n1 2 3 0x10\n", "not a whole number"),

@@ -98,29 +98,49 @@ def _read_pgm(f, size: int, src: str) -> np.ndarray:
     return out * (255.0 / maxval) if maxval != 255 else out
 
 
+_WHITESPACE = np.zeros(256, dtype=bool)
+_WHITESPACE[list(b" \t\n\r\v\f")] = True
+
+
 def _ascii_pixels(body: bytes, n: int, src: str) -> np.ndarray:
-    """The first ``n`` whole numbers of a P2 body, parsed a chunk at a time (a list of 4 Mi
-    tokens at once would hold ~150 MB of Python objects)."""
+    """The first ``n`` whole numbers of a P2 body, vectorised over 1 MiB chunks cut at whitespace
+    (a list of 4 Mi tokens would hold ~150 MB of Python objects and take a minute to convert)."""
     out = np.empty(n, dtype=np.int64)
     got, pos, chunk = 0, 0, 1 << 20
     while got < n and pos < len(body):
         end = min(len(body), pos + chunk)
         stop = min(len(body), end + 6)  # a pixel has at most 5 digits: the cut is near
-        while end < stop and not body[end:end + 1].isspace():
+        while end < stop and not _WHITESPACE[body[end]]:
             end += 1
         if end == stop and stop < len(body):
             raise MapError(src, "ASCII PGM with a pixel of more than 5 digits")
-        tokens = body[pos:end].split()[: n - got]
+        values = _whole_numbers(np.frombuffer(body, dtype=np.uint8, count=end - pos, offset=pos), src)
         pos = end
-        if not tokens:
-            continue
-        if max(map(len, tokens)) > 5 or not all(t.isdigit() for t in tokens):
-            raise MapError(src, "ASCII PGM with a pixel that is not a whole number 0..65535")
-        out[got:got + len(tokens)] = np.array(tokens, dtype=np.int64)
-        got += len(tokens)
+        take = values[: n - got]
+        out[got:got + len(take)] = take
+        got += len(take)
     if got < n:
         raise MapError(src, f"truncated PGM: {got} of {n} pixels")
     return out
+
+
+def _whole_numbers(a: np.ndarray, src: str) -> np.ndarray:
+    """The whitespace-separated whole numbers (at most 5 digits each) of the bytes ``a``."""
+    digit = (a >= 48) & (a <= 57)
+    if not np.all(digit | _WHITESPACE[a]):
+        raise MapError(src, "ASCII PGM with a pixel that is not a whole number 0..65535")
+    edges = np.diff(digit.astype(np.int8), prepend=np.int8(0), append=np.int8(0))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    if len(starts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    length = ends - starts
+    if int(length.max()) > 5:
+        raise MapError(src, "ASCII PGM with a pixel of more than 5 digits")
+    values = np.zeros(len(starts), dtype=np.int64)
+    for k in range(int(length.max())):
+        more = k < length
+        values[more] = values[more] * 10 + (a[starts[more] + k] - 48)
+    return values
 
 
 def write_pgm(path: str | pathlib.Path, img: np.ndarray) -> None:
