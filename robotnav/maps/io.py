@@ -29,9 +29,10 @@ from robotnav.maps.grid import OccupancyGrid
 
 _HEADER = re.compile(rb"^(P[25])\s+(?:#[^\n]*\n\s*)*(\d+)\s+(?:#[^\n]*\n\s*)*(\d+)\s+(?:#[^\n]*\n\s*)*(\d+)\s")
 
-# What a map may cost. 4 Mi cells (2048 x 2048: 102 m square at 5 cm) keep a map's distance field,
-# inflation and planner arrays (about 40 bytes a cell in all) near 170 MB, within the 1 GB of a
-# Raspberry Pi 3B+; the bundled maps have 32 000-48 000 cells.
+# What a map may cost. 4 Mi cells (2048 x 2048: 102 m square at 5 cm): `robotnav plan` across
+# such a map measured ~75 bytes a cell above the process's baseline (distance field, inflation,
+# planner arrays): ~320 MB, within the 1 GB of a Raspberry Pi 3B+; the bundled maps have
+# 32 000-48 000 cells.
 MAX_MAP_CELLS = 1 << 22
 MAX_MAP_YAML_BYTES = 64 << 10
 # P5 at 16 bits is 2 bytes a pixel; P2 (ASCII) up to 6 ("65535 "); comments and spaces aside.
@@ -42,7 +43,7 @@ MAX_ORIGIN_M = 1e6
 
 
 def _cost_text(cells: int) -> str:
-    return f"{cells} cells, about {cells * 40 / 1e6:.0f} MB to plan on"
+    return f"{cells} cells, about {cells * 75 / 1e6:.0f} MB to plan on"
 
 
 def read_pgm(path: str | pathlib.Path) -> np.ndarray:
