@@ -125,9 +125,10 @@ def test_a_map_yaml_that_is_a_device(capsys):
                                     b"P5\n999999999 999999999\n255\n"])
 def test_a_huge_pgm_header_is_refused_from_the_header_alone(capsys, tmp_path, header):
     y = map_with_image(tmp_path, "m.pgm", header + bytes(1000))
-    with memory_peak_below(20_000_000):
-        line = refused(capsys, "plan", y, *PLAN)
+    line = refused(capsys, "plan", y, *PLAN)
     assert f"at most {MAX_MAP_CELLS} cells (2048 x 2048) are allowed" in line and "MB to plan on" in line
+    with memory_peak_below(1_000_000), pytest.raises(MapError):  # the loader alone: no import noise
+        load_map(y)
 
 
 @pytest.mark.parametrize("header, problem", [
@@ -137,9 +138,10 @@ def test_a_huge_pgm_header_is_refused_from_the_header_alone(capsys, tmp_path, he
 ])
 def test_a_pgm_header_is_checked_against_the_file_size_before_allocating(capsys, tmp_path, header, problem):
     y = map_with_image(tmp_path, "m.pgm", header + bytes(1000))
-    with memory_peak_below(5_000_000):
-        line = refused(capsys, "plan", y, *PLAN)
+    line = refused(capsys, "plan", y, *PLAN)
     assert problem in line
+    with memory_peak_below(1_000_000), pytest.raises(MapError):
+        load_map(y)
 
 
 @pytest.mark.parametrize("pgm, problem", [
