@@ -138,3 +138,14 @@ def test_an_integer_past_float_and_text_is_a_config_error(base, key):
     target[last] = 10**5000
     with pytest.raises(ConfigError, match=f"{key}: expected .*, got a whole number of about 5000 digits"):
         load_section(RobotConfig, data, Context("x.yaml"))
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (("plan", LAB_MAP, *PLAN, "--repeat", "1000000000"), "--repeat: expected a whole number from 1 to 1000"),
+    (("plan", LAB_MAP, *PLAN, "--inflate", "1e300"), "--inflate: expected a radius from 0 to 10 m, got 1e+300"),
+    (("plan", LAB_MAP, "--start", "nan", "nan", "--goal", "7", "9"), "start (nan, nan) is outside the map"),
+    (("sim", LAB_SCENARIO, "--config", SIM_YAML, "--seed", str(10**30)), "--seed: expected a whole number from 0 to"),
+])
+def test_command_line_numbers_are_bounded(capsys, argv, expected):
+    line = refused(capsys, *argv, before_work=True)
+    assert expected in line, line

@@ -14,6 +14,8 @@ import pathlib
 import statistics
 
 DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parents[2] / "config" / "sim.yaml"
+MAX_REPEAT = 1000  # a timing median needs tens, not millions
+MAX_INFLATE_M = 10.0
 JSON_KEYS = ("length_m", "turning_points", "total_turn_rad", "max_curvature_inv_m",
              "min_clearance_m", "path_nodes", "expanded_nodes", "plan_time_ms")
 
@@ -40,10 +42,10 @@ def run(args) -> int:
     from robotnav.maps.io import load_map
     from robotnav.planning import inflation_radius_m, make_planner, warm_up
 
-    if args.repeat < 1:
-        raise UsageError(f"--repeat: expected a whole number >= 1, got {args.repeat}")
-    if args.inflate is not None and not (math.isfinite(args.inflate) and args.inflate >= 0):
-        raise UsageError(f"--inflate: expected a radius >= 0 (m), got {args.inflate:g}")
+    if not 1 <= args.repeat <= MAX_REPEAT:
+        raise UsageError(f"--repeat: expected a whole number from 1 to {MAX_REPEAT}, got {args.repeat}")
+    if args.inflate is not None and not (math.isfinite(args.inflate) and 0 <= args.inflate <= MAX_INFLATE_M):
+        raise UsageError(f"--inflate: expected a radius from 0 to {MAX_INFLATE_M:g} m, got {args.inflate:g}")
     json_out = check_output(args.json, "--json")
     plot_out = check_output(args.plot, "--plot", PLOT_SUFFIXES)
     cfg = load_config(args.config)

@@ -28,8 +28,8 @@ def run(args) -> int:
     from robotnav.runtime.sim_harness import Mission
     from robotnav.sim.scenario import load_scenario
 
-    if args.seed is not None and args.seed < 0:
-        raise UsageError(f"--seed: expected a whole number >= 0, got {args.seed}")
+    if args.seed is not None and not 0 <= args.seed <= 2**32 - 1:
+        raise UsageError(f"--seed: expected a whole number from 0 to {2**32 - 1}, got {args.seed}")
     json_out = check_output(args.json, "--json")
     plot_out = check_output(args.plot, "--plot", PLOT_SUFFIXES)
     cfg = load_config(args.config)
