@@ -14,7 +14,7 @@ import numpy as np
 
 from drivers.base import DriverDeps, Imu, Lidar, MotorController
 from robotnav.core.configschema import param
-from robotnav.core.types import DeviceInfo, ImuSample, LaserScan, WheelState
+from robotnav.core.types import DeviceInfo, ImuSample, LaserScan
 
 GRAVITY_MPS2 = 9.80665
 
@@ -22,9 +22,9 @@ GRAVITY_MPS2 = 9.80665
 class MockLidar(Lidar):
     @dataclasses.dataclass(frozen=True)
     class Params:
-        beams: int = param(360, ge=8)
-        rate_hz: float = param(10.0, gt=0)
-        room_radius_m: float = param(3.0, gt=0)
+        beams: int = param(360, ge=8, le=8192)
+        rate_hz: float = param(10.0, ge=1.0, le=50.0)
+        room_radius_m: float = param(3.0, gt=0, le=100.0)
 
     def __init__(self, params: Params, deps: DriverDeps) -> None:
         super().__init__(deps.clock, deps.stale_or(0.5))
@@ -59,8 +59,8 @@ class MockLidar(Lidar):
 class MockImu(Imu):
     @dataclasses.dataclass(frozen=True)
     class Params:
-        rate_hz: float = param(100.0, gt=0)
-        gyro_z_radps: float = 0.0
+        rate_hz: float = param(100.0, ge=1.0, le=1000.0)
+        gyro_z_radps: float = param(0.0, ge=-50.0, le=50.0)
 
     def __init__(self, params: Params, deps: DriverDeps) -> None:
         super().__init__(deps.clock, deps.stale_or(0.1))
@@ -89,8 +89,8 @@ class MockMotors(MotorController):
 
     @dataclasses.dataclass(frozen=True)
     class Params:
-        counts_per_rev: int = param(2048, gt=0)
-        watchdog_s: float = param(0.2, gt=0)
+        counts_per_rev: int = param(2048, ge=1, le=1 << 20)
+        watchdog_s: float = param(0.2, ge=0.01, le=5.0)
 
     def __init__(self, params: Params, deps: DriverDeps) -> None:
         wmax = 30.0 if deps.max_wheel_speed_radps is None else deps.max_wheel_speed_radps
@@ -131,6 +131,5 @@ class MockMotors(MotorController):
         if not self._opened:
             return
         self._advance()
-        counts = np.floor(self._angle / (2 * math.pi) * self.counts_per_rev).astype(np.int64)
-        self._publish_state(WheelState(stamp=self._t, encoder_counts=counts,
-                                       wheel_speeds_radps=self._speed.copy()))
+        counts = np.floor(self._angle / (2 * math.pi) * self.counts_per_rev)
+        self._publish_wheels(self._t, counts.tolist(), self._speed.tolist())

@@ -16,15 +16,15 @@ import numpy as np
 
 from drivers.base import DriverDeps, MotorController
 from robotnav.core.configschema import param
-from robotnav.core.types import DeviceInfo, WheelState
+from robotnav.core.types import DeviceInfo
 
 
 class SimMotors(MotorController):
     @dataclasses.dataclass(frozen=True)
     class Params:
         report_rate_hz: float = param(50.0, ge=10.0, le=1000.0)
-        watchdog_s: float = param(0.2, gt=0.0)
-        stale_after_s: float = param(0.2, gt=0.0, doc="when DriverDeps gives none (wiring gives safety.wheel_timeout_s)")
+        watchdog_s: float = param(0.2, ge=0.01, le=5.0)
+        stale_after_s: float = param(0.2, ge=0.005, le=10.0, doc="when DriverDeps gives none (wiring gives safety.wheel_timeout_s)")
 
     def __init__(self, params: Params, deps: DriverDeps) -> None:
         world = deps.need_world("the simulated motor controller")
@@ -73,8 +73,7 @@ class SimMotors(MotorController):
                 speeds = [(c - p) * k for c, p in zip(counts, self._prev_counts, strict=True)]
             self._prev_counts, self._prev_t = counts, t
             self._next_report += self._period * max(1, math.floor((t - self._next_report) / self._period) + 1)
-            self._publish_state(WheelState(stamp=t, encoder_counts=np.asarray(counts),
-                                           wheel_speeds_radps=np.asarray(speeds)))
+            self._publish_wheels(t, counts, speeds)
 
     @property
     def watchdog_tripped(self) -> bool:
