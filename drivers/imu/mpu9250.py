@@ -17,6 +17,10 @@ driver opens ``smbus2.SMBus(params.bus)`` itself. Registers live in :mod:`driver
 * **Sampling**: a thread at ``rate_hz`` (timestamps from the injected clock). With
   ``threaded=False`` the driver samples on demand instead (one sample per period of the clock,
   when a getter is called): deterministic tests and single-threaded simulation.
+* **One owner**: when the driver opens the bus itself, it first claims the bus address for this
+  process (:func:`drivers.devlock.claim_i2c`, a lock file in ``lock_dir``): a second robotnav or
+  probe on the same chip gets DeviceBusy naming the holder (exit 2) instead of interleaved
+  register writes. An injected bus (a test's fake) is the caller's and is not claimed.
 * **Errors**: an I2C error (OSError: 121 NACK, 5 EIO, ...) is counted; after
   ``max_consecutive_errors`` in a row the IMU is reported failed (the stack degrades to odometry
   only and the log says so), and the chip is re-initialised every ``retry_after_s`` until it answers.
@@ -35,6 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from drivers.base import Imu
+from drivers.devlock import FileLock, claim_i2c
 from drivers.imu import registers as R
 from drivers.imu.calibration import NO_CALIBRATION, ImuCalibration, load_calibration
 from robotnav.core.clock import Clock
@@ -63,6 +68,8 @@ class Mpu9250(Imu):
         retry_after_s: float = param(1.0, gt=0)
         stale_after_s: float = param(0.1, gt=0)
         reset_wait_s: float = param(0.1, ge=0, doc="wait after H_RESET")
+        lock_dir: str = param("", doc="where the bus-address lock file goes (empty: /run/lock if "
+                                      "writable, else the temporary directory)")
 
         def check(self) -> None:
             if self.address not in R.MPU_ADDRESSES:
@@ -100,6 +107,7 @@ class Mpu9250(Imu):
         self._next_sample_t: float | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._claim: FileLock | None = None
 
     @property
     def where(self) -> str:
@@ -115,9 +123,11 @@ class Mpu9250(Imu):
         if self._bus is None:
             import smbus2  # only when the real bus is used
 
+            self._claim = claim_i2c("imu", self.params.bus, self.params.address, self.params.lock_dir or None)
             try:
                 self._bus = smbus2.SMBus(self.params.bus)
             except OSError as e:
+                self._release_claim()
                 raise DeviceError(f"{self.where}: cannot open /dev/i2c-{self.params.bus}: {e.strerror or e}") from None
             self._owns_bus = True
         try:
@@ -156,6 +166,12 @@ class Mpu9250(Imu):
             except OSError:
                 pass
             self._bus = None
+        self._release_claim()
+
+    def _release_claim(self) -> None:
+        claim, self._claim = self._claim, None
+        if claim is not None:
+            claim.release()
 
     def _identity(self) -> DeviceInfo:
         if self.chip is None:

@@ -38,6 +38,7 @@ import serial
 from rplidar import GET_HEALTH_BYTE, HEALTH_LEN, HEALTH_TYPE, RESET_BYTE, RPLidar, RPLidarException
 
 from drivers.base import Lidar
+from drivers.devlock import DeviceBusy, open_serial
 from robotnav.core.clock import Clock
 from robotnav.core.configschema import Invalid, param
 from robotnav.core.errors import DeviceError
@@ -73,6 +74,17 @@ class HardenedRPLidar(RPLidar):
         self._dtr_noted = False
         super().__init__(port, baudrate, timeout, logger)
         self._motor_speed = int(motor_pwm)
+
+    def connect(self) -> None:
+        """The library's connect, with the port locked for this process: a second opener (another
+        robotnav, a probe) gets DeviceBusy naming the holder instead of a share of the bytes."""
+        if self._serial is not None:
+            self.disconnect()
+        try:
+            self._serial = open_serial("lidar", self.port, baudrate=self.baudrate, parity=serial.PARITY_NONE,
+                                       stopbits=serial.STOPBITS_ONE, timeout=self.timeout)
+        except serial.SerialException as err:
+            raise RPLidarException(f"Failed to connect to the sensor due to: {err}") from None
 
     # replies -----------------------------------------------------------------------------
     def _read_response(self, dsize: int) -> bytes:
@@ -375,12 +387,17 @@ class RPLidarBackend(Lidar):
         self._assembler = RevolutionAssembler(1.0 / (4000.0 if express else 2000.0),
                                               self._decoder.latency_samples)
         self._scan_type = "express" if express else "normal"
+        self.open_wait_s: float | None = None  # how long the device took to answer at open
 
     # lifecycle -----------------------------------------------------------------------------
     def _open(self) -> None:
         p = self.params
         last: Exception | None = None
+        t_start = self.clock.now()
+        self._stop.clear()
         for attempt in range(p.open_attempts):
+            if attempt:  # a device still busy with a previous session gets a moment, growing
+                self._stop.wait(p.retry_backoff_s * 2 ** (attempt - 1))
             try:
                 if self._lidar is None:
                     self._connect()
@@ -400,7 +417,7 @@ class RPLidarBackend(Lidar):
         else:
             self._disconnect()
             raise DeviceError(f"lidar on {p.port}: no valid answer to GET_INFO/GET_HEALTH after "
-                              f"{p.open_attempts} attempts ({last})")
+                              f"{p.open_attempts} attempts over {self.clock.now() - t_start:.2f} s ({last})")
         status, code = self._device_health
         if status == "Error":  # protection stop: a reset may clear it
             log.warning("lidar: health Error (code 0x%04X): resetting the sensor", code)
@@ -414,9 +431,11 @@ class RPLidarBackend(Lidar):
                 self._disconnect()
                 raise DeviceError(f"lidar on {p.port} reports health Error (code 0x{code:04X}) "
                                   f"even after a reset: hardware failure")
-        log.info("lidar: %s, firmware %d.%02d, hardware %d, serial %s, health %s (code 0x%04X)",
-                 model_name(self._device_info["model"]), *self._device_info["firmware"],
-                 self._device_info["hardware"], self._device_info["serialnumber"], status, code)
+        self.open_wait_s = self.clock.now() - t_start
+        log.info("lidar: %s, firmware %d.%02d, hardware %d, serial %s, health %s (code 0x%04X); "
+                 "answered in %.2f s", model_name(self._device_info["model"]), *self._device_info["firmware"],
+                 self._device_info["hardware"], self._device_info["serialnumber"], status, code,
+                 self.open_wait_s)
         try:
             self._start_scan()
         except (RPLidarException, serial.SerialException, OSError) as e:
@@ -598,7 +617,7 @@ class RPLidarBackend(Lidar):
         try:
             self._reconnect()
             self.count("reconnects")
-        except (RPLidarException, serial.SerialException, OSError) as e:
+        except (RPLidarException, serial.SerialException, OSError, DeviceBusy) as e:
             log.warning("lidar: reconnect to %s failed: %s", self.params.port, e)
 
     def _publish(self, rev: Revolution) -> None:
