@@ -4,17 +4,25 @@ between :class:`drivers.base.MotorController` and :class:`firmware_proto.link.Ho
 A backend only provides its transport (``_make_transport``). Opening connects, checks the protocol
 version (a mismatch raises :class:`ProtocolVersionMismatch` naming both versions) and pushes the
 watchdog, counts-per-revolution and state rate to the MCU before any motion.
+
+The open is sized for a loaded Raspberry Pi: each handshake waits ``handshake_timeout_s`` (2 s) for
+the MCU, and an unanswered one is retried ``open_attempts`` times with a doubling pause (from
+``reconnect_initial_s``). The log says how long the MCU took to answer, or how long the driver
+waited in all before giving up. A port held by another process is not retried: it is
+:class:`drivers.devlock.DeviceBusy` at once (exit status 2).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from typing import Iterable
 
 import numpy as np
 
 from drivers.base import MotorController
+from drivers.devlock import DeviceBusy
 from firmware_proto.link import (
     WHEEL_CMD_MAX_RADPS,
     HandshakeError,
@@ -34,6 +42,15 @@ from robotnav.core.types import DeviceInfo, WheelState
 log = logging.getLogger(__name__)
 
 
+class PortBusy(LinkDown):
+    """The transport's port is held by another process: a transport raises it from ``connect``
+    (the link thread retries it like any lost link; an open reports it at once)."""
+
+    def __init__(self, busy: DeviceBusy) -> None:
+        super().__init__(str(busy))
+        self.busy = busy
+
+
 @dataclasses.dataclass(frozen=True)
 class McuLinkParams:
     """Config keys common to every motor-MCU transport."""
@@ -42,7 +59,8 @@ class McuLinkParams:
     state_rate_hz: float = param(100.0, ge=50.0, le=100.0, doc="wheel state report rate")
     heartbeat_hz: float = param(20.0, gt=0, le=1000)
     link_timeout_s: float = param(0.1, gt=0, doc="no data for this long: link down")
-    handshake_timeout_s: float = param(0.5, gt=0)
+    handshake_timeout_s: float = param(2.0, gt=0, doc="wait this long for the MCU to answer a handshake")
+    open_attempts: int = param(3, ge=1, le=20, doc="handshakes tried at open before giving up")
     reconnect_initial_s: float = param(0.05, gt=0)
     reconnect_max_s: float = param(2.0, gt=0)
 
@@ -69,6 +87,8 @@ class McuDriver(MotorController):
         self.params = params
         self.counts_per_rev = int(counts_per_rev)
         self._failure = "not connected"
+        self.open_wait_s: float | None = None  # how long the MCU took to answer at open
+        self.open_attempts_used = 0
         self.link = HostLink(self._make_transport(), _Sink(self), clock, LinkSettings(
             counts_per_rev=self.counts_per_rev, watchdog_s=params.watchdog_s,
             state_rate_hz=params.state_rate_hz, heartbeat_period_s=1.0 / params.heartbeat_hz,
@@ -80,12 +100,30 @@ class McuDriver(MotorController):
 
     # lifecycle -----------------------------------------------------------------------------
     def _open(self) -> None:
-        try:
-            self.link.start()
-        except VersionMismatch as e:
-            raise ProtocolVersionMismatch(e.host, e.device) from None
-        except (LinkDown, HandshakeError) as e:
-            raise DeviceError(f"motors: {e}") from None
+        p = self.params
+        t_start = time.monotonic()  # a duration to report, not a schedule
+        delay = p.reconnect_initial_s
+        for attempt in range(1, p.open_attempts + 1):
+            try:
+                self.link.start()
+                break
+            except VersionMismatch as e:
+                raise ProtocolVersionMismatch(e.host, e.device) from None
+            except PortBusy as e:
+                raise e.busy from None
+            except (LinkDown, HandshakeError) as e:
+                waited = time.monotonic() - t_start
+                if attempt == p.open_attempts:
+                    raise DeviceError(f"motors: {e} ({attempt} attempt{'s' if attempt > 1 else ''} "
+                                      f"over {waited:.2f} s)") from None
+                log.warning("motors: %s (attempt %d of %d, %.2f s so far); retrying in %.2f s",
+                            e, attempt, p.open_attempts, waited, delay)
+                time.sleep(delay)
+                delay = min(2 * delay, p.reconnect_max_s)
+        self.open_wait_s = time.monotonic() - t_start
+        self.open_attempts_used = attempt
+        log.info("motors: motor controller answered on %s in %.2f s (attempt %d of %d)",
+                 self.link.transport.name, self.open_wait_s, attempt, p.open_attempts)
 
     def _close(self) -> None:
         self.link.close()

@@ -12,7 +12,8 @@ from typing import Sequence
 
 import serial
 
-from drivers.motors.mcu_driver import McuDriver, McuLinkParams
+from drivers.devlock import DeviceBusy, open_serial
+from drivers.motors.mcu_driver import McuDriver, McuLinkParams, PortBusy
 from firmware_proto.catalog import catalog
 from firmware_proto.framing import Deframer, encode_frame
 from firmware_proto.link import LinkDown, Transport
@@ -34,9 +35,11 @@ class SerialTransport(Transport):
 
     def connect(self) -> None:
         self.disconnect()
-        try:
-            ser = serial.Serial(self.port, self.baud, timeout=0.01, write_timeout=0.1, exclusive=True)
+        try:  # locked for this process: a second robotnav or probe is refused, naming the holder
+            ser = open_serial("motors", self.port, baudrate=self.baud, timeout=0.01, write_timeout=0.1)
             ser.reset_input_buffer()  # what queued up while nobody listened is stale
+        except DeviceBusy as e:
+            raise PortBusy(e) from None
         except (serial.SerialException, OSError, ValueError) as e:
             raise LinkDown(f"cannot open {self.port}: {e}") from None
         self._ser = ser

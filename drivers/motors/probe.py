@@ -10,7 +10,9 @@ import time
 
 import numpy as np
 
+from firmware_proto.catalog import MAX_NODE_ID
 from robotnav.core.clock import MonotonicClock
+from robotnav.core.errors import UsageError
 
 
 def add_arguments(p) -> None:
@@ -20,15 +22,33 @@ def add_arguments(p) -> None:
     p.add_argument("--interface", default="socketcan", choices=["socketcan", "virtual", "slcan"],
                    help="python-can interface for --can (default socketcan)")
     p.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
-    p.add_argument("--node", type=int, default=0, choices=range(16), metavar="0..15", help="CAN node id")
+    p.add_argument("--node", type=int, default=0, metavar="0..15", help="CAN node id (default 0)")
     p.add_argument("--states", type=int, default=5, help="wheel states to print (default 5)")
     p.add_argument("--counts-per-rev", type=int, default=1320, help="encoder counts per wheel revolution")
-    p.add_argument("--timeout", type=float, default=1.0, help="handshake timeout, s (default 1)")
+    p.add_argument("--timeout", type=float, default=2.0,
+                   help="wait this long for each handshake, s (default 2; sized for a loaded Pi)")
+    p.add_argument("--attempts", type=int, default=3, help="handshakes to try before giving up (default 3)")
+
+
+def _check(args) -> None:
+    """Bad arguments are one line and exit status 2, like every other input."""
+    if args.baud <= 0:
+        raise UsageError(f"--baud: expected a whole number > 0, got {args.baud}")
+    if not 0 <= args.node <= MAX_NODE_ID:
+        raise UsageError(f"--node: expected a CAN node id from 0 to {MAX_NODE_ID}, got {args.node}")
+    if args.states < 1:
+        raise UsageError(f"--states: expected a whole number >= 1, got {args.states}")
+    if args.counts_per_rev < 1:
+        raise UsageError(f"--counts-per-rev: expected a whole number >= 1, got {args.counts_per_rev}")
+    if not args.timeout > 0:
+        raise UsageError(f"--timeout: expected a number of seconds > 0, got {args.timeout}")
+    if not 1 <= args.attempts <= 20:
+        raise UsageError(f"--attempts: expected a whole number from 1 to 20, got {args.attempts}")
 
 
 def _driver(args):
     clock = MonotonicClock()
-    common = {"handshake_timeout_s": args.timeout}
+    common = {"handshake_timeout_s": args.timeout, "open_attempts": args.attempts}
     if args.port:
         from drivers.motors.mcu_serial import McuSerial
 
@@ -41,10 +61,12 @@ def _driver(args):
 
 
 def run(args) -> int:
+    _check(args)
     d = _driver(args)
-    with d:  # DeviceError / ProtocolVersionMismatch: one line from the CLI
+    with d:  # DeviceError / DeviceBusy / ProtocolVersionMismatch: one line from the CLI
         v = d.version()
-        print(f"motor controller on {d.link.transport.name}")
+        tries = f"attempt {d.open_attempts_used} of {args.attempts}"
+        print(f"motor controller on {d.link.transport.name} (answered in {d.open_wait_s:.2f} s, {tries})")
         print(f"  protocol {v.protocol}, firmware {v.firmware}, hardware rev {v.hw_rev}, node {v.node_id}")
         # a status sent after the handshake's STOP (one status period later) is the current one
         t_open = time.monotonic()
