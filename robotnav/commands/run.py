@@ -4,17 +4,26 @@
     robotnav run --config config/robot.yaml --mission config/missions/lab_patrol.yaml
 
 With ``--config config/sim.yaml`` the same stack runs against the simulated drivers, paced in
-real time. SIGINT and SIGTERM stop the motors first, then close the drivers in reverse order, and
-the command exits 0. An exception anywhere in the loop stops the motors before it propagates.
+real time.
+
+The whole command runs inside one :class:`robotnav.runtime.lifecycle.Lifecycle`: SIGINT, SIGTERM,
+SIGHUP and SIGQUIT, at any moment (also during start-up, while numba loads and the drivers open),
+stop the motors first (a STOP frame where the link is up), close the drivers in reverse order of
+opening and then the planner, log why, and exit 0 within :data:`HARD_EXIT_AFTER_S` whatever the
+loop rate. An exception anywhere takes the same path and exits 1 (a typed error: its status).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import signal
+import os
 
 log = logging.getLogger("robotnav.run")
+
+HARD_EXIT_AFTER_S = 1.5
+"""If closing the drivers has not finished this long after a stop was asked for, the process ends
+anyway (the motors were stopped first): systemd's TimeoutStopSec is 5 s, the goal 2 s."""
 
 
 def add_parser(sub):
@@ -31,6 +40,14 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from robotnav.runtime.lifecycle import Lifecycle
+
+    with Lifecycle("robotnav run", hard_exit_after_s=HARD_EXIT_AFTER_S) as lc:
+        return _run(args, lc)
+    return lc.exit_status  # a stop signal ended start-up
+
+
+def _run(args, lc) -> int:
     from robotnav.config import load_config
     from robotnav.core.clock import MonotonicClock
     from robotnav.core.errors import UsageError
@@ -59,6 +76,8 @@ def run(args) -> int:
         if not grid.contains([[g.x, g.y]])[0]:
             raise UsageError(f"goal {i + 1} ({g.x:g}, {g.y:g}) is outside the map {map_path}")
 
+    log.info("starting (pid %d): config %s, map %s, %d goal%s", os.getpid(), args.config, map_path,
+             len(goals), "" if len(goals) == 1 else "s")
     simulated = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend} & {"sim"}
     if simulated:
         from robotnav.sim.realtime import realtime_world_clock
@@ -70,30 +89,17 @@ def run(args) -> int:
     # the stack first: its planner process is forked before any driver thread exists
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
                         mission=MissionPlan(goals, loop), deterministic=False)
-    try:
-        drivers.open_all()
-    except BaseException:
-        stack.navigator.close()
-        raise
-    loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz)
-
-    def on_signal(signum, _frame):
-        log.info("%s: stopping", signal.Signals(signum).name)
-        stack.stop_motors()
-        loop_.request_stop()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        report = loop_.run(max_cycles=args.max_cycles)
-    except BaseException:
-        stack.stop_motors()
-        raise
-    finally:
-        stack.stop_motors()
-        stack.navigator.close()
-        drivers.close_all()
-        for s, h in old.items():
-            signal.signal(s, h)
+    lc.closing(stack.navigator.close, "planner")  # closed last
+    for name in ("motors", "imu", "lidar"):  # opened in this order, closed in the reverse one
+        driver = getattr(drivers, name)
+        lc.closing(driver.close, name)  # before open(): a stop half-way through closes it too
+        driver.open()
+        if name == "motors":
+            lc.on_stop(stack.stop_motors)
+    loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz, stop=lc.stop)
+    lc.running()
+    report = loop_.run(max_cycles=args.max_cycles)
+    stack.stop_motors()
     log.info("run ended: %s; %d cycles, p50 %.2f ms, p99 %.2f ms, %d overruns, safety stops %s",
              stack.outcome or "stopped", report.cycles, report.cycle_ms_p50, report.cycle_ms_p99,
              report.overruns, stack.safety.stop_counts())

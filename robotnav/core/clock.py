@@ -21,6 +21,11 @@ class Clock(Protocol):
         """Block until ``now() >= t`` (returns at once if already past)."""
 
 
+class Waitable(Protocol):
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block up to ``timeout`` s; True once set (``threading.Event.wait``)."""
+
+
 class MonotonicClock:
     """The real clock: time.monotonic(), with sleeps that wake on an absolute deadline."""
 
@@ -31,6 +36,17 @@ class MonotonicClock:
         dt = t - time.monotonic()
         if dt > 0:
             time.sleep(dt)
+
+    def wait_until(self, t: float, stop: Waitable) -> bool:
+        """Like :meth:`sleep_until`, but return False as soon as ``stop`` is set (a
+        ``threading.Event``, or the signal-safe flag of robotnav.runtime.lifecycle): a shutdown
+        never waits out a long period. True if ``t`` was reached."""
+        dt = t - time.monotonic()
+        while dt > 0:
+            if stop.wait(dt):
+                return False
+            dt = t - time.monotonic()
+        return True
 
 
 class SimClock:

@@ -4,6 +4,12 @@ The same code runs on the robot (MonotonicClock: sleeps) and in the simulator (a
 ``sleep_until`` steps the world to the deadline). Per-stage compute times are measured with a
 separate ``timer`` (performance counter, not used for scheduling) and summarised as p50/p99;
 a cycle whose compute time exceeds the period is an overrun (on the robot it misses its deadline).
+
+The loop's stop (:meth:`ControlLoop.request_stop`, or the ``stop`` flag it is given, e.g. the
+process's :class:`robotnav.runtime.lifecycle.StopFlag`) ends it after the current cycle, and
+interrupts its sleep whatever the rate: a clock that can be woken (``wait_until(t, stop)``, the
+robot's MonotonicClock) is woken; any other (a simulated clock stepping its world) is slept on in
+slices of at most :data:`SLEEP_SLICE_S`, which changes nothing a simulation computes.
 """
 
 from __future__ import annotations
@@ -12,13 +18,27 @@ import dataclasses
 import logging
 import threading
 import time
-from typing import Callable, Protocol
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from robotnav.core.clock import Clock
+from robotnav.core.clock import Clock, Waitable
 
 log = logging.getLogger(__name__)
+
+SLEEP_SLICE_S = 0.05
+"""Longest single sleep on a clock that cannot be woken: the stop's worst-case latency there."""
+
+
+class StopEvent(Waitable, Protocol):
+    def set(self) -> None: ...
+    def is_set(self) -> bool: ...
+
+
+@runtime_checkable
+class WakeableClock(Protocol):
+    def now(self) -> float: ...
+    def wait_until(self, t: float, stop: Waitable) -> bool: ...
 
 
 class Stages:
@@ -69,7 +89,7 @@ class LoopReport:
 
 class ControlLoop:
     def __init__(self, clock: Clock, body: CycleBody, rate_hz: float,
-                 timer: Callable[[], float] = time.perf_counter) -> None:
+                 timer: Callable[[], float] = time.perf_counter, stop: StopEvent | None = None) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be > 0")
         self.clock = clock
@@ -79,7 +99,7 @@ class ControlLoop:
         self.stages = Stages(timer)
         self.cycle_s: list[float] = []
         self.overruns = 0
-        self._stop = threading.Event()
+        self._stop: StopEvent = stop if stop is not None else threading.Event()
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle (signal handlers call this)."""
@@ -90,7 +110,7 @@ class ControlLoop:
         k = 0
         while not self._stop.is_set() and (max_cycles is None or k < max_cycles):
             deadline = t0 + k * self.period_s
-            self.clock.sleep_until(deadline)
+            self._sleep_until(deadline)
             if self._stop.is_set():
                 break
             start = self.timer()
@@ -109,6 +129,20 @@ class ControlLoop:
             if keep_going is False:
                 break
         return self.report()
+
+    def _sleep_until(self, deadline: float) -> None:
+        clock = self.clock
+        if isinstance(clock, WakeableClock):
+            clock.wait_until(deadline, self._stop)
+            return
+        while not self._stop.is_set():
+            now = clock.now()
+            if now >= deadline:
+                return
+            if now + SLEEP_SLICE_S >= deadline:  # the last slice: the clock decides what "reached" is
+                clock.sleep_until(deadline)
+                return
+            clock.sleep_until(now + SLEEP_SLICE_S)
 
     def report(self) -> LoopReport:
         c = np.array(self.cycle_s) * 1e3 if self.cycle_s else np.zeros(1)

@@ -1,0 +1,286 @@
+"""One way out for a robot process: every stop signal, at any moment of its life, and every error.
+
+``robotnav run`` (and any long-running command that drives hardware) wraps its whole body in a
+:class:`Lifecycle`::
+
+    with Lifecycle("robotnav run", hard_exit_after_s=1.5) as lc:
+        stack = build_stack(...)                 # start-up: a stop signal unwinds it at once
+        lc.closing(stack.close, "planner")       # closed last
+        for name, d in (("motors", m), ("imu", i), ("lidar", l)):
+            lc.closing(d.close, name)            # registered before opening: a half-open one too
+            d.open()
+        lc.on_stop(stack.stop_motors)            # the very first thing any stop does
+        lc.running()                             # from here a signal wakes the loop instead
+        ControlLoop(clock, stack, rate_hz, stop=lc.stop).run()
+    return lc.exit_status                        # reached when start-up was stopped: 0
+
+What it guarantees:
+
+* **Signals**: SIGINT, SIGTERM, SIGHUP and SIGQUIT (:data:`STOP_SIGNALS`) all take the same path.
+  During start-up (config, imports, numba, forking the planner, opening drivers) the handler
+  raises :class:`StopRequested` in the main thread, which unwinds start-up like a Ctrl-C would and
+  is swallowed by the ``with`` (exit status 0). Once :meth:`Lifecycle.running` was called, the
+  handler only sets :attr:`Lifecycle.stop`, a :class:`StopFlag` the control loop sleeps on, so the
+  loop ends after the current cycle however slow its rate.
+* **Motors first**: the callbacks given to :meth:`Lifecycle.on_stop` run once, as soon as a stop
+  is requested, from a guard thread (not from the signal handler, which could interrupt the main
+  thread inside the very lock a STOP frame needs), and again never. ``__exit__`` waits for them.
+* **Then the rest, in reverse**: the callbacks given to :meth:`Lifecycle.closing` run in reverse
+  order of registration, each one's failure logged and the others still run.
+* **Why**: one line when the stop is asked for (``SIGTERM: stopping``), one at the end
+  (``stopped (SIGTERM): ...``); the command logs its own start.
+* **An exception** anywhere takes the same path and then propagates (the CLI exits 1, or the
+  typed error's status).
+* **A bounded exit**: with ``hard_exit_after_s``, if closing has not finished that long after the
+  stop was requested, the guard thread logs what was still closing and ends the process with
+  ``os._exit`` (status 0 after a signal, 1 after an error). The motors were stopped first.
+
+The planner child (:mod:`robotnav.navigation.plan_process`) ignores the stop signals and dies
+with its parent, so the parent's shutdown is the only one.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import select
+import signal
+import sys
+import threading
+import time
+from types import FrameType, TracebackType
+from typing import Callable
+
+log = logging.getLogger(__name__)
+
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+class StopRequested(BaseException):
+    """A stop signal arrived during start-up (raised in the main thread by the handler).
+
+    A BaseException, like KeyboardInterrupt, so that ``except Exception`` in start-up code does not
+    swallow it; :class:`Lifecycle` does, after the shutdown path ran.
+    """
+
+    def __init__(self, signame: str) -> None:
+        super().__init__(signame)
+        self.signame = signame
+
+
+class StopFlag:
+    """A one-shot event that a signal handler may set.
+
+    ``set()`` takes no lock (a handler interrupting a ``threading.Event`` method in the same thread
+    could deadlock on the event's own lock): it stores a flag and writes one byte to a pipe.
+    ``wait(timeout)`` selects on that pipe, so a waiter wakes at once from any thread or handler.
+    Once set it stays set (the byte is never read). The ``set``/``is_set``/``wait`` subset of
+    ``threading.Event``, so a ControlLoop or a clock takes either.
+    """
+
+    def __init__(self) -> None:
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._w, False)
+        self._set = False
+        self.reason = ""
+
+    def set(self, reason: str = "") -> None:
+        if self._set:
+            return
+        self.reason = reason
+        self._set = True
+        try:
+            os.write(self._w, b"!")
+        except OSError:  # closed, or (never: one byte) full
+            pass
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def wait(self, timeout: float | None = None) -> bool:
+        if self._set:
+            return True
+        if timeout is not None and timeout <= 0:
+            return False
+        try:
+            select.select([self._r], [], [], timeout)
+        except (OSError, ValueError):  # closed under us: treat as set-or-timeout
+            pass
+        return self._set
+
+    def close(self) -> None:
+        for fd in (self._r, self._w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._r = self._w = -1
+
+
+class Lifecycle:
+    """The shutdown path of one process (see the module's docstring). Use from the main thread."""
+
+    def __init__(self, name: str, *, hard_exit_after_s: float | None = None,
+                 signals: tuple[signal.Signals, ...] = STOP_SIGNALS,
+                 logger: logging.Logger | None = None) -> None:
+        if hard_exit_after_s is not None and not hard_exit_after_s > 0:
+            raise ValueError("hard_exit_after_s must be > 0")
+        self.name = name
+        self.hard_exit_after_s = hard_exit_after_s
+        self.signals = tuple(signals)
+        self.log = logger or log
+        self.stop = StopFlag()
+        self.signal_name: str | None = None  # the first stop signal received
+        self.why = ""  # why the process stopped, once it did
+        self.failed = False
+        self._phase = "idle"  # idle → starting → running → stopping
+        self._closers: list[tuple[str, Callable[[], object]]] = []
+        self._stoppers: list[Callable[[], object]] = []
+        self._stoppers_lock = threading.Lock()
+        self._stoppers_ran = False
+        self._stop_requested_at: float | None = None
+        self._closing_now = ""
+        self._repeats: list[str] = []
+        self._done = threading.Event()
+        self._guard: threading.Thread | None = None
+        self._old_handlers: dict[signal.Signals, object] = {}
+
+    # setup -----------------------------------------------------------------------------------
+    def __enter__(self) -> Lifecycle:
+        if threading.current_thread() is not threading.main_thread():
+            raise RuntimeError("Lifecycle must be entered from the main thread (signal handlers)")
+        self._phase = "starting"
+        for s in self.signals:
+            self._old_handlers[s] = signal.signal(s, self._on_signal)
+        self._guard = threading.Thread(target=self._guard_run, name="lifecycle-guard", daemon=True)
+        self._guard.start()
+        return self
+
+    def closing(self, fn: Callable[[], object], what: str) -> None:
+        """Run ``fn`` at shutdown, after the stop callbacks, in reverse order of registration."""
+        self._closers.append((what, fn))
+
+    def on_stop(self, fn: Callable[[], object]) -> None:
+        """Run ``fn`` first when a stop is requested (stop the motors): once, from the guard
+        thread, while the main thread finishes its cycle."""
+        with self._stoppers_lock:
+            self._stoppers.append(fn)
+            late = self._stoppers_ran
+        if late:  # the stop came before this was registered: do it now
+            self._call_stopper(fn)
+
+    def running(self) -> None:
+        """Start-up is over: from now on a stop signal sets :attr:`stop` and wakes its waiters."""
+        if self._phase == "starting":
+            self._phase = "running"
+
+    @property
+    def phase(self) -> str:
+        return self._phase
+
+    @property
+    def exit_status(self) -> int:
+        """0 after a stop signal or a clean end, 1 after an error."""
+        return 1 if self.failed else 0
+
+    # signals ---------------------------------------------------------------------------------
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if self.stop.is_set() or self._phase == "stopping":
+            self._repeats.append(name)  # already on the way out
+            return
+        self.signal_name = name
+        self._stop_requested_at = time.monotonic()
+        starting = self._phase == "starting"
+        self.stop.set(f"{name} during start-up" if starting else name)
+        if starting:
+            self._phase = "stopping"
+            raise StopRequested(name)
+
+    # the guard thread ------------------------------------------------------------------------
+    def _guard_run(self) -> None:
+        self.stop.wait()
+        if self._done.is_set():
+            return
+        if self._stop_requested_at is None:
+            self._stop_requested_at = time.monotonic()
+        t0 = time.monotonic()
+        self._run_stoppers()
+        if self.signal_name is not None:
+            self.log.info("%s: stopping%s (motors stop sent in %.1f ms)", self.signal_name,
+                          " during start-up" if "start-up" in self.stop.reason else "",
+                          (time.monotonic() - t0) * 1e3)
+        if self.hard_exit_after_s is None:
+            return
+        left = self._stop_requested_at + self.hard_exit_after_s - time.monotonic()
+        if self._done.wait(max(0.0, left)):
+            return
+        status = 1 if self.failed else 0
+        self.log.error("%s: still closing (%s) %.1f s after the stop was asked for: exiting now (status %d)",
+                       self.name, self._closing_now or "start-up", self.hard_exit_after_s, status)
+        for h in logging.getLogger().handlers:
+            try:
+                h.flush()
+            except Exception:  # a handler that cannot flush must not keep the process alive
+                pass
+        try:
+            sys.stderr.flush()
+        finally:
+            os._exit(status)
+
+    def _run_stoppers(self) -> None:
+        """Run the stop callbacks once; a second caller waits until the first has run them."""
+        with self._stoppers_lock:
+            if self._stoppers_ran:
+                return
+            self._stoppers_ran = True
+            for fn in self._stoppers:
+                self._call_stopper(fn)
+
+    def _call_stopper(self, fn: Callable[[], object]) -> None:
+        try:
+            fn()
+        except Exception:
+            self.log.exception("%s: a stop callback failed", self.name)
+
+    # shutdown --------------------------------------------------------------------------------
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:
+        stopped_in_startup = exc_type is not None and issubclass(exc_type, StopRequested)
+        self._phase = "stopping"
+        if exc_type is None or stopped_in_startup:
+            self.why = self.stop.reason or self.signal_name or "finished"
+        else:
+            self.failed = True
+            self.why = f"error: {exc_type.__name__}: {exc}".replace("\n", " ")
+        # an input error before anything was made is the CLI's one line, not a shutdown to report
+        quiet = not self._closers and self.signal_name is None
+        level = logging.DEBUG if quiet else logging.INFO
+        if self.failed:
+            self.log.log(level if quiet else logging.ERROR, "%s: stopping after an %s", self.name, self.why)
+        self.stop.set(self.why)  # wakes the guard (and anything sleeping on the flag)
+        t0 = time.monotonic()
+        self._run_stoppers()  # motors first; waits if the guard is doing it
+        for what, fn in reversed(self._closers):
+            self._closing_now = what
+            try:
+                fn()
+            except Exception:
+                self.log.exception("%s: closing %s failed", self.name, what)
+        self._closing_now = ""
+        took = time.monotonic() - t0
+        since = "" if self._stop_requested_at is None else \
+            f", {time.monotonic() - self._stop_requested_at:.2f} s after the stop was asked for"
+        also = f"; also received {', '.join(self._repeats)}" if self._repeats else ""
+        self.log.log(level, "%s: stopped (%s): motors stopped, %d closed in %.2f s%s%s", self.name, self.why,
+                     len(self._closers), took, since, also)
+        self._done.set()
+        if self._guard is not None:
+            self.stop.set()
+            self._guard.join(timeout=1.0)
+            self._guard = None
+        for s, h in self._old_handlers.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)  # type: ignore[arg-type]
+        self._old_handlers.clear()
+        self.stop.close()
+        return stopped_in_startup
