@@ -12,14 +12,26 @@ cells (bit-packed) and the plan's arguments, the answer the planner's result or 
 raised. The child runs niced (:data:`NICENESS`). Same interface and the same timing rules as :class:`PlanWorker` (results due
 ``latency_s`` of sim time after the request when ``deterministic``). If the child dies, the
 pending plan's outcome is a RuntimeError and the next request forks a new one.
+
+The child dies with its parent, however the parent ends: each side closes the end of the pipe it
+does not use, so the child reads EOF as soon as the parent is gone, and on Linux the child also
+asks the kernel for SIGKILL when its parent dies (``PR_SET_PDEATHSIG``; the kernel sends it when
+the *thread* that forked the child ends, so fork from the thread that lives longest: the main
+one). The child ignores the stop signals (SIGINT, SIGTERM, SIGHUP, SIGQUIT): a Ctrl-C or a
+systemd stop reaches the whole process group, and the parent, which handles them, decides when
+its planner goes (a planner killed first would turn into a failed plan while stopping).
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
 import multiprocessing
 import multiprocessing.connection
 import os
+import signal
+import sys
 from typing import Any, Callable
 
 import numpy as np
@@ -53,10 +65,10 @@ class ProcessPlanWorker:
 
     def _start(self) -> None:
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=_serve, args=(child, self._plan_fn, self.niceness), name="planner",
-                                 daemon=True)
+        proc = self._ctx.Process(target=_serve, args=(child, self._plan_fn, self.niceness, parent, os.getpid()),
+                                 name="planner", daemon=True)
         proc.start()
-        child.close()
+        child.close()  # the child's end lives in the child only: its death is EOF here
         self._proc, self._conn = proc, parent
 
     @property
@@ -125,7 +137,8 @@ class ProcessPlanWorker:
                 pass
             conn.close()
         if proc is not None:
-            proc.join(timeout=2.0)
+            # a plan in progress is not worth waiting for at shutdown: the planner keeps no state
+            proc.join(timeout=0.5)
             if proc.is_alive():
                 proc.kill()
                 proc.join(timeout=2.0)
@@ -151,8 +164,33 @@ def _unpack_grid(packed: tuple) -> OccupancyGrid:
                          np.unpackbits(unk, count=n).reshape(shape).astype(bool), unknown_is_occupied, name)
 
 
-def _serve(conn, plan_fn, niceness: int = 0) -> None:
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """Ask the kernel (Linux) to SIGKILL this process when its parent dies; exit at once if the
+    parent is already gone. Returns whether the request was made (False off Linux)."""
+    ok = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            ok = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            ok = False
+    if os.getppid() != parent_pid:  # the parent died before the request: nobody would tell us
+        os._exit(0)
+    return ok
+
+
+def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | None = None) -> None:
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
+    for s in STOP_SIGNALS:  # the parent handles these and closes us (see the module's doc)
+        signal.signal(s, signal.SIG_IGN)
+    if parent_end is not None:
+        parent_end.close()  # else the child holds both ends and never sees EOF
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     if niceness:
         os.nice(niceness)
     while True:
