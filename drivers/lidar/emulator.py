@@ -500,29 +500,55 @@ class RPLidarEmulator:
             self.stats["overrun_bytes"] += len(chunk) - written
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+def _int0(text: str) -> int:
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number (0x.. for hex), got {text!r}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Serve until a stop signal (SIGINT, SIGTERM, SIGHUP or SIGQUIT: the pty is closed, exit 0).
+    Bad arguments: one line, exit 2. The serving thread dying: one line, exit 1."""
+    done = threading.Event()
+    for sig in STOP_SIGNALS:  # first of all: a signal at any moment from here still cleans up
+        signal.signal(sig, lambda *_: done.set())
     p = argparse.ArgumentParser(prog="python -m drivers.lidar.emulator",
                                 description="Serve an emulated RPLidar on a pseudo-terminal.")
-    p.add_argument("--model", type=lambda s: int(s, 0), default=0x18, help="model byte (0x18 A1, 0x28 A2)")
+    p.add_argument("--model", type=_int0, default=0x18, help="model byte (0x18 A1, 0x28 A2)")
     p.add_argument("--rotation-hz", type=float, default=10.0)
     p.add_argument("--standard-sps", type=float, default=2000.0, help="samples/s in SCAN mode")
     p.add_argument("--express-sps", type=float, default=4000.0, help="samples/s in EXPRESS_SCAN mode")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
+    problem = None
+    if not 0 <= args.model <= 0xFF:
+        problem = f"--model: expected one byte (0 to 0xFF), got {args.model}"
+    elif not 1.0 <= args.rotation_hz <= 20.0:
+        problem = f"--rotation-hz: expected a number from 1 to 20, got {args.rotation_hz}"
+    elif args.seed < 0:
+        problem = f"--seed: expected a whole number >= 0, got {args.seed}"
+    if problem:
+        print(f"{p.prog}: {problem}", file=sys.stderr)
+        return 2
     try:
         emu = RPLidarEmulator(model=args.model, rotation_hz=args.rotation_hz,
                               standard_sps=args.standard_sps, express_sps=args.express_sps, seed=args.seed)
     except ValueError as e:
-        print(f"emulator: {e}", file=sys.stderr)
+        print(f"{p.prog}: {e}", file=sys.stderr)
         return 2
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+    status = 0
     with emu:
         print(emu.path, flush=True)
-        while not done.wait(0.5):
-            pass
-    return 0
+        while not done.wait(0.2):
+            if emu._thread is None or not emu._thread.is_alive():
+                print(f"{p.prog}: the emulator stopped serving", file=sys.stderr)
+                status = 1
+                break
+    return status
 
 
 if __name__ == "__main__":

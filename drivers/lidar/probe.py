@@ -1,8 +1,9 @@
 """Probe an RPLidar: model, firmware, hardware, serial and health, then N revolutions.
 
 ``robotnav probe lidar --port PORT [--baud B] [--scans N] [--mode standard|express] [--json OUT]``
-prints, per revolution, the points and the rate in Hz, and at the end ``errors_recovered``: the
-resynchronisations, restarts and reconnects the driver needed meanwhile.
+prints how long the device took to answer, then, per revolution, the points and the rate in Hz, and at the end ``errors_recovered``: the
+resynchronisations, restarts and reconnects the driver needed meanwhile. A port that another
+process holds (a running robotnav, a second probe) is refused: one line naming the holder, exit 2.
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ def run(args) -> int:
         print(f"firmware: {info.firmware}")
         print(f"hardware: {info.hardware}")
         print(f"serial:   {info.serial}")
-        print(f"health:   {status} (error code 0x{code:04X})", flush=True)
+        print(f"health:   {status} (error code 0x{code:04X})")
+        print(f"answered: in {backend.open_wait_s:.2f} s", flush=True)
+        report["open_wait_s"] = round(backend.open_wait_s or 0.0, 3)
         scans = []
         first_stamp = None
         for i in range(args.scans):

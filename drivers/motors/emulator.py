@@ -25,6 +25,7 @@ import random
 import select
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -334,6 +335,11 @@ class _EmulatorThread:
         self._stop = threading.Event()
         self._requests: queue.Queue = queue.Queue()
         self._thread: threading.Thread | None = None
+        self.error: str | None = None  # why the emulator thread died, if it did
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
 
     def start(self):
         self._setup()
@@ -379,9 +385,13 @@ class _EmulatorThread:
                 done.set()
 
     def _run_safe(self) -> None:
-        while not self._stop.is_set():
-            self._serve_requests()
-            self._tick()
+        try:
+            while not self._stop.is_set():
+                self._serve_requests()
+                self._tick()
+        except Exception as e:  # never a silent half-dead emulator: the owner sees ``error``
+            self.error = f"{type(e).__name__}: {e}"
+            self._stop.set()
 
     def _reboot(self) -> None:
         fw = self.firmware
@@ -614,7 +624,37 @@ class CanEmulator(_EmulatorThread):
                 self.counters["tx_frames"] += 1
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+def _check_args(args) -> str | None:
+    """The first impossible argument, as one line; None if all are possible."""
+    from firmware_proto.catalog import MAX_NODE_ID
+
+    if args.baud <= 0:
+        return f"--baud: expected a whole number > 0, got {args.baud}"
+    if not 0 <= args.node <= MAX_NODE_ID:
+        return f"--node: expected a CAN node id from 0 to {MAX_NODE_ID}, got {args.node}"
+    if not 0.0 <= args.flip <= 1.0:
+        return f"--flip: expected a fraction from 0 to 1, got {args.flip}"
+    if args.protocol_version is not None and not 0 <= args.protocol_version <= 255:
+        return f"--protocol-version: expected a whole number from 0 to 255 (one byte), got {args.protocol_version}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Serve until a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT): each one removes the pty's
+    symlink and its directory before exiting 0. Bad arguments: one line, exit 2. The emulator
+    thread dying: one line, exit 1."""
+    stop = threading.Event()
+    got: list[str] = []
+
+    def on_signal(signum, _frame):
+        got.append(signal.Signals(signum).name)
+        stop.set()
+
+    for s in STOP_SIGNALS:  # first of all: a signal at any moment from here still cleans up
+        signal.signal(s, on_signal)
     p = argparse.ArgumentParser(prog="python -m drivers.motors.emulator",
                                 description="emulate the motor MCU on a pty (or a CAN bus) until Ctrl-C")
     p.add_argument("--baud", type=int, default=115200, help="paced like a UART at this rate")
@@ -624,24 +664,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flip", type=float, default=0.0, help="fraction of bytes to flip (serial)")
     p.add_argument("--protocol-version", type=int, default=None, help="claim another protocol version")
     args = p.parse_args(argv)
+    problem = _check_args(args)
+    if problem:
+        print(f"{p.prog}: {problem}", file=sys.stderr)
+        return 2
     fw = McuFirmware(BoardConfig(node_id=args.node, protocol_version=args.protocol_version))
     faults = LinkFaults(flip_tx=args.flip, flip_rx=args.flip)
     if args.can:
-        emu = CanEmulator(fw, channel=args.can, interface=args.interface, faults=faults)
+        emu: _EmulatorThread = CanEmulator(fw, channel=args.can, interface=args.interface, faults=faults)
         where = f"CAN {args.interface}:{args.can} node {args.node}"
     else:
         emu = SerialEmulator(fw, baud=args.baud, faults=faults)
         where = None
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with emu:
-        print(emu.path if where is None else where, flush=True)
-        try:
-            while not stop.wait(1.0):
-                pass
-        except KeyboardInterrupt:
-            pass
-    return 0
+    status = 0
+    try:
+        emu.start()
+        print(getattr(emu, "path", "") if where is None else where, flush=True)
+        while not stop.wait(0.2):
+            if not emu.alive:
+                print(f"{p.prog}: the emulator stopped: {emu.error or 'thread ended'}", file=sys.stderr)
+                status = 1
+                break
+    except Exception as e:  # e.g. no such CAN interface
+        print(f"{p.prog}: {type(e).__name__}: {e}", file=sys.stderr)
+        status = 1
+    finally:
+        emu.stop()  # removes the symlink and its directory
+    if got:
+        print(f"{p.prog}: {got[0]}: stopped", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":
