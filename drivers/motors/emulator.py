@@ -96,6 +96,8 @@ class McuFirmware:
         self._outbox: list[list[tuple[int, bytes]]] = []
         # what the "hardware" did, for tests
         self.applied: collections.deque[tuple[float, int, tuple[float, ...]]] = collections.deque(maxlen=4096)
+        self.stop_times: collections.deque[float] = collections.deque(maxlen=256)  # STOP frames received
+        self.hellos = 0  # HELLOs received (handshake attempts)
         self.samples: collections.deque[tuple[float, int, tuple[int, ...], tuple[float, ...]]] = \
             collections.deque(maxlen=4096)
         self.trip_times: list[float] = []
@@ -131,6 +133,7 @@ class McuFirmware:
         self.setpoint[:] = 0.0
 
     def _on_stop(self, sig, now) -> None:
+        self.stop_times.append(now)
         self._feed(now)
         self.setpoint[:] = 0.0
         self.cmd_t = now
@@ -159,6 +162,7 @@ class McuFirmware:
                 self.faults.discard(f)
 
     def _on_hello(self, sig, now) -> None:
+        self.hellos += 1
         fw = self.board.firmware
         self._send_now("VERSION_INFO", {"protocol_version": self._version, "fw_major": fw[0],
                                         "fw_minor": fw[1], "fw_patch": fw[2],

@@ -1,7 +1,9 @@
 """``robotnav probe lidar|imu|motors``: talk to freshly wired hardware and report what answers.
 
 Each device family provides ``drivers/<family>/probe.py`` with ``add_arguments(parser)`` and
-``run(args) -> int``.
+``run(args) -> int``. A probe runs in a :class:`robotnav.runtime.lifecycle.Lifecycle`: any stop
+signal closes the device it opened and exits 0. A device another process holds is refused: one line
+naming the holder, exit 2.
 """
 
 from __future__ import annotations
@@ -30,4 +32,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    return int(args._probe(args) or 0)
+    from robotnav.runtime.lifecycle import Lifecycle
+
+    # a stop signal unwinds the probe, so the device is closed (the lidar stopped) before exit 0
+    with Lifecycle(f"robotnav probe {args.family}", hard_exit_after_s=1.5, exit_on_signal=True) as lc:
+        return int(args._probe(args) or 0)
+    return lc.exit_status

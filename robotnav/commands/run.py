@@ -42,7 +42,7 @@ def add_parser(sub):
 def run(args) -> int:
     from robotnav.runtime.lifecycle import Lifecycle
 
-    with Lifecycle("robotnav run", hard_exit_after_s=HARD_EXIT_AFTER_S) as lc:
+    with Lifecycle("robotnav run", hard_exit_after_s=HARD_EXIT_AFTER_S, exit_on_signal=True) as lc:
         return _run(args, lc)
     return lc.exit_status  # a stop signal ended start-up
 

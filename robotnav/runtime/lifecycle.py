@@ -25,6 +25,8 @@ What it guarantees:
 * **Motors first**: the callbacks given to :meth:`Lifecycle.on_stop` run once, as soon as a stop
   is requested, from a guard thread (not from the signal handler, which could interrupt the main
   thread inside the very lock a STOP frame needs), and again never. ``__exit__`` waits for them.
+  The guard is woken by the C-level signal handler itself (``signal.set_wakeup_fd``), so the STOP
+  does not wait for the main thread to come back from a long computation to run Python handlers.
 * **Then the rest, in reverse**: the callbacks given to :meth:`Lifecycle.closing` run in reverse
   order of registration, each one's failure logged and the others still run.
 * **Why**: one line when the stop is asked for (``SIGTERM: stopping``), one at the end
@@ -33,7 +35,11 @@ What it guarantees:
   typed error's status).
 * **A bounded exit**: with ``hard_exit_after_s``, if closing has not finished that long after the
   stop was requested, the guard thread logs what was still closing and ends the process with
-  ``os._exit`` (status 0 after a signal, 1 after an error). The motors were stopped first.
+  ``os._exit`` (status 0 after a signal, 1 after an error). The motors were stopped first. With
+  ``exit_on_signal``, once the shutdown path has run after a stop signal, the process ends at once
+  (``os._exit(0)``, logs flushed): the interpreter's own teardown (0.5-2 s with numba loaded, on a
+  loaded machine) is not worth the wait. Only a stop signal does this: a normal end or an error
+  returns to the caller (the CLI prints the error's one line).
 
 The planner child (:mod:`robotnav.navigation.plan_process`) ignores the stop signals and dies
 with its parent, so the parent's shutdown is the only one.
@@ -120,13 +126,14 @@ class StopFlag:
 class Lifecycle:
     """The shutdown path of one process (see the module's docstring). Use from the main thread."""
 
-    def __init__(self, name: str, *, hard_exit_after_s: float | None = None,
+    def __init__(self, name: str, *, hard_exit_after_s: float | None = None, exit_on_signal: bool = False,
                  signals: tuple[signal.Signals, ...] = STOP_SIGNALS,
                  logger: logging.Logger | None = None) -> None:
         if hard_exit_after_s is not None and not hard_exit_after_s > 0:
             raise ValueError("hard_exit_after_s must be > 0")
         self.name = name
         self.hard_exit_after_s = hard_exit_after_s
+        self.exit_on_signal = exit_on_signal
         self.signals = tuple(signals)
         self.log = logger or log
         self.stop = StopFlag()
@@ -140,10 +147,14 @@ class Lifecycle:
         self._stoppers_ran = False
         self._stop_requested_at: float | None = None
         self._closing_now = ""
-        self._repeats: list[str] = []
         self._done = threading.Event()
         self._guard: threading.Thread | None = None
         self._old_handlers: dict[signal.Signals, object] = {}
+        self._wake_r, self._wake_w = os.pipe()  # written by the C signal handler (set_wakeup_fd)
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._old_wakeup_fd = -1
+        self._seen: list[str] = []  # stop signals, in the order the Python handler saw them
 
     # setup -----------------------------------------------------------------------------------
     def __enter__(self) -> Lifecycle:
@@ -152,6 +163,7 @@ class Lifecycle:
         self._phase = "starting"
         for s in self.signals:
             self._old_handlers[s] = signal.signal(s, self._on_signal)
+        self._old_wakeup_fd = signal.set_wakeup_fd(self._wake_w, warn_on_full_buffer=False)
         self._guard = threading.Thread(target=self._guard_run, name="lifecycle-guard", daemon=True)
         self._guard.start()
         return self
@@ -184,32 +196,49 @@ class Lifecycle:
         return 1 if self.failed else 0
 
     # signals ---------------------------------------------------------------------------------
+    def _request(self, name: str) -> None:
+        """Record the first stop signal and set the flag (from the handler or the guard)."""
+        if self.signal_name is None and not self.stop.is_set():
+            self.signal_name = name
+            self._stop_requested_at = time.monotonic()
+            self.stop.set(f"{name} during start-up" if self._phase == "starting" else name)
+
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         name = signal.Signals(signum).name
-        if self.stop.is_set() or self._phase == "stopping":
-            self._repeats.append(name)  # already on the way out
-            return
-        self.signal_name = name
-        self._stop_requested_at = time.monotonic()
-        starting = self._phase == "starting"
-        self.stop.set(f"{name} during start-up" if starting else name)
-        if starting:
+        self._seen.append(name)
+        if len(self._seen) > 1 or self._phase == "stopping":
+            return  # already on the way out
+        self._request(name)
+        if self._phase == "starting":
             self._phase = "stopping"
             raise StopRequested(name)
 
     # the guard thread ------------------------------------------------------------------------
+    def _wait_for_stop(self) -> None:
+        """Until the flag is set, or a byte from the C signal handler names one of our signals."""
+        ours = {int(s) for s in self.signals}
+        while not self.stop.is_set():
+            try:
+                ready, _, _ = select.select([self._wake_r, self.stop._r], [], [])
+            except (OSError, ValueError):
+                return
+            if self._wake_r in ready:
+                try:
+                    data = os.read(self._wake_r, 64)
+                except OSError:
+                    data = b""
+                for b in data:
+                    if b in ours:
+                        self._request(signal.Signals(b).name)
+                        break
+
     def _guard_run(self) -> None:
-        self.stop.wait()
+        self._wait_for_stop()
         if self._done.is_set():
             return
         if self._stop_requested_at is None:
             self._stop_requested_at = time.monotonic()
-        t0 = time.monotonic()
         self._run_stoppers()
-        if self.signal_name is not None:
-            self.log.info("%s: stopping%s (motors stop sent in %.1f ms)", self.signal_name,
-                          " during start-up" if "start-up" in self.stop.reason else "",
-                          (time.monotonic() - t0) * 1e3)
         if self.hard_exit_after_s is None:
             return
         left = self._stop_requested_at + self.hard_exit_after_s - time.monotonic()
@@ -218,24 +247,23 @@ class Lifecycle:
         status = 1 if self.failed else 0
         self.log.error("%s: still closing (%s) %.1f s after the stop was asked for: exiting now (status %d)",
                        self.name, self._closing_now or "start-up", self.hard_exit_after_s, status)
-        for h in logging.getLogger().handlers:
-            try:
-                h.flush()
-            except Exception:  # a handler that cannot flush must not keep the process alive
-                pass
-        try:
-            sys.stderr.flush()
-        finally:
-            os._exit(status)
+        _flush_logs()
+        os._exit(status)
 
     def _run_stoppers(self) -> None:
-        """Run the stop callbacks once; a second caller waits until the first has run them."""
+        """Run the stop callbacks once; a second caller waits until the first has run them. The
+        one that runs them logs the stop signal, if one came."""
         with self._stoppers_lock:
             if self._stoppers_ran:
                 return
             self._stoppers_ran = True
             for fn in self._stoppers:
                 self._call_stopper(fn)
+            if self.signal_name is not None and self._stop_requested_at is not None:
+                self.log.info("%s: stopping%s (%d stop callback%s done %.1f ms after the signal)",
+                              self.signal_name, " during start-up" if "start-up" in self.stop.reason else "",
+                              len(self._stoppers), "" if len(self._stoppers) == 1 else "s",
+                              (time.monotonic() - self._stop_requested_at) * 1e3)
 
     def _call_stopper(self, fn: Callable[[], object]) -> None:
         try:
@@ -271,7 +299,7 @@ class Lifecycle:
         took = time.monotonic() - t0
         since = "" if self._stop_requested_at is None else \
             f", {time.monotonic() - self._stop_requested_at:.2f} s after the stop was asked for"
-        also = f"; also received {', '.join(self._repeats)}" if self._repeats else ""
+        also = f"; also received {', '.join(self._seen[1:])}" if len(self._seen) > 1 else ""
         self.log.log(level, "%s: stopped (%s): motors stopped, %d closed in %.2f s%s%s", self.name, self.why,
                      len(self._closers), took, since, also)
         self._done.set()
@@ -279,8 +307,27 @@ class Lifecycle:
             self.stop.set()
             self._guard.join(timeout=1.0)
             self._guard = None
+        if self.exit_on_signal and self.signal_name is not None:
+            _flush_logs()
+            os._exit(0)
+        signal.set_wakeup_fd(self._old_wakeup_fd)
         for s, h in self._old_handlers.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)  # type: ignore[arg-type]
         self._old_handlers.clear()
         self.stop.close()
+        for fd in (self._wake_r, self._wake_w):
+            os.close(fd)
         return stopped_in_startup
+
+
+def _flush_logs() -> None:
+    for h in logging.getLogger().handlers:
+        try:
+            h.flush()
+        except Exception:  # a handler that cannot flush must not keep the process alive
+            pass
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:
+            pass
