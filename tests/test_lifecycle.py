@@ -361,3 +361,24 @@ def test_the_handshake_succeeds_with_two_cpu_bound_processes_beside_it():
         for h in hogs:
             h.kill()
             h.wait()
+
+
+def test_an_mcu_slow_to_answer_is_retried_with_backoff_and_the_wait_is_reported():
+    from drivers.motors.emulator import SerialEmulator
+    from drivers.motors.mcu_serial import McuSerial
+
+    with SerialEmulator() as emu:
+        emu.faults.silent = True  # hears the HELLOs, does not answer: a busy or booting MCU
+        d = McuSerial(McuSerial.Params(port=emu.path), clock=MonotonicClock(), counts_per_rev=1320)
+        opened: list = []
+        t = threading.Thread(target=lambda: (d.open(), opened.append(True)))
+        t.start()
+        # one 2 s handshake sends at most 21 HELLOs (one per 0.1 s): past that, it is a retry
+        wait_for(lambda: emu.firmware.hellos > 21, BOUND_S, "a second handshake attempt")
+        emu.faults.silent = False
+        t.join(BOUND_S)
+        try:
+            assert opened and d.link.up
+            assert d.open_attempts_used >= 2 and d.open_wait_s > 2.0
+        finally:
+            d.close()

@@ -1,7 +1,7 @@
 """`robotnav run` as a process on the emulators: every stop signal, during start-up and while
 driving, stops the motors (a STOP frame on the MCU emulator's link), exits 0 and leaves no process
-behind; a SIGKILL leaves no planner child; a slow loop exits at once; a second opener of a port is
-refused naming the holder.
+behind; a SIGKILL leaves no planner child; a slow loop exits at once; a second opener of a port
+(a probe on run's motor port, a probe on another probe's lidar) is refused naming the holder.
 
 The run's lidar is the RPLidar emulator, its motor controller the MCU emulator (both in this test
 process, on ptys), its IMU the mock. Each test waits for the state it wants by an event (a log
@@ -236,6 +236,14 @@ def test_a_sigkill_of_run_leaves_no_planner_child(tmp_path, lidar, mcu):
         run.wait_line("mission: goal 1/1")
         kids = run.children()
         assert kids
+        # meanwhile the motor port is run's: a probe on it is refused, naming run
+        probe = subprocess.run([sys.executable, "-m", "robotnav", "probe", "motors", "--port", mcu.path],
+                               cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=START_BOUND_S)
+        assert probe.returncode == 2, probe.stderr
+        lines = probe.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(
+            f"robotnav: motors: {mcu.path} is in use by process {run.p.pid} ("), probe.stderr
+        assert "robotnav run" in lines[0]
         t0 = time.monotonic()
         run.p.kill()
         run.p.wait(EXIT_BOUND_S)
