@@ -320,9 +320,16 @@ def test_emulators_refuse_impossible_arguments_in_one_line(module, args, key):
     (["--port", "/dev/null", "--states", "0"], "--states"),
 ])
 def test_the_motor_probe_refuses_impossible_arguments_in_one_line(args, key, capsys):
+    import logging
+
     from robotnav import cli
 
-    assert cli.main(["probe", "motors", *args]) == 2
+    root = logging.getLogger()
+    saved = root.handlers[:], root.level
+    try:
+        assert cli.main(["probe", "motors", *args]) == 2
+    finally:  # the CLI points logging at capsys's stream, which closes after this test
+        root.handlers[:], root.level = saved[0], saved[1]
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"robotnav: {key}: expected")
 
