@@ -300,7 +300,8 @@ class Lifecycle:
         since = "" if self._stop_requested_at is None else \
             f", {time.monotonic() - self._stop_requested_at:.2f} s after the stop was asked for"
         also = f"; also received {', '.join(self._seen[1:])}" if len(self._seen) > 1 else ""
-        self.log.log(level, "%s: stopped (%s): motors stopped, %d closed in %.2f s%s%s", self.name, self.why,
+        stopped = f"{len(self._stoppers)} stop callback{'' if len(self._stoppers) == 1 else 's'} run, "
+        self.log.log(level, "%s: stopped (%s): %s%d closed in %.2f s%s%s", self.name, self.why, stopped,
                      len(self._closers), took, since, also)
         self._done.set()
         if self._guard is not None:
