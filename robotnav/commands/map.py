@@ -107,7 +107,7 @@ def run(args) -> int:
     for k, v in overrides.items():
         if not (v > 0 and math.isfinite(v)):
             raise UsageError(f"--{k.split('_')[0]}: expected a number > 0, got {v}")
-    params = MappingParams(**overrides)  # type: ignore[arg-type]
+    params = MappingParams(**overrides)
     plan = MissionPlan(goals_from(mf.waypoints), False)
     backends = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend}
     if backends == {"sim"}:
