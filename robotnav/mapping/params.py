@@ -43,7 +43,7 @@ class MappingParams:
     loop_radius_m: float = param(1.5, gt=0.0, doc="search old keyframes this close to the current one")
     loop_submap_window: int = param(8, ge=1, doc="keyframes either side of the old one in its submap")
     loop_min_inlier_fraction: float = param(0.6, gt=0.0, le=1.0)
-    loop_cooldown: int = param(5, ge=0, doc="keyframes after a closure before the next attempt")
+    loop_cooldown: int = param(2, ge=0, doc="keyframes after a closure before the next attempt")
     loop_std_m: float = param(0.03, gt=0.0)
     loop_std_rad: float = param(0.01, gt=0.0)
     odom_std_m: float = param(0.02, gt=0.0, doc="sequential edge: std per edge plus odom_rel_std x dist")
