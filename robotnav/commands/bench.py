@@ -6,7 +6,8 @@ import importlib
 import json
 import pathlib
 
-BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar")
+BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar",
+           "mapping")
 
 
 def add_parser(sub):
