@@ -61,7 +61,7 @@ def _mapping_run(cfg, label: str) -> dict:
 
     mf = load_mission(ROOT / "config/missions/lab_map_loop.yaml")
     args = types.SimpleNamespace(world=str(ROOT / "config/maps/lab.yaml"), seed=0, time_limit=300.0)
-    init = Pose2D(*mf.initial_pose)
+    init = Pose2D(*(mf.initial_pose or (1.0, 1.0, 0.0)))
     stack, result, (truth, true_end) = _run_sim(cfg, args, init, MissionPlan(goals_from(mf.waypoints)),
                                                 MappingParams())
     st = stack.mapper.stats()
@@ -108,7 +108,7 @@ def _global_trials(name: str, n: int, seed: int) -> dict:
             cost.append((time.perf_counter() - t0) * 1e3)
             if st.state != "localising":
                 break
-        if st.state == "converged":
+        if st.state == "converged" and st.pose is not None:
             good = (math.hypot(st.pose.x - x, st.pose.y - y) <= 0.10
                     and abs(math.remainder(st.pose.yaw - yaw, 2 * math.pi)) <= math.radians(5))
             outcomes["ok" if good else "wrong"] += 1
