@@ -16,8 +16,8 @@ from robotnav import __version__
 from robotnav.core.errors import RobotnavError
 from robotnav.runtime import numba_cache
 
-COMMANDS = ("check_config", "plan", "sim", "run", "serve", "goto", "mission", "cancel", "pose", "status",
-            "estop", "resume", "install_service", "bench", "probe")
+COMMANDS = ("check_config", "plan", "sim", "run", "map", "serve", "goto", "mission", "cancel", "pose",
+            "status", "estop", "resume", "install_service", "bench", "probe")
 
 log = logging.getLogger("robotnav")
 

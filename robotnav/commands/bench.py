@@ -5,7 +5,8 @@ from __future__ import annotations
 import importlib
 import json
 
-BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar")
+BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar",
+           "mapping")
 
 
 def add_parser(sub):
