@@ -7,8 +7,11 @@ Opens the drivers, loads the map (``--map``, else the config's ``map.file``) and
 pose / status / estop / resume`` (protocol: README, "The service"). The initial pose is
 ``--initial-pose`` (with simulated drivers also where the simulated robot starts), else the pose
 saved on the last clean stop, else unknown (goals are refused until ``robotnav pose``).
-SIGINT / SIGTERM: motors stopped, drivers closed in reverse order, exit 0. Under systemd
-(``Type=notify``) it reports READY, WATCHDOG, STATUS and STOPPING.
+The whole command runs inside one :class:`robotnav.runtime.lifecycle.Lifecycle`, as ``robotnav
+run`` does: SIGINT, SIGTERM, SIGHUP and SIGQUIT, also during start-up, stop the motors first, then
+close the socket, the drivers in reverse order and the planner, and exit 0 within
+:data:`HARD_EXIT_AFTER_S`. Under systemd (``Type=notify``) it reports READY, WATCHDOG, STATUS and
+STOPPING.
 """
 
 from __future__ import annotations
@@ -17,12 +20,12 @@ import argparse
 import logging
 import os
 import pathlib
-import signal
 
 log = logging.getLogger("robotnav.serve")
 
 RECORDS_KEPT = 8
 TIMINGS_KEPT = 1200  # cycles of timing kept for the status's p50 / p99 (a minute at 20 Hz)
+HARD_EXIT_AFTER_S = 1.5  # as robotnav run: the unit's TimeoutStopSec is 5 s
 
 
 def add_parser(sub):
@@ -64,6 +67,14 @@ def _map_path(args, cfg) -> pathlib.Path:
 
 
 def run(args) -> int:
+    from robotnav.runtime.lifecycle import Lifecycle
+
+    with Lifecycle("robotnav serve", hard_exit_after_s=HARD_EXIT_AFTER_S, exit_on_signal=True) as lc:
+        return _serve(args, lc)
+    return lc.exit_status  # a stop signal ended start-up
+
+
+def _serve(args, lc) -> int:
     from robotnav.config import load_config
     from robotnav.core import resources
     from robotnav.core.clock import MonotonicClock
@@ -107,44 +118,39 @@ def run(args) -> int:
         log.warning("the robot's pose is unknown: goals are refused until `robotnav pose X Y YAW`")
 
     notifier = Notifier.from_environ()
+    lc.closing(notifier.close, "notifier")
     drivers = build_drivers(cfg, clock, world=world, seed=0)
     # the stack first: its planner process is forked before any driver or socket thread exists
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(), mission=MissionPlan(()),
                         deterministic=False, max_records=RECORDS_KEPT)
-    try:
-        drivers.open_all()
-    except BaseException:
-        stack.navigator.close()
-        raise
+    lc.closing(stack.navigator.close, "planner")  # closed last
+    for name in ("motors", "imu", "lidar"):  # opened in this order, closed in the reverse one
+        driver = getattr(drivers, name)
+        lc.closing(driver.close, name)  # before open(): a stop half-way through closes it too
+        driver.open()
+        if name == "motors":
+            lc.on_stop(stack.stop_motors)
+            lc.on_stop(lambda: notifier.stopping("stopping: motors stopped"))
     stack.cancel()  # idle: no mission until a goal arrives
     service = Service(stack=stack, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
-                      notifier=notifier, map_path=map_key, pose_known=pose_known, timings_kept=TIMINGS_KEPT)
-    loop = service.loop
+                      notifier=notifier, map_path=map_key, pose_known=pose_known, timings_kept=TIMINGS_KEPT,
+                      stop=lc.stop)
     server = RequestServer(pathlib.Path(args.socket) if args.socket else default_socket_path(), service.submit,
                            service.book)
 
-    def on_signal(signum, _frame):  # compact on purpose: the lead routes this through one lifecycle
-        log.info("%s: stopping", signal.Signals(signum).name)
-        loop.request_stop()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        server.start()
-        loop.run(max_cycles=args.max_cycles)
-    finally:
-        stack.stop_motors()
-        notifier.stopping("stopping: motors stopped")
-        final = service.status(clock.now())
+    def save_pose() -> None:  # closed before the drivers, while the estimate is still live
         pose = service.final_pose(clock.now())
-        service.fail_pending()
-        server.close()
-        service.fail_pending()
-        stack.navigator.close()
-        drivers.close_all()
         if pose is not None:
             state.save_pose(pose, map_key)
-        notifier.close()
-        for s, h in old.items():
-            signal.signal(s, h)
-    log.info("serve ended: %s", service_summary_for_log(final))
+
+    lc.closing(save_pose, "pose")
+    lc.closing(service.fail_pending, "pending requests")
+    lc.closing(server.close, "socket")  # closed first: no request arrives while stopping
+    lc.closing(service.fail_pending, "pending requests")
+    server.start()
+    lc.running()
+    service.loop.run(max_cycles=args.max_cycles)
+    stack.stop_motors()
+    notifier.stopping("stopping: motors stopped")
+    log.info("serve ended: %s", service_summary_for_log(service.status(clock.now())))
     return 0

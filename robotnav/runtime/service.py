@@ -34,7 +34,7 @@ from robotnav.core.types import Pose2D
 from robotnav.navigation.navigator import Goal, Status
 from robotnav.runtime import protocol
 from robotnav.runtime.goal_check import GoalCheck
-from robotnav.runtime.loop import ControlLoop
+from robotnav.runtime.loop import ControlLoop, StopEvent
 from robotnav.runtime.notify import Notifier
 from robotnav.runtime.socket_server import GoalBook, Task
 from robotnav.runtime.stack import MissionPlan, Stack
@@ -99,10 +99,10 @@ class Service:
 
     def __init__(self, *, stack: Stack, clock, rate_hz: float, goal_check: GoalCheck,
                  notifier: Notifier, map_path: str, pose_known: bool,
-                 timings_kept: int | None = 1200) -> None:
+                 timings_kept: int | None = 1200, stop: StopEvent | None = None) -> None:
         self.stack = stack
         self.clock = clock
-        self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept)
+        self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept, stop=stop)
         self.goal_check = goal_check
         self.notifier = notifier
         self.map_path = map_path
