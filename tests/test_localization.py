@@ -20,16 +20,15 @@ from robotnav.localization import (
     localization_metrics,
 )
 from robotnav.localization.odometry import OdomReject, OdomTwist
-from robotnav.localization.synthetic import (
-    SensorSpec,
-    SyntheticRun,
-    TwistProfile,
-    lab_grid,
-    run_localizer,
-)
+from robotnav.maps.bundled import build_lab
+from robotnav.sim.scene import Scene
+from robotnav.sim.streams import SensorSpec, SyntheticRun, run_localizer
+from robotnav.sim.trajectories import EllipsePatrol, TwistProfile
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320
+LAB = build_lab()
+LAB_SCENE = Scene(LAB)
 COUNT_YAW_RAD = 0.0485 * 2 * math.pi / CPR / (0.095 + 0.105)  # yaw from one count on every wheel
 
 
@@ -49,7 +48,7 @@ def _noiseless_run(twist, duration=5.0):
     start = Pose2D(2.0, 2.0, 0.3)
     traj = TwistProfile(start, twist, ramp_s=1.0, cruise_s=2.0)
     spec = dataclasses.replace(SensorSpec().noiseless(), scan_rate_hz=1.0)
-    return SyntheticRun(lab_grid(), traj, KIN, spec, duration_s=duration), start
+    return SyntheticRun(LAB_SCENE, traj, KIN, spec, duration_s=duration), start
 
 
 # odometry ---------------------------------------------------------------------------------------
@@ -186,7 +185,7 @@ def test_out_of_order_within_the_window_equals_in_order():
 def test_the_result_does_not_depend_on_when_the_estimate_is_asked_for():
     # measurements are queued and fused in stamp order when the estimate is asked for, the gyro
     # samples in groups: asking after every message or only at the end gives the same filter
-    run = SyntheticRun(lab_grid(), TwistProfile(Pose2D(2.0, 2.0, 0.3), (0.3, 0.1, 0.5), 0.5, 1.5),
+    run = SyntheticRun(LAB_SCENE, TwistProfile(Pose2D(2.0, 2.0, 0.3), (0.3, 0.1, 0.5), 0.5, 1.5),
                        KIN, SensorSpec(), duration_s=3.0, seed=4)
     msgs = [(k, m) for _, k, m in run.events() if k != "scan"]
     often = Localizer(_params(), KIN, None, Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
@@ -204,7 +203,7 @@ def test_the_result_does_not_depend_on_when_the_estimate_is_asked_for():
 
 def test_grouped_gyro_samples_track_a_turn_as_well_as_single_samples():
     traj = TwistProfile(Pose2D(2.0, 2.0, 0.0), (0.2, 0.0, 1.2), 0.7, 2.0)
-    run = SyntheticRun(lab_grid(), traj, KIN, SensorSpec(), duration_s=4.0, seed=6)
+    run = SyntheticRun(LAB_SCENE, traj, KIN, SensorSpec(), duration_s=4.0, seed=6)
     yaw_err = {}
     for width in (0.0, 0.05):
         loc = Localizer(_params(gyro_batch_s=width), KIN, None, traj.start, 0.0, CPR)
@@ -237,11 +236,11 @@ def test_a_single_far_future_stamp_is_rejected_but_a_real_clock_jump_is_followed
 
 
 def test_the_same_message_handed_over_twice_is_counted_once():
-    run = SyntheticRun(lab_grid(), TwistProfile(Pose2D(2.0, 2.0, 0.3), (0.3, 0.0, 0.2), 0.5, 2.0),
+    run = SyntheticRun(LAB_SCENE, TwistProfile(Pose2D(2.0, 2.0, 0.3), (0.3, 0.0, 0.2), 0.5, 2.0),
                        KIN, SensorSpec(), duration_s=2.0, seed=9)
     msgs = [(k, m) for _, k, m in run.events()]
-    once = Localizer(LocalizationParams(), KIN, lab_grid(), Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
-    twice = Localizer(LocalizationParams(), KIN, lab_grid(), Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
+    once = Localizer(LocalizationParams(), KIN, LAB, Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
+    twice = Localizer(LocalizationParams(), KIN, LAB, Pose2D(2.0, 2.0, 0.3), 0.0, CPR)
 
     def handlers(loc):
         return {"wheel": loc.on_wheel_state, "imu": loc.on_imu, "scan": loc.on_scan}
@@ -260,7 +259,7 @@ def test_the_same_message_handed_over_twice_is_counted_once():
 # garbage -----------------------------------------------------------------------------------------
 def test_ten_thousand_random_updates_with_garbage_keep_the_covariance_positive_definite():
     rng = np.random.default_rng(42)
-    grid = lab_grid()
+    grid = LAB
     params = dataclasses.replace(LocalizationParams(), scan_match=dataclasses.replace(
         LocalizationParams().scan_match, max_iterations=4, search_when_std_m=1e9, search_when_std_rad=1e9))
     loc = Localizer(params, KIN, grid, Pose2D(2.0, 2.0, 0.0), 0.0, CPR)
@@ -305,7 +304,7 @@ def test_ten_thousand_random_updates_with_garbage_keep_the_covariance_positive_d
 
 
 def test_nan_scan_and_nan_pose_never_reach_the_state():
-    loc = Localizer(LocalizationParams(), KIN, lab_grid(), Pose2D(2.0, 2.0, 0.0), 0.0, CPR)
+    loc = Localizer(LocalizationParams(), KIN, LAB, Pose2D(2.0, 2.0, 0.0), 0.0, CPR)
     t = _settled(loc, 0.5)
     before = loc.estimate(t)
     angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
@@ -320,10 +319,9 @@ def test_nan_scan_and_nan_pose_never_reach_the_state():
 
 # health ------------------------------------------------------------------------------------------
 def test_unhealthy_without_wheel_odometry_and_healthy_again_after_it_returns():
-    from robotnav.localization.synthetic import EllipsePatrol
     traj = EllipsePatrol()
-    run = SyntheticRun(lab_grid(), traj, KIN, SensorSpec(), duration_s=8.0, seed=5)
-    loc = Localizer(LocalizationParams(odom_timeout_s=0.5), KIN, lab_grid(), traj.start, 0.0, CPR)
+    run = SyntheticRun(LAB_SCENE, traj, KIN, SensorSpec(), duration_s=8.0, seed=5)
+    loc = Localizer(LocalizationParams(odom_timeout_s=0.5), KIN, LAB, traj.start, 0.0, CPR)
     seen = {}
     for arrival, kind, msg in run.events():
         if kind == "wheel" and 3.0 <= msg.stamp < 4.0:
@@ -355,7 +353,7 @@ def test_unhealthy_when_uncertainty_grows_too_large():
 
 def test_unhealthy_when_scan_matching_fails_for_too_long():
     p = dataclasses.replace(LocalizationParams(), scan_match_timeout_s=1.0)
-    loc = Localizer(p, KIN, lab_grid(), Pose2D(2.0, 2.0, 0.0), 0.0, CPR)
+    loc = Localizer(p, KIN, LAB, Pose2D(2.0, 2.0, 0.0), 0.0, CPR)
     angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
     rng = np.random.default_rng(0)
     t = 0.0
@@ -399,7 +397,7 @@ def test_magnetometer_yaw_from_a_hard_and_soft_iron_calibration():
     spec = dataclasses.replace(SensorSpec().noiseless(), mag_field_T=field, mag_hard_iron_T=hard,
                                mag_soft_iron=soft)
     traj = TwistProfile(Pose2D(1.0, 1.0, 0.0), (0.0, 0.0, 1.0), 1.0, 3.0)
-    run = SyntheticRun(lab_grid(), traj, KIN, spec, duration_s=5.0)
+    run = SyntheticRun(LAB_SCENE, traj, KIN, spec, duration_s=5.0)
     for t in np.linspace(0.0, 5.0, 23):
         yaw, why = cal.yaw(run.imu_sample(t).mag)
         assert why == "" and abs(math.remainder(yaw - run.truth(t).yaw, 2 * math.pi)) < 1e-9
@@ -412,7 +410,7 @@ def test_magnetometer_corrects_yaw_only_when_enabled_and_calibrated():
     spec = dataclasses.replace(SensorSpec().noiseless(), scan_rate_hz=1.0, mag_field_T=field,
                                mag_hard_iron_T=hard, mag_soft_iron=soft)
     traj = TwistProfile(Pose2D(1.0, 1.0, 0.2), (0.0, 0.0, 0.0), 1.0, 1.0)
-    run = SyntheticRun(lab_grid(), traj, KIN, spec, duration_s=3.0)
+    run = SyntheticRun(LAB_SCENE, traj, KIN, spec, duration_s=3.0)
     wrong = Pose2D(1.0, 1.0, 0.35)  # 0.15 rad off
     on = Localizer(_params(use_magnetometer=True, magnetometer=mp), KIN, None, wrong, 0.0, CPR)
     run_localizer(run, on)

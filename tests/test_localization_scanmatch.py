@@ -12,17 +12,11 @@ from robotnav.control.kinematics import MecanumKinematics
 from robotnav.core.types import Pose2D
 from robotnav.localization import LocalizationParams, Localizer, ScanMatcher
 from robotnav.localization.localizer import deskew
-from robotnav.localization.synthetic import (
-    EllipsePatrol,
-    Person,
-    SensorSpec,
-    SyntheticRun,
-    TwistProfile,
-    add_boxes,
-    run_localizer,
-)
 from robotnav.maps.grid import OccupancyGrid
 from robotnav.maps.io import load_map
+from robotnav.sim.scene import Scene, box, pacer, post
+from robotnav.sim.streams import SensorSpec, SyntheticRun, run_localizer
+from robotnav.sim.trajectories import EllipsePatrol, Still, TwistProfile
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320
@@ -35,20 +29,9 @@ def lab(request) -> OccupancyGrid:
     return load_map(pathlib.Path(__file__).resolve().parents[1] / "config" / "maps" / "lab.yaml")
 
 
-class _Still:
-    def __init__(self, pose: Pose2D):
-        self.p = pose.as_array()
-
-    def pose_array(self, t):
-        return np.broadcast_to(self.p, np.shape(t) + (3,)).copy()
-
-    def twist_array(self, t):
-        return np.zeros(np.shape(t) + (3,))
-
-
-def _scan_points(world, pose, spec=None, seed=0, people=()):
+def _scan_points(scene: Scene, pose, spec=None, seed=0):
     spec = SensorSpec() if spec is None else spec
-    run = SyntheticRun(world, _Still(pose), KIN, spec, duration_s=0.2, seed=seed, people=people)
+    run = SyntheticRun(scene, Still(pose), KIN, spec, duration_s=0.2, seed=seed)
     return run.scan(0.0).points_base()
 
 
@@ -65,7 +48,7 @@ def _err(a: Pose2D, b: Pose2D):
 ])
 def test_scan_matching_recovers_a_known_offset_on_the_bundled_map(lab, truth, offset, noisy):
     spec = SensorSpec() if noisy else SensorSpec().noiseless()
-    pts = _scan_points(lab, truth, spec, seed=1)
+    pts = _scan_points(Scene(lab), truth, spec, seed=1)
     prior = Pose2D(truth.x + offset[0], truth.y + offset[1], truth.yaw + offset[2])
     res = ScanMatcher(lab, SM).match(pts, prior, prior_std_m=0.05, prior_std_rad=0.05)
     assert res.ok, res.reason
@@ -79,9 +62,9 @@ def test_scan_matching_recovers_a_known_offset_on_the_bundled_map(lab, truth, of
 
 def test_moving_people_and_unmapped_boxes_are_down_weighted(lab):
     truth = Pose2D(3.0, 2.5, 0.3)
-    world = add_boxes(lab, [(3.6, 4.0, 2.2, 2.6), (2.0, 2.3, 1.0, 1.6), (3.5, 3.9, 3.4, 4.0)])
-    people = [Person((2.2, 3.2), (2.2, 3.2), 0.0, 0.25), Person((3.9, 1.7), (3.9, 1.7), 0.0, 0.25)]
-    pts = _scan_points(world, truth, SensorSpec(), seed=2, people=people)
+    clutter = [box(3.8, 2.4, 0.4, 0.4), box(2.15, 1.3, 0.3, 0.6), box(3.7, 3.7, 0.4, 0.6)]
+    people = [post(2.2, 3.2, 0.25), post(3.9, 1.7, 0.25)]  # standing still
+    pts = _scan_points(Scene(lab, clutter, people), truth, SensorSpec(), seed=2)
     prior = Pose2D(truth.x - 0.06, truth.y + 0.05, truth.yaw + 0.04)
     res = ScanMatcher(lab, SM).match(pts, prior, 0.05, 0.05)
     assert res.ok and res.inlier_fraction < 0.95  # the clutter is there...
@@ -95,7 +78,7 @@ def test_a_corridor_is_degenerate_and_rejected():
     occ[:, :2] = occ[:, -2:] = True
     corridor = OccupancyGrid(occ, 0.05)
     truth = Pose2D(20.0, 1.0, 0.0)
-    pts = _scan_points(corridor, truth, SensorSpec(range_max_m=8.0), seed=3)
+    pts = _scan_points(Scene(corridor), truth, SensorSpec(range_max_m=8.0), seed=3)
     res = ScanMatcher(corridor, SM).match(pts, Pose2D(20.05, 1.0, 0.0), 0.03, 0.02)
     assert not res.ok and res.reason == "degenerate"
 
@@ -111,7 +94,7 @@ def test_a_scan_of_somewhere_else_is_rejected(lab):
 
 def test_deskewing_a_scan_taken_while_turning_and_driving(lab):
     traj = TwistProfile(Pose2D(2.0, 2.0, 0.0), (0.5, 0.0, 1.5), ramp_s=0.001, cruise_s=10.0)
-    run = SyntheticRun(lab, traj, KIN, SensorSpec().noiseless(), duration_s=2.0)
+    run = SyntheticRun(Scene(lab), traj, KIN, SensorSpec().noiseless(), duration_s=2.0)
     scan = run.scan(1.0)
     offs = scan.time_offsets
     ref = 0.5 * (offs.min() + offs.max())
@@ -133,7 +116,7 @@ def test_deskewing_a_scan_taken_while_turning_and_driving(lab):
 @pytest.mark.parametrize("direction", [0.0, 2.0, 4.0])
 def test_converges_from_a_wrong_initial_pose(lab, direction):
     traj = EllipsePatrol()
-    run = SyntheticRun(lab, traj, KIN, SensorSpec(), duration_s=4.0, seed=6)
+    run = SyntheticRun(Scene(lab), traj, KIN, SensorSpec(), duration_s=4.0, seed=6)
     s = traj.start
     sign = 1 if direction < 3 else -1
     wrong = Pose2D(s.x + 0.3 * math.cos(direction), s.y + 0.3 * math.sin(direction),
@@ -150,7 +133,7 @@ def test_converges_from_a_wrong_initial_pose(lab, direction):
 @pytest.mark.parametrize("direction", [0.0, 4.2])
 def test_a_rough_initial_pose_with_a_large_uncertainty_is_found_by_the_coarse_search(lab, direction):
     traj = EllipsePatrol()
-    run = SyntheticRun(lab, traj, KIN, SensorSpec(), duration_s=2.0, seed=6)
+    run = SyntheticRun(Scene(lab), traj, KIN, SensorSpec(), duration_s=2.0, seed=6)
     s = traj.start
     wrong = Pose2D(s.x + 0.45 * math.cos(direction), s.y + 0.45 * math.sin(direction),
                    s.yaw - math.radians(15))  # Gauss-Newton alone falls into a wrong minimum here
@@ -164,7 +147,7 @@ def test_a_rough_initial_pose_with_a_large_uncertainty_is_found_by_the_coarse_se
 
 def test_a_confident_but_wrong_filter_is_relocalised_by_consistent_matches(lab):
     traj = EllipsePatrol()
-    run = SyntheticRun(lab, traj, KIN, SensorSpec(), duration_s=4.0, seed=7)
+    run = SyntheticRun(Scene(lab), traj, KIN, SensorSpec(), duration_s=4.0, seed=7)
     s = traj.start
     p = dataclasses.replace(LocalizationParams(), initial_std_m=0.01, initial_std_rad=0.005)
     loc = Localizer(p, KIN, lab, Pose2D(s.x + 0.15, s.y - 0.1, s.yaw), 0.0, CPR)
@@ -176,10 +159,10 @@ def test_a_confident_but_wrong_filter_is_relocalised_by_consistent_matches(lab):
 
 
 def _patrol(lab, scan_matching: bool, duration=30.0):
-    world = add_boxes(lab, [(7.5, 7.9, 1.0, 1.4), (0.1, 0.5, 4.0, 4.6)])
+    scene = Scene(lab, [box(7.7, 1.2, 0.4, 0.4), box(0.3, 4.3, 0.4, 0.6)],  # unmapped boxes
+                  [pacer((3.0, 1.5), (3.0, 4.5), 0.5)])  # a person walking up and down
     traj = EllipsePatrol()
-    run = SyntheticRun(world, traj, KIN, SensorSpec(), duration_s=duration, seed=8,
-                       people=[Person((3.0, 1.5), (3.0, 4.5), 0.5)])
+    run = SyntheticRun(scene, traj, KIN, SensorSpec(), duration_s=duration, seed=8)
     loc = Localizer(LocalizationParams(scan_matching=scan_matching), KIN, lab, traj.start, 0.0, CPR)
     return run_localizer(run, loc)
 

@@ -5,14 +5,17 @@ import pytest
 
 from robotnav.control.kinematics import integrate_twist
 from robotnav.core.types import ZERO_TWIST, Pose2D, Twist2D
-from robotnav.perception import synthetic as syn
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
+from robotnav.sim import scene as sim
+from robotnav.sim.synthetic_scans import LidarModel, scan_from
 
-BOX_C, BOX_S = (6.0, 4.0), (0.4, 0.4)
+BOX_C, BOX_S = (6.0, 4.0), (0.5, 0.5)  # ten cells a side
+
+NOISELESS = LidarModel().noiseless()
 
 
-def _box_cells(grid, margin_m=0.1):
+def _box_cells(grid, margin_m=0.05):
     xy = grid.cell_to_world(*np.meshgrid(np.arange(grid.shape[1]), np.arange(grid.shape[0])))
     return (np.abs(xy[..., 0] - BOX_C[0]) <= BOX_S[0] / 2 + margin_m) & \
            (np.abs(xy[..., 1] - BOX_C[1]) <= BOX_S[1] / 2 + margin_m)
@@ -28,21 +31,21 @@ START = Pose2D(3.5, 4.2, 0.2)
 def _run(perc, world, t0, n, pose=START, twist=ZERO_TWIST, rng=None):
     rng = np.random.default_rng(0) if rng is None else rng
     for k in range(n):
-        scan = syn.synth_scan(world, t0 + 0.1 * k, pose, twist, rng=rng)
+        scan = scan_from(world, t0 + 0.1 * k, pose, twist, rng=rng)
         perc.update(scan, integrate_twist(pose, twist, float(scan.time_offsets[-1])), twist)
         pose = integrate_twist(pose, twist, 0.1)
     return pose
 
 
 def test_box_appears_in_costmap_then_clears_within_a_second():
-    static = syn.room()
-    world = syn.with_box(static, BOX_C, BOX_S)
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
     perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
     box = _box_cells(static)
     _run(perc, world, 0.0, 3)
     added = _added(perc, static)
     assert added[box].sum() >= 6                      # the visible faces are marked
-    assert not added[~_box_cells(static, 0.25)].any()  # nothing else (walls are the map's)
+    assert not added[~_box_cells(static, 0.2)].any()  # nothing else (walls are the map's)
     field = perc.costmap_field()
     assert field.distance_at(np.array([BOX_C[0] - 0.2, BOX_C[1]])) < 0.06
     assert not perc.costmap().is_free(np.array([BOX_C[0] - 0.25, BOX_C[1]]), 0.1)
@@ -53,7 +56,7 @@ def test_box_appears_in_costmap_then_clears_within_a_second():
     # take the box away: it must be gone within 10 scans (1 s at 10 Hz)
     cleared_after = None
     for k in range(10):
-        _run(perc, static, 1.0 + 0.1 * k, 1, rng=np.random.default_rng(k))
+        _run(perc, sim.Scene(static), 1.0 + 0.1 * k, 1, rng=np.random.default_rng(k))
         if not _added(perc, static).any():
             cleared_after = k + 1
             break
@@ -62,18 +65,18 @@ def test_box_appears_in_costmap_then_clears_within_a_second():
 
 
 def test_marks_stay_put_while_the_robot_drives_and_the_window_scrolls():
-    static = syn.room()
-    world = syn.with_box(static, BOX_C, BOX_S)
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
     perc = Perception(PerceptionParams(local_size_m=6.0), static, footprint_radius_m=0.25)
     _run(perc, world, 0.0, 25, pose=Pose2D(2.0, 3.0, 0.0), twist=Twist2D(0.4, 0.1, 0.3))
     added = _added(perc, static)
     assert added[_box_cells(static)].sum() >= 6
-    assert not added[~_box_cells(static, 0.25)].any()
+    assert not added[~_box_cells(static, 0.2)].any()
 
 
 def test_box_out_of_the_window_is_forgotten_and_clear_local_forgets_everything():
-    static = syn.room()
-    world = syn.with_box(static, BOX_C, BOX_S)
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
     perc = Perception(PerceptionParams(local_size_m=4.0), static, footprint_radius_m=0.25)
     _run(perc, world, 0.0, 3, pose=Pose2D(4.5, 4.0, 0.0))
     assert _added(perc, static).any()
@@ -87,17 +90,17 @@ def test_box_out_of_the_window_is_forgotten_and_clear_local_forgets_everything()
 
 
 def test_walls_seen_as_mapped_never_rebuild_the_costmap():
-    static = syn.room()
+    static = sim.room()
     perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
-    _run(perc, static, 0.0, 10, pose=Pose2D(3.0, 3.0, 0.0), twist=Twist2D(0.3, 0.0, 0.4))
+    _run(perc, sim.Scene(static), 0.0, 10, pose=Pose2D(3.0, 3.0, 0.0), twist=Twist2D(0.3, 0.0, 0.4))
     assert perc.costmap() is static
     assert perc.stats()["costmap_rebuilds"] == 0
     assert perc.costmap_field() is static.distance
 
 
 def test_costmap_is_rebuilt_only_when_the_layer_changed():
-    static = syn.room()
-    world = syn.with_box(static, BOX_C, BOX_S)
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
     perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
     _run(perc, world, 0.0, 5)
     first = perc.costmap()
@@ -108,10 +111,10 @@ def test_costmap_is_rebuilt_only_when_the_layer_changed():
 
 
 def test_self_hits_inside_the_footprint_are_ignored():
-    static = syn.room()
+    static = sim.room()
     perc = Perception(PerceptionParams(), static, footprint_radius_m=0.3)
     pose = Pose2D(5.0, 4.0, 0.0)
-    scan = syn.synth_scan(static, 0.0, pose, range_noise=0.0)
+    scan = scan_from(sim.Scene(static), 0.0, pose, lidar=NOISELESS)
     r = np.array(scan.ranges)
     r[100:140] = 0.22  # the robot's own mast, inside its footprint
     scan = type(scan)(stamp=scan.stamp, angles=scan.angles, ranges=r,
@@ -124,23 +127,23 @@ def test_self_hits_inside_the_footprint_are_ignored():
 
 @pytest.mark.parametrize("res", [0.05, 0.025, 0.1])
 def test_layer_resolution_may_differ_from_the_map(res):
-    static = syn.room()
-    world = syn.with_box(static, BOX_C, BOX_S)
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
     perc = Perception(PerceptionParams(local_resolution_m=res), static, footprint_radius_m=0.25)
     _run(perc, world, 0.0, 3)
     added = _added(perc, static)
     assert added[_box_cells(static)].sum() >= 4
-    assert not added[~_box_cells(static, 0.1 + res)].any()
+    assert not added[~_box_cells(static, 0.05 + res)].any()
 
 
 def test_map_with_an_offset_origin():
     import dataclasses
     shift = np.array([-3.0, -2.0])
-    static = dataclasses.replace(syn.room(), origin=Pose2D(*shift))
-    world = syn.with_box(static, np.add(BOX_C, shift), BOX_S)
+    static = sim.room(origin_xy=tuple(shift))
+    world = sim.Scene(static, [sim.box(*np.add(BOX_C, shift), *BOX_S)])
     perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
     _run(perc, world, 0.0, 3, pose=Pose2D(3.5 + shift[0], 4.2 + shift[1], 0.2))
     added = _added(perc, static)
     near = _box_cells(dataclasses.replace(static, origin=Pose2D()))  # same cells, unshifted test
     assert added[near].sum() >= 6
-    assert not added[~_box_cells(dataclasses.replace(static, origin=Pose2D()), 0.25)].any()
+    assert not added[~_box_cells(dataclasses.replace(static, origin=Pose2D()), 0.2)].any()

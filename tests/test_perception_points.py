@@ -7,10 +7,13 @@ import pytest
 
 from robotnav.control.kinematics import integrate_twist
 from robotnav.core.types import LaserScan, Pose2D, Twist2D
-from robotnav.perception import synthetic as syn
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
 from robotnav.perception.scan_points import reference_time, scan_to_points
+from robotnav.sim import scene as sim
+from robotnav.sim.synthetic_scans import LidarModel, scan_from
+
+NOISELESS = LidarModel().noiseless()
 
 
 def _scan(ranges, angles=None, mount=None, offsets=None):
@@ -33,7 +36,7 @@ def test_invalid_ranges_are_dropped_and_counted():
 
 
 def test_perception_survives_a_scan_of_only_invalid_beams():
-    grid = syn.room()
+    grid = sim.room()
     perc = Perception(PerceptionParams(), grid, footprint_radius_m=0.2)
     scan = _scan([np.nan, np.inf, 0.0, 0.0, -np.inf])
     out = perc.update(scan, Pose2D(5.0, 4.0, 0.0))
@@ -43,7 +46,7 @@ def test_perception_survives_a_scan_of_only_invalid_beams():
 
 
 def test_invalid_beams_never_mark_the_costmap():
-    grid = syn.room()
+    grid = sim.room()
     perc = Perception(PerceptionParams(), grid, footprint_radius_m=0.2)
     n = 720
     angles = -math.pi + np.arange(n) * 2 * math.pi / n
@@ -71,9 +74,9 @@ def _line_residual(pts):
 
 @pytest.mark.parametrize("twist", [Twist2D(0.0, 0.0, 2.0), Twist2D(0.4, 0.2, -1.5)])
 def test_deskew_straightens_a_wall_scanned_while_rotating(twist):
-    world = syn.room()
+    world = sim.Scene(sim.room())
     start = Pose2D(4.0, 4.0, 0.3)
-    scan = syn.synth_scan(world, 0.0, start, twist, range_noise=0.0)
+    scan = scan_from(world, 0.0, start, twist, lidar=NOISELESS)
     end = integrate_twist(start, twist, float(scan.time_offsets[-1]))
     assert reference_time(scan) == pytest.approx(scan.time_offsets[-1])
 
@@ -95,10 +98,10 @@ def test_deskew_straightens_a_wall_scanned_while_rotating(twist):
 
 
 def test_deskew_with_pose_at_start():
-    world = syn.room()
+    world = sim.Scene(sim.room())
     twist = Twist2D(0.0, 0.0, 2.0)
     start = Pose2D(4.0, 4.0, 0.0)
-    scan = syn.synth_scan(world, 0.0, start, twist, range_noise=0.0)
+    scan = scan_from(world, 0.0, start, twist, lidar=NOISELESS)
     sp = scan_to_points(scan, start, twist, pose_at="start")
     assert sp.t_ref == scan.stamp
     wall = sp.points_map[(sp.points_map[:, 0] > 9.0) & (np.abs(sp.points_map[:, 1] - 4.0) < 3.0)]

@@ -21,7 +21,6 @@ initial error.
 from __future__ import annotations
 
 import math
-import pathlib
 import time
 
 import numpy as np
@@ -35,29 +34,26 @@ from robotnav.localization.ekf import ODOM, MecanumEKF, ProcessNoise
 from robotnav.localization.localizer import Localizer
 from robotnav.localization.params import LocalizationParams
 from robotnav.localization.scanmatch import ScanMatcher
-from robotnav.localization.synthetic import (
-    EllipsePatrol,
-    Person,
-    SensorSpec,
-    SyntheticRun,
-    add_boxes,
-    lab_grid,
-    run_localizer,
-)
+from robotnav.maps.bundled import bundled_map_path
+from robotnav.maps.io import load_map
+from robotnav.sim.scene import Scene, box, pacer
+from robotnav.sim.streams import SensorSpec, SyntheticRun, run_localizer
+from robotnav.sim.trajectories import EllipsePatrol, Still
 
 KIN = MecanumKinematics(0.0485, 0.095, 0.105)
 CPR = 1320
-LAB_YAML = pathlib.Path(__file__).resolve().parents[2] / "config" / "maps" / "lab.yaml"
-CLUTTER = [(7.5, 7.9, 1.0, 1.4), (0.1, 0.5, 4.0, 4.6), (2.9, 3.3, 5.5, 5.9)]
-PEOPLE = [Person((3.0, 1.5), (3.0, 4.5), 0.5), Person((6.0, 5.2), (7.5, 1.5), 0.4)]
+LAB_YAML = bundled_map_path("lab")
+CLUTTER = [box(7.7, 1.2, 0.4, 0.4), box(0.3, 4.3, 0.4, 0.6), box(3.1, 5.7, 0.4, 0.4)]  # unmapped
+PEOPLE = [pacer((3.0, 1.5), (3.0, 4.5), 0.5), pacer((6.0, 5.2), (7.5, 1.5), 0.4)]
 
 
 def lab_map():
-    try:
-        from robotnav.maps.io import load_map
-        return load_map(LAB_YAML)
-    except Exception:  # noqa: BLE001 - the bundled map is optional here; the synthetic one is equivalent
-        return lab_grid()
+    return load_map(LAB_YAML)
+
+
+def patrol_scene(grid) -> Scene:
+    """The lab with unmapped boxes and two people walking back and forth."""
+    return Scene(grid, CLUTTER, PEOPLE)
 
 
 def _bench_ekf(repeat: int) -> dict:
@@ -95,8 +91,8 @@ def _bench_ekf(repeat: int) -> dict:
 def _stack_cycles(grid, duration_s: float, seed: int = 11) -> list[tuple[float, list]]:
     """A patrol's messages as the control loop hands them over at 20 Hz: per cycle the newest
     wheel report, every IMU sample and the newest scan that arrived during the cycle."""
-    run = SyntheticRun(add_boxes(grid, CLUTTER), EllipsePatrol(), KIN, SensorSpec(),
-                       duration_s=duration_s, seed=seed, people=PEOPLE)
+    run = SyntheticRun(patrol_scene(grid), EllipsePatrol(), KIN, SensorSpec(),
+                       duration_s=duration_s, seed=seed)
     cycles, cur, t_next = [], {"wheel": None, "imu": [], "scan": None}, 0.05
     for arrival, kind, msg in run.events():
         while arrival > t_next:
@@ -145,16 +141,7 @@ def _bench_cycle(grid, duration_s: float, repeat: int) -> dict:
 
 def _scan_at(grid, pose: Pose2D, seed: int = 3):
     spec = SensorSpec(scan_rate_hz=10.0)
-
-    class Still:
-        def pose_array(self, t):
-            t = np.asarray(t, dtype=float)
-            return np.broadcast_to(pose.as_array(), t.shape + (3,)).copy()
-
-        def twist_array(self, t):
-            return np.zeros(np.shape(t) + (3,))
-
-    run = SyntheticRun(grid, Still(), KIN, spec, duration_s=0.2, seed=seed)
+    run = SyntheticRun(Scene(grid), Still(pose), KIN, spec, duration_s=0.2, seed=seed)
     scan = run.scan(0.0)
     return scan.points_base()
 
@@ -229,9 +216,8 @@ class _Timed:
 
 def patrol(grid, duration_s: float, scan_matching: bool, seed: int = 11,
            initial_error: Pose2D | None = None, gyro_bias_state: bool = True) -> dict:
-    world = add_boxes(grid, CLUTTER)
     traj = EllipsePatrol()
-    run = SyntheticRun(world, traj, KIN, SensorSpec(), duration_s=duration_s, seed=seed, people=PEOPLE)
+    run = SyntheticRun(patrol_scene(grid), traj, KIN, SensorSpec(), duration_s=duration_s, seed=seed)
     start = traj.start if initial_error is None else traj.start.compose(initial_error)
     params = LocalizationParams(scan_matching=scan_matching, estimate_gyro_bias=gyro_bias_state)
     loc = Localizer(params, KIN, grid, start, 0.0, CPR)

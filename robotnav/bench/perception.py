@@ -20,27 +20,28 @@ import numpy as np
 from robotnav.bench import median_ms
 from robotnav.control.kinematics import integrate_twist
 from robotnav.core.types import Pose2D, Twist2D
-from robotnav.perception import synthetic as syn
 from robotnav.perception.clusters import find_clusters
 from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
 from robotnav.perception.scan_points import scan_to_points
 from robotnav.perception.tracking import Tracker
+from robotnav.sim import scene as sim
+from robotnav.sim.synthetic_scans import scan_from
 
 TARGET_STEP_MS = 1.5
 
 
 def _scene(n_scans: int):
-    static = syn.room()
-    world = syn.with_box(static, (6.0, 5.5), (0.4, 0.4))
-    circles = (syn.MovingCircle(6.0, 1.0, 0.0, 0.3, 0.2), syn.MovingCircle(8.5, 4.5, -1.2, 0.0, 0.25))
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(6.0, 5.5, 0.5, 0.5)],
+                      [sim.walker(6.0, 1.0, 0.0, 0.3, 0.2), sim.walker(8.5, 4.5, -1.2, 0.0, 0.25)])
     rng = np.random.default_rng(7)
     twist = Twist2D(0.3, 0.0, 0.2)
     pose = Pose2D(2.5, 3.5, 0.1)
     frames = []
     for k in range(n_scans):
-        scan = syn.synth_scan(world, 0.1 * k, pose, twist, circles=circles, rng=rng)
+        scan = scan_from(world, 0.1 * k, pose, twist, rng=rng)
         frames.append((scan, integrate_twist(pose, twist, float(scan.time_offsets[-1]))))
         pose = integrate_twist(pose, twist, 0.1)
     return static, frames, twist

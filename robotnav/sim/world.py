@@ -25,16 +25,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from robotnav.control.kinematics import body_arc, kinematics_for
 from robotnav.core.types import Pose2D, wrap_angle
 from robotnav.maps.grid import OccupancyGrid
-from robotnav.sim.obstacles import Obstacle, ObstacleSet
+from robotnav.sim.obstacles import Obstacle
 from robotnav.sim.params import SimParams
-from robotnav.sim.raycast import RayCaster
+from robotnav.sim.scene import Scene
 
 TWO_PI = 2.0 * math.pi
 CONTACT_RELEASE_M = 0.02
@@ -74,39 +74,22 @@ class CollisionEvent:
                 "what": self.what}
 
 
-def rasterise(grid: OccupancyGrid, shapes: list[Obstacle]) -> np.ndarray:
-    """Cells of ``grid`` whose centre lies inside any of the (standing) shapes."""
-    mask = np.zeros(grid.shape, dtype=bool)
-    if not shapes:
-        return mask
-    iy, ix = np.indices(grid.shape)
-    centres = grid.cell_to_world(ix, iy)
-    px, py = centres[..., 0], centres[..., 1]
-    for s in shapes:  # per shape, vectorised over cells
-        cx, cy = s.position(0.0)
-        if s.shape == "circle":
-            mask |= np.hypot(px - cx, py - cy) <= s.radius_m
-        else:
-            mask |= (np.abs(px - cx) <= s.half_x_m) & (np.abs(py - cy) <= s.half_y_m)
-    return mask
-
-
 class World:
     """Truth: the world's geometry, the robot's physical state, collisions, pose history."""
 
     def __init__(self, static_map: OccupancyGrid, robot: RobotSpec, start: Pose2D, *,
-                 static_additions: list[Obstacle] = (), obstacles: list[Obstacle] = (),
+                 static_additions: Sequence[Obstacle] = (), obstacles: Sequence[Obstacle] = (),
                  params: SimParams | None = None, rng: np.random.Generator | None = None,
                  t0: float = 0.0) -> None:
         params = SimParams() if params is None else params
+        self.scene = Scene(static_map, static_additions, obstacles)
         self.static_map = static_map
         self.robot = robot
         self.params = params
-        self.additions = list(static_additions)
-        self.obstacles = ObstacleSet(list(obstacles))
-        occ = static_map.occupied | rasterise(static_map, self.additions)
-        self.grid = static_map.with_occupied(occ)  # the world's own occupancy (map + additions)
-        self.caster = RayCaster.from_grid(self.grid)
+        self.additions = self.scene.additions
+        self.obstacles = self.scene.obstacles
+        self.grid = self.scene.grid  # the world's own occupancy (map + additions)
+        self.caster = self.scene.caster
         self._res = self.grid.resolution
         self._ox, self._oy = self.grid.origin.x, self.grid.origin.y
         padded = np.pad(self.grid.distance.values, 1, mode="constant", constant_values=0.0)
@@ -116,7 +99,6 @@ class World:
         self.dt_s = 1.0 / params.physics_rate_hz
         self._t0 = float(t0)
         self._obs = self.obstacles.obstacles
-        self._packed_obstacles = self.obstacles.packed()
         self._cache_len = 1000
         self._cache_n0 = -10 ** 9
         self._cache: list = []
@@ -260,13 +242,12 @@ class World:
              max_range_m: float) -> np.ndarray:
         """True ranges of beams cast from the laser at the robot's pose at each beam's time.
 
-        One compiled pass (:meth:`RayCaster.scan`): the pose at each beam's time from the pose
+        One compiled pass (:meth:`Scene.ranges`): the pose at each beam's time from the pose
         history, the static world, and the moving obstacles at that time.
         """
         times = np.asarray(times, dtype=float)
-        return self.caster.scan(self._history_rows(float(times.min()) if times.size else self.t),
-                                times, angles_laser, (mount.x, mount.y, mount.yaw), max_range_m,
-                                self._packed_obstacles)
+        return self.scene.ranges(self._history_rows(float(times.min()) if times.size else self.t),
+                                 times, angles_laser, mount, max_range_m)
 
     # ---------------------------------------------------------------------------- history
     def _record(self) -> None:
