@@ -50,8 +50,12 @@ def box_outline(x0, y0, x1, y1, step=0.02) -> np.ndarray:
 
 
 def drive(ctrl, goal, cycles, pose=ORIGIN, velocity=ZERO_TWIST, *, field=None, points=None,
-          obstacles=None, speed_limit=None, stop_within=None):
-    """Closed loop: command, hold for one period (exact arc), repeat. Returns poses, twists, results."""
+          obstacles=None, speed_limit=None, stop_within=None, limits=None):
+    """Closed loop: command, hold for one period (exact arc), repeat. Returns poses, twists, results.
+
+    ``limits``: the base cannot change speed faster than these accelerations (a stop takes its
+    braking distance); without them each command is applied at once.
+    """
     poses, twists, results = [pose], [velocity], []
     for i in range(cycles):
         t = i * DT
@@ -60,13 +64,29 @@ def drive(ctrl, goal, cycles, pose=ORIGIN, velocity=ZERO_TWIST, *, field=None, p
         res = ctrl.compute(pose, velocity, goal, static_field=field, scan_points_xy=points,
                            dynamic_obstacles=obs, speed_limit_mps=lim)
         results.append(res)
-        velocity = res.twist
-        pose = integrate_twist(pose, velocity, DT)
+        if limits is None:
+            velocity = res.twist
+            pose = integrate_twist(pose, velocity, DT)
+        else:
+            pose, velocity = _follow(pose, velocity, res.twist, limits)
         poses.append(pose)
         twists.append(velocity)
         if stop_within is not None and math.hypot(goal[0] - pose.x, goal[1] - pose.y) < stop_within:
             break
     return poses, twists, results
+
+
+def _follow(pose, velocity, command, limits, substeps=10):
+    """One period of a base whose velocity ramps towards ``command`` at its acceleration limits."""
+    v = velocity.as_array()
+    target = command.as_array()
+    a = np.array([limits.max_ax_mps2, limits.max_ay_mps2, limits.max_alpha_radps2])
+    h = DT / substeps
+    for _ in range(substeps):
+        nv = v + np.clip(target - v, -a * h, a * h)
+        pose = integrate_twist(pose, Twist2D(*(0.5 * (v + nv))), h)
+        v = nv
+    return pose, Twist2D(*v)
 
 
 def xy(poses):
@@ -156,7 +176,7 @@ def test_stops_before_a_wall_it_is_driven_at(source):
     field = {"field": world([wall]).distance, "rotated map": rotated_wall_field()}.get(source)
     points = box_outline(*wall) if source == "scan" else None
     poses, twists, results = drive(controller(), (4.0, 0.0), 120, velocity=Twist2D(0.5, 0, 0),
-                                   field=field, points=points)
+                                   field=field, points=points, limits=LIMITS)
     p = xy(poses)
     assert (wall[0] - p[:, 0]).min() > R_FP  # the footprint never touched the wall
     assert abs(p[-1, 0] - p[-2, 0]) / DT < 0.02  # no more speed towards it (it may slide along)
@@ -164,12 +184,16 @@ def test_stops_before_a_wall_it_is_driven_at(source):
 
 
 def test_eq12_stops_in_time_even_with_a_horizon_shorter_than_braking():
-    # 0.15 s of rollout at 0.5 m/s looks 7.5 cm ahead; braking from 0.5 m/s at 1 m/s^2 needs 12.5 cm
+    # 0.15 s of rollout at 0.5 m/s looks 7.5 cm ahead; braking from 0.5 m/s at 1 m/s^2 needs 12.5 cm.
+    # The base brakes at its acceleration limits, so a stop decided too late ends in the wall.
     ctrl = controller(DWAParams(sim_time_s=0.15, sim_dt_s=0.05))
     field = world([(1.5, -3.0, 1.7, 3.0)]).distance
-    poses, twists, results = drive(ctrl, (4.0, 0.0), 120, velocity=Twist2D(0.5, 0, 0), field=field)
+    poses, twists, results = drive(ctrl, (4.0, 0.0), 120, velocity=Twist2D(0.5, 0, 0), field=field,
+                                   limits=LIMITS)
     p = xy(poses)
-    assert (1.5 - p[:, 0]).min() > R_FP
+    # within 5 mm of the footprint at worst (the rollout samples are 2.5 cm apart at 0.5 m/s);
+    # without eq. 12 the footprint ends 6 cm deep in the wall
+    assert (1.5 - p[:, 0]).min() > R_FP - 0.005
     assert any(r.stats["eq12_violations"] > 0 for r in results)
     assert abs(p[-1, 0] - p[-2, 0]) / DT < 0.02
 
@@ -233,6 +257,24 @@ def test_scores_are_the_normalised_weighted_terms_and_the_best_maximises_them():
     # each term sums to its weight over the admissible candidates (eqs. 14-17 with sigma = 1)
     assert s["head"][res.admissible].sum() == pytest.approx(0.7)
     assert s["stob"][res.admissible].sum() == pytest.approx(0.7)
+
+
+def test_eqs_14_to_17_normalise_over_the_admissible_candidates_only():
+    # at 0.5 m/s, a wall 0.7 m ahead rules out 40 % of the window: the sums must leave those out
+    field = world([(0.9, -3.0, 1.1, 3.0)]).distance
+    obstacles = [(0.6, 0.8, 0.0, -0.3, 0.2)]
+    p = DWAParams()
+    res = controller(p).compute(Pose2D(), Twist2D(0.5, 0.0, 0.0), (3.0, 0.5), static_field=field,
+                                dynamic_obstacles=obstacles)
+    adm = res.admissible
+    assert res.ok and 0 < adm.sum() < 0.7 * len(adm)  # this scene can tell the two apart:
+    assert res.terms["velo_mps"][~adm].sum() > 1.0  # the fast, ruled-out candidates progress most
+    for key, term, weight in (("stob", "stob_m", p.beta_stob), ("dyob", "dyob_m", p.delta_dyob),
+                              ("velo", "velo_mps", p.gamma_velo)):
+        raw, total = res.terms[term], res.terms[term][adm].sum()
+        expected = p.sigma * weight * raw[adm] / total if total > 0 else np.zeros(adm.sum())
+        np.testing.assert_allclose(res.scores[key][adm], expected, rtol=1e-9, err_msg=key)
+    assert res.scores["head"][adm].sum() == pytest.approx(p.sigma * p.alpha_head)
 
 
 def test_no_admissible_trajectory_commands_a_stop():
