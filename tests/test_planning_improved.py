@@ -199,3 +199,38 @@ def test_planner_accepts_a_new_grid_cheaply_built():
     second = make_planner("improved", costmap, None, R).plan((0.6, 0.6), (4.4, 4.4))
     assert_collision_free(costmap, second.path.points, R)
     assert np.min(np.hypot(*(second.path.points - mid).T)) > R
+
+
+def _bezier(p0, p1, p2, p3, t):
+    """Eq. 5, written out: B(t) = (1-t)^3 P0 + 3(1-t)^2 t P1 + 3(1-t) t^2 P2 + t^3 P3."""
+    t = t[:, None]
+    return (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * p1 + 3 * (1 - t) * t ** 2 * p2 + t ** 3 * p3
+
+
+def _to_segment(pts, a, b):
+    t = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return np.hypot(*(pts - (a + t[:, None] * (b - a))).T)
+
+
+@pytest.mark.parametrize("turn_deg, h", [(90.0, 0.5), (45.0, 0.3), (120.0, 0.6)])
+def test_a_corner_is_cut_by_the_cubic_bezier_of_eq_5(turn_deg, h):
+    grid = OccupancyGrid(np.zeros((200, 200), dtype=bool), 0.05)  # free: no curve is tightened
+    pg = PlanningGrid(grid, 0.1)
+    a = math.radians(turn_deg)
+    k = np.array([100.0, 100.0])
+    u_in, u_out = np.array([1.0, 0.0]), np.array([math.cos(a), math.sin(a)])
+    kp = np.array([k - 40 * u_in, k, k + 40 * u_out])
+    cut_m = 0.8
+    pts, kept = smooth(kp, pg, handle_ratio=h, max_cut_m=cut_m, spacing_m=0.05)
+    assert kept == 0
+    d = cut_m / grid.resolution  # 16 cells: below half of either 40-cell leg
+    p0, p1, p2, p3 = k - d * u_in, k - (1 - h) * d * u_in, k + (1 - h) * d * u_out, k + d * u_out
+    curve = _bezier(p0, p1, p2, p3, np.linspace(0.0, 1.0, 20001))
+    on_curve = np.hypot(*(pts[:, None, :] - curve[None]).transpose(2, 0, 1)).min(axis=1)
+    on_legs = np.minimum(_to_segment(pts, kp[0], p0), _to_segment(pts, p3, kp[2]))
+    # every point is on eq. 5's curve or a leg (to 1 mm: a chord between two samples may be split)
+    assert np.minimum(on_curve, on_legs).max() < 0.02
+    # and the curve is all there: no part of it is further than the output spacing from a point
+    gap = np.hypot(*(curve[::50, None, :] - pts[None]).transpose(2, 0, 1)).min(axis=1)
+    assert gap.max() <= 1.0 + 1e-9  # 0.05 m = one cell
+    assert (on_curve < 2e-3).sum() > 10  # (this test is about the curve, not the legs)
