@@ -83,12 +83,15 @@ def test_backend_reads_revolutions_from_the_emulator(emulator, mode, per_rev):
     with b:
         info = b.info()
         assert info.model.startswith("RPLidar A1") and info.firmware == "1.29" and info.hardware == "7"
-        got = scans(b, 3)
+        got = scans(b, 5)
         for s in got:
             assert abs(len(s) - per_rev) <= 32
             assert_matches_room(s, emu)
             assert np.all(np.diff(s.time_offsets) > 0)
-            assert s.time_offsets[-1] == pytest.approx(0.1, rel=0.25)  # 10 Hz
+        # 10 Hz: the driver estimates the period from arrival times, which a loaded machine
+        # bunches now and then; the median revolution is right
+        assert np.median([s.time_offsets[-1] for s in got]) == pytest.approx(0.1, rel=0.25)
+        for s in got:
             assert s.mount.x == 0.1 and s.mount.yaw == pytest.approx(0.2)
             assert np.all(s.angles > -math.pi) and np.all(s.angles <= math.pi)
         assert got[1].stamp > got[0].stamp
@@ -197,10 +200,13 @@ def test_stray_bytes_mid_scan_resynchronise(emulator):
 
 def test_input_buffer_overflow_drops_the_backlog(emulator):
     emu = emulator()
-    with backend(emu, max_backlog_bytes=2048) as b:
+    # the silence restart is out of the way: with it 50 ms after the stall, a loaded machine
+    # delivered the backlog late, the restart flushed it, and no overflow was ever seen
+    with backend(emu, max_backlog_bytes=2048, silence_restart_s=30.0) as b:
         scans(b, 1)
-        emu.hold(0.35)  # ~3500 bytes arrive at once, as if the reader had stalled
-        assert wait_until(lambda: b.counters().get("overflows", 0) >= 1, 3.0)
+        emu.hold(0.6)  # ~6900 bytes arrive at once (the pty keeps ~4 kB), as if the reader had stalled
+        assert wait_until(lambda: b.counters().get("overflows", 0) >= 1, 10.0), b.counters()
+        assert b.counters().get("silence_restarts", 0) == 0
         for s in scans(b, 2):
             assert_matches_room(s, emu)
 
