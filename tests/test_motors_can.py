@@ -118,7 +118,7 @@ def test_bus_off_is_reported_after_the_link_timeout_and_recovers(channel):
         # on a loaded machine is not this test's business
         timeout_s = LINK_TIMEOUT_S
         m = re.search(r"no data from the motor controller for ([0-9.]+) s", reason)
-        assert m and float(m.group(1)) > timeout_s, reason
+        assert m and float(m.group(1)) >= timeout_s, reason  # (printed to the millisecond)
         assert t_down >= t_off
         e.reconnect()
         wait_for(lambda: d.health().ok, 10.0, "link back up")
