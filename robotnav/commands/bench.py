@@ -6,7 +6,7 @@ import importlib
 import json
 import pathlib
 
-BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar")
+BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar", "loop")
 
 
 def add_parser(sub):

@@ -167,7 +167,8 @@ class _MissionBody:
 
     def cycle(self, now: float, stages) -> bool:
         keep = self.stack.cycle(now, stages)
-        self.m.recorder.on_cycle(now, self.stack)
+        with stages("recorder"):
+            self.m.recorder.on_cycle(now, self.stack)
         if self.progress is not None and now >= self._next_progress:
             self.progress(self.m)
             self._next_progress = now + self.every_s

@@ -1,0 +1,117 @@
+"""``robotnav bench loop``: the full stack's control cycle in the simulator, normalised.
+
+One run of ``config/scenarios/lab_dynamic.yaml`` with the default simulation config
+(``config/sim.yaml``) at 20 Hz, as fast as the CPU allows: the stack's cycle time (what the robot
+runs: sensors, localisation, perception, navigation, safety, motors), each stage's p50/p99, the
+overruns of the 50 ms period, and the simulator's speed (simulated time / wall time, physics and
+ground-truth recorder included). The reference workload (the heapq A* baseline of
+``bench planning``) is timed before and after the run; every time is also given normalised to a
+machine where the reference takes 64 ms (``figure * 64 / reference_ms``; speeds the other way).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pathlib
+import statistics
+import time
+
+import numpy as np
+
+from robotnav.bench import normalised, reference_ms
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SCENARIO = ROOT / "config" / "scenarios" / "lab_dynamic.yaml"
+CONFIG = ROOT / "config" / "sim.yaml"
+RATE_HZ = 20.0
+STACK_STAGES = ("sensors", "localization", "perception", "navigation", "safety", "motors")
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q)) if len(a) else 0.0
+
+
+def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CONFIG) -> tuple[dict, dict]:
+    """Run the scenario once; return (the mission's result, per-stage samples in ms)."""
+    from robotnav.config import load_config
+    from robotnav.runtime.sim_harness import Mission
+    from robotnav.runtime.wiring import build_sim_stack
+    from robotnav.sim.scenario import load_scenario
+
+    cfg = load_config(config_path)
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate_hz))
+    scenario = load_scenario(scenario_path, cfg.geometry.footprint_radius_m,
+                             unknown_is_occupied=cfg.map.unknown_is_occupied)
+    mission = Mission(cfg, scenario)
+    result = mission.run(build_sim_stack, mode=cfg.navigation.mode)
+    samples = {k: np.array(v) * 1e3 for k, v in mission.loop.stages.samples.items()}
+    samples["loop_cycle"] = np.array(mission.loop.cycle_s) * 1e3
+    return result, samples
+
+
+def run(quick: bool = False) -> dict:
+    from robotnav.planning import warm_up
+
+    warm_up()
+    load = os.getloadavg()[0]
+    ref_before = reference_ms(3 if quick else 5)
+    wall0 = time.perf_counter()
+    result, samples = run_mission()
+    wall = time.perf_counter() - wall0
+    ref_after = reference_ms(3 if quick else 5)
+    ref = statistics.median([ref_before, ref_after])
+
+    period_ms = 1e3 / RATE_HZ
+    cycles = len(samples["loop_cycle"])
+    # the stack's own cycle: the sum of its stages, cycle by cycle (the harness's recorder is not
+    # part of the robot's cycle)
+    stack = np.zeros(cycles)
+    for name in STACK_STAGES:
+        if name in samples and len(samples[name]) == cycles:
+            stack += samples[name]
+    loop = samples["loop_cycle"]
+    sim_s, mission_wall = float(result["time_s"]), float(result["wall_s"])
+    rtf = sim_s / max(mission_wall, 1e-9)
+    out = {
+        "scenario": SCENARIO.stem, "rate_hz": RATE_HZ, "cycles": cycles,
+        "reference_ms": round(ref, 3), "reference_ms_before": round(ref_before, 3),
+        "reference_ms_after": round(ref_after, 3), "load_average_1min": round(load, 2),
+        "cycle_ms_p50": round(_pct(stack, 50), 4), "cycle_ms_p99": round(_pct(stack, 99), 4),
+        "cycle_ms_max": round(float(stack.max()) if cycles else 0.0, 4),
+        "overruns": int((stack > period_ms).sum()),
+        "loop_cycle_ms_p50": round(_pct(loop, 50), 4), "loop_cycle_ms_p99": round(_pct(loop, 99), 4),
+        "loop_overruns": int((loop > period_ms).sum()),
+        "stage_ms": {k: {"p50": round(_pct(v, 50), 4), "p99": round(_pct(v, 99), 4)}
+                     for k, v in samples.items() if k != "loop_cycle"},
+        "realtime_factor": round(rtf, 2),
+        "sim_time_s": sim_s, "mission_wall_s": mission_wall, "bench_wall_s": round(wall, 3),
+        "reached": result["reached"], "collisions": result["collisions"],
+    }
+    out["cycle_ms_p50_normalised"] = round(normalised(out["cycle_ms_p50"], ref), 4)
+    out["cycle_ms_p99_normalised"] = round(normalised(out["cycle_ms_p99"], ref), 4)
+    out["loop_cycle_ms_p50_normalised"] = round(normalised(out["loop_cycle_ms_p50"], ref), 4)
+    out["loop_cycle_ms_p99_normalised"] = round(normalised(out["loop_cycle_ms_p99"], ref), 4)
+    out["realtime_factor_normalised"] = round(rtf * ref / 64.0, 2)
+    out["stage_ms_normalised"] = {k: {q: round(normalised(v, ref), 4) for q, v in d.items()}
+                                  for k, d in out["stage_ms"].items()}
+    _print(out)
+    return out
+
+
+def _print(o: dict) -> None:
+    print(f"lab_dynamic at {o['rate_hz']:g} Hz: {o['cycles']} cycles, "
+          f"{'reached' if o['reached'] else 'NOT reached'}, collisions {o['collisions']}; "
+          f"reference {o['reference_ms']:.1f} ms (before {o['reference_ms_before']:.1f}, after "
+          f"{o['reference_ms_after']:.1f}), load average {o['load_average_1min']}")
+    print("| figure | raw | normalised (reference 64 ms) |")
+    print("|---|---|---|")
+    print(f"| stack cycle p50 (ms) | {o['cycle_ms_p50']:.3f} | {o['cycle_ms_p50_normalised']:.3f} |")
+    print(f"| stack cycle p99 (ms) | {o['cycle_ms_p99']:.3f} | {o['cycle_ms_p99_normalised']:.3f} |")
+    print(f"| loop cycle p50 (ms, + recorder) | {o['loop_cycle_ms_p50']:.3f} | {o['loop_cycle_ms_p50_normalised']:.3f} |")
+    print(f"| loop cycle p99 (ms, + recorder) | {o['loop_cycle_ms_p99']:.3f} | {o['loop_cycle_ms_p99_normalised']:.3f} |")
+    for k, d in o["stage_ms"].items():
+        n = o["stage_ms_normalised"][k]
+        print(f"| {k} p50 / p99 (ms) | {d['p50']:.3f} / {d['p99']:.3f} | {n['p50']:.3f} / {n['p99']:.3f} |")
+    print(f"| realtime factor | {o['realtime_factor']:.1f}x | {o['realtime_factor_normalised']:.1f}x |")
+    print(f"overruns of the {1e3 / o['rate_hz']:.0f} ms period: stack {o['overruns']}, loop {o['loop_overruns']}")
