@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import functools
 import pathlib
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
-import cantools
-from cantools.database.errors import DecodeError as _CantoolsDecodeError
-from cantools.database.errors import EncodeError as _CantoolsEncodeError
+if TYPE_CHECKING:  # cantools is imported when a catalogue is loaded: importing a driver stays cheap
+    import cantools
 
 DBC_PATH = pathlib.Path(__file__).with_name("robotnav.dbc")
 
@@ -34,6 +33,9 @@ class Catalog:
     """Codes, lengths, encoding and decoding of every message in the DBC."""
 
     def __init__(self, db: cantools.database.can.Database) -> None:
+        from cantools.database.errors import DecodeError, EncodeError
+
+        self._decode_error, self._encode_error = DecodeError, EncodeError
         self.db = db
         self._by_code = {}
         for m in db.messages:
@@ -85,7 +87,7 @@ class Catalog:
         msg = self.message(name_or_code)
         try:
             return bytes(msg.encode(dict(signals), scaling=scaling, padding=False, strict=True))
-        except (_CantoolsEncodeError, KeyError, TypeError, ValueError) as e:
+        except (self._encode_error, KeyError, TypeError, ValueError) as e:
             raise ValueError(f"{msg.name}: cannot encode {dict(signals)!r}: {e}") from None
 
     def decode(self, code: int, payload: bytes, *, scaling: bool = True) -> dict[str, float | int]:
@@ -97,7 +99,7 @@ class Catalog:
             raise ValueError(f"{msg.name}: payload of {len(payload)} bytes, expected {msg.length}")
         try:
             return msg.decode(payload, decode_choices=False, scaling=scaling)
-        except _CantoolsDecodeError as e:  # pragma: no cover - lengths are checked above
+        except self._decode_error as e:  # pragma: no cover - lengths are checked above
             raise ValueError(f"{msg.name}: {e}") from None
 
     # CAN IDs -------------------------------------------------------------------------------
@@ -114,6 +116,8 @@ class Catalog:
 
     def dbc_for_node(self, node_id: int) -> str:
         """The DBC text with every frame id moved to ``node_id`` (for candump/SavvyCAN)."""
+        import cantools
+
         db = cantools.database.load_file(str(DBC_PATH))
         for m in db.messages:
             m.frame_id = self.can_id(m.frame_id >> NODE_BITS, node_id)
@@ -124,6 +128,8 @@ class Catalog:
 @functools.cache
 def catalog() -> Catalog:
     """The catalogue of ``robotnav.dbc`` (loaded once; immutable)."""
+    import cantools
+
     return Catalog(cantools.database.load_file(str(DBC_PATH)))
 
 

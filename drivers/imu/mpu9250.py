@@ -32,7 +32,6 @@ import threading
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from drivers.base import Imu
 from drivers.imu import registers as R
@@ -80,6 +79,8 @@ class Mpu9250(Imu):
         if calibration is None:
             calibration = load_calibration(params.calibration_file) if params.calibration_file else NO_CALIBRATION
         self.calibration = calibration
+        from scipy.spatial.transform import Rotation  # here: importing the driver stays cheap
+
         self._rot = Rotation.from_euler("xyz", params.mount_rpy_rad).as_matrix()  # chip → base_link
         self._a_scale = R.GRAVITY_MPS2 / R.ACCEL_FULL_SCALE[params.accel_range_g][1]
         self._g_scale = math.radians(1.0) / R.GYRO_FULL_SCALE[params.gyro_range_dps][1]

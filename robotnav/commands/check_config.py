@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import yaml
-
 
 def add_parser(sub):
     p = sub.add_parser("check-config", help="validate a config file and print the resolved values")
@@ -12,6 +10,8 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    import yaml
+
     from robotnav.config import load_config
     from robotnav.core.configschema import to_plain
 

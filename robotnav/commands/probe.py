@@ -1,7 +1,8 @@
 """``robotnav probe lidar|imu|motors``: talk to freshly wired hardware and report what answers.
 
 Each device family provides ``drivers/<family>/probe.py`` with ``add_arguments(parser)`` and
-``run(args) -> int``.
+``run(args) -> int``. That module (and the driver, numpy, scipy behind it) is imported only when
+its family's arguments are parsed, so ``robotnav --help`` stays instant.
 """
 
 from __future__ import annotations
@@ -9,23 +10,42 @@ from __future__ import annotations
 import argparse
 import importlib
 
-FAMILIES = ("lidar", "imu", "motors")
+FAMILIES = {
+    "lidar": "Probe an RPLidar: model, firmware, hardware, serial and health, then N revolutions",
+    "imu": "Probe an MPU-9250-family IMU: chip, magnetometer, achieved rate, mean and std of each axis",
+    "motors": "Probe the motor MCU: version, status and a few wheel states",
+}
+
+
+class _LazyParser(argparse.ArgumentParser):
+    """A subcommand parser whose arguments are added by ``configure(parser)`` just before it first
+    parses (argparse hands a chosen subcommand's arguments to its parser's ``parse_known_args``)."""
+
+    def __init__(self, *args, configure=None, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._configure = configure
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._configure is not None:
+            configure, self._configure = self._configure, None
+            configure(self)
+        return super().parse_known_args(args, namespace)
+
+
+def _family(name: str):
+    def configure(fp: argparse.ArgumentParser) -> None:
+        module = importlib.import_module(f"drivers.{name}.probe")
+        module.add_arguments(fp)
+        fp.set_defaults(_probe=module.run)
+    return configure
 
 
 def add_parser(sub):
     p = sub.add_parser("probe", help="probe a device: lidar, imu or motors")
-    fam = p.add_subparsers(dest="family", metavar="DEVICE", required=True)
-    for name in FAMILIES:
-        try:
-            module = importlib.import_module(f"drivers.{name}.probe")
-        except ModuleNotFoundError as e:
-            if e.name in (f"drivers.{name}.probe", f"drivers.{name}"):
-                continue
-            raise
-        fp = fam.add_parser(name, help=(module.__doc__ or "").strip().split("\n")[0])
+    fam = p.add_subparsers(dest="family", metavar="DEVICE", required=True, parser_class=_LazyParser)
+    for name, help_ in FAMILIES.items():
+        fp = fam.add_parser(name, help=help_, configure=_family(name))
         fp.add_argument("--log-level", default=argparse.SUPPRESS, choices=["debug", "info", "warning", "error"])
-        module.add_arguments(fp)
-        fp.set_defaults(_probe=module.run)
     return p
 
 
