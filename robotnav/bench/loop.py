@@ -45,8 +45,8 @@ def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CO
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
     mission = Mission(cfg, scenario)
     result = mission.run(build_sim_stack, mode=cfg.navigation.mode)
-    samples = {k: np.array(v) * 1e3 for k, v in mission.loop.stages.samples.items()}
-    samples["loop_cycle"] = np.array(mission.loop.cycle_s) * 1e3
+    samples = {k: v.values() * 1e3 for k, v in mission.loop.stages.samples.items()}
+    samples["loop_cycle"] = mission.loop.cycle_s.values() * 1e3
     return result, samples
 
 

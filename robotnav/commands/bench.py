@@ -6,7 +6,7 @@ import importlib
 import json
 import pathlib
 
-BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar", "loop")
+BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar", "loop", "soak")
 
 
 def add_parser(sub):
@@ -14,11 +14,18 @@ def add_parser(sub):
     p.add_argument("name", choices=BENCHES + ("all",), help="which benchmark")
     p.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    p.add_argument("--hours", type=float, default=2.0, metavar="H",
+                   help="soak: simulated hours of the looping patrol (default 2)")
     return p
 
 
 def run(args) -> int:
-    names = BENCHES if args.name == "all" else (args.name,)
+    from robotnav.core.errors import UsageError
+
+    if not args.hours > 0:
+        raise UsageError(f"--hours: expected a number of hours > 0, got {args.hours:g}")
+    # "all" leaves out the soak: hours of simulated patrol are not a routine benchmark
+    names = tuple(b for b in BENCHES if b != "soak") if args.name == "all" else (args.name,)
     results = {}
     for name in names:
         try:
@@ -28,7 +35,8 @@ def run(args) -> int:
                 continue
             raise
         print(f"== bench {name} ==", flush=True)
-        results[name] = module.run(quick=args.quick)
+        kwargs = {"hours": args.hours} if name == "soak" else {}
+        results[name] = module.run(quick=args.quick, **kwargs)
     if args.json:
         out = pathlib.Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -4,6 +4,8 @@ The same code runs on the robot (MonotonicClock: sleeps) and in the simulator (a
 ``sleep_until`` steps the world to the deadline). Per-stage compute times are measured with a
 separate ``timer`` (performance counter, not used for scheduling) and summarised as p50/p99;
 a cycle whose compute time exceeds the period is an overrun (on the robot it misses its deadline).
+The loop runs for days on the robot, so its timings live in fixed-size ring buffers: percentiles
+are over the last ``history`` cycles, the cycle count, overruns and maximum over the whole run.
 """
 
 from __future__ import annotations
@@ -21,18 +23,58 @@ from robotnav.core.clock import Clock
 log = logging.getLogger(__name__)
 
 
+#: cycles whose timings are kept for percentiles (~55 min at 20 Hz; 0.5 MB per stage)
+DEFAULT_HISTORY = 1 << 16
+
+
+class RingBuffer:
+    """The last ``capacity`` floats appended, in a preallocated array."""
+
+    __slots__ = ("_buf", "_n")
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError("capacity must be >= 1")
+        self._buf = np.full(int(capacity), np.nan)  # written now: resident from the start, no growth
+        self._n = 0  # appended in all
+
+    def append(self, x: float) -> None:
+        self._buf[self._n % len(self._buf)] = x
+        self._n += 1
+
+    @property
+    def total(self) -> int:
+        """How many were appended (also those already overwritten)."""
+        return self._n
+
+    def __len__(self) -> int:
+        return min(self._n, len(self._buf))
+
+    def values(self) -> np.ndarray:
+        """The kept values, oldest first (a copy)."""
+        cap = len(self._buf)
+        if self._n <= cap:
+            return self._buf[:self._n].copy()
+        i = self._n % cap
+        return np.concatenate([self._buf[i:], self._buf[:i]])
+
+
 class Stages:
     """Timing of named stages within one cycle: ``with stages("perception"): ...``."""
 
-    def __init__(self, timer: Callable[[], float]) -> None:
+    def __init__(self, timer: Callable[[], float], history: int = DEFAULT_HISTORY) -> None:
         self._timer = timer
-        self.samples: dict[str, list[float]] = {}
+        self._history = history
+        self.samples: dict[str, RingBuffer] = {}
 
     def __call__(self, name: str) -> _StageTimer:
         return _StageTimer(self, name)
 
     def add(self, name: str, seconds: float) -> None:
-        self.samples.setdefault(name, []).append(seconds)
+        buf = self.samples.get(name)
+        if buf is None:
+            buf = self.samples[name] = RingBuffer(self._history)
+        buf.append(seconds)
 
 
 class _StageTimer:
@@ -69,16 +111,18 @@ class LoopReport:
 
 class ControlLoop:
     def __init__(self, clock: Clock, body: CycleBody, rate_hz: float,
-                 timer: Callable[[], float] = time.perf_counter) -> None:
+                 timer: Callable[[], float] = time.perf_counter, history: int = DEFAULT_HISTORY) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be > 0")
         self.clock = clock
         self.body = body
         self.period_s = 1.0 / rate_hz
         self.timer = timer
-        self.stages = Stages(timer)
-        self.cycle_s: list[float] = []
+        self.stages = Stages(timer, history)
+        self.cycle_s = RingBuffer(history)
+        self.cycles = 0
         self.overruns = 0
+        self.cycle_s_max = 0.0
         self._stop = threading.Event()
 
     def request_stop(self) -> None:
@@ -97,6 +141,8 @@ class ControlLoop:
             keep_going = self.body.cycle(self.clock.now(), self.stages)
             took = self.timer() - start
             self.cycle_s.append(took)
+            self.cycles += 1
+            self.cycle_s_max = max(self.cycle_s_max, took)
             k += 1
             if took > self.period_s:
                 self.overruns += 1
@@ -111,10 +157,10 @@ class ControlLoop:
         return self.report()
 
     def report(self) -> LoopReport:
-        c = np.array(self.cycle_s) * 1e3 if self.cycle_s else np.zeros(1)
-        stage_ms = {name: {"p50": float(np.percentile(np.array(v) * 1e3, 50)),
-                           "p99": float(np.percentile(np.array(v) * 1e3, 99))}
+        c = self.cycle_s.values() * 1e3 if len(self.cycle_s) else np.zeros(1)
+        stage_ms = {name: {"p50": float(np.percentile(v.values() * 1e3, 50)),
+                           "p99": float(np.percentile(v.values() * 1e3, 99))}
                     for name, v in self.stages.samples.items()}
-        return LoopReport(cycles=len(self.cycle_s), overruns=self.overruns,
+        return LoopReport(cycles=self.cycles, overruns=self.overruns,
                           cycle_ms_p50=float(np.percentile(c, 50)), cycle_ms_p99=float(np.percentile(c, 99)),
-                          cycle_ms_max=float(c.max()), stage_ms=stage_ms)
+                          cycle_ms_max=self.cycle_s_max * 1e3, stage_ms=stage_ms)

@@ -75,7 +75,8 @@ class Mission:
     """One simulated run: world, drivers, clock and recorder, for a scenario and a seed."""
 
     def __init__(self, config, scenario: Scenario, seed: int | None = None,
-                 realtime: bool = False, goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M) -> None:
+                 realtime: bool = False, goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M,
+                 history_cycles: int | None = None) -> None:
         self.config = config
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else int(seed)
@@ -94,7 +95,10 @@ class Mission:
         self.motors = drv["motors"][0](drv["motors"][1], rng=motor_rng,
                                        max_wheel_speed_radps=config.limits.max_wheel_speed_radps,
                                        **common)
-        self.recorder = Recorder(self.world, scenario.goal_xy, goal_tolerance_m)
+        # by default history for the whole time limit: a scenario's figures cover all of it
+        if history_cycles is None:
+            history_cycles = math.ceil(scenario.time_limit_s * config.loop.rate_hz) + 2
+        self.recorder = Recorder(self.world, scenario.goal_xy, goal_tolerance_m, capacity=history_cycles)
         self.dt_s = 1.0 / params.physics_rate_hz
         self.period_s = 1.0 / config.loop.rate_hz
         self.stack = None
@@ -136,7 +140,7 @@ class Mission:
         out["stack_finished"] = bool(getattr(self.stack, "finished", False))
         out["stack_outcome"] = str(getattr(self.stack, "outcome", ""))
         out["physics_steps"] = self.world.steps
-        out["control_cycles"] = len(self.recorder.t)
+        out["control_cycles"] = self.recorder.cycles
         out["cycle_ms_p50"] = round(report.cycle_ms_p50, 4)
         out["cycle_ms_p99"] = round(report.cycle_ms_p99, 4)
         out["cycle_ms_max"] = round(report.cycle_ms_max, 4)

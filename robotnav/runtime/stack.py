@@ -55,6 +55,7 @@ class Stack:
         self.scan_timeout_s = scan_timeout_s
         self.wheel_timeout_s = wheel_timeout_s
         self._goal_index = -1
+        self.goals_started = 0  # goals handed to the navigator (a looping mission counts on)
         self._last_scan_stamp: float | None = None
         self._last_ws_stamp: float | None = None
         self._scan: LaserScan | None = None
@@ -62,7 +63,7 @@ class Stack:
         self._imu_failed_logged = False
         self._t_start: float | None = None
         self.static_field = static_grid.distance
-        self.records: list[CycleRecord] = []
+        self.last_record: CycleRecord | None = None  # only the latest: the loop runs for days
         self.current_tracks: list = []
         self.finished = False
         self.outcome = ""
@@ -70,7 +71,7 @@ class Stack:
     # what the simulator's recorder and plots read ------------------------------------------------
     @property
     def estimated_pose(self) -> Pose2D | None:
-        return self.records[-1].pose if self.records else None
+        return self.last_record.pose if self.last_record is not None else None
 
     @property
     def planned_path(self):
@@ -99,6 +100,7 @@ class Stack:
                 return False
             self._goal_index = 0
         g = goals[self._goal_index]
+        self.goals_started += 1
         log.info("mission: goal %d/%d at (%.2f, %.2f)", self._goal_index + 1, len(goals), g.x, g.y)
         self.navigator.set_goal(g, now, pose)
         return True
@@ -153,7 +155,7 @@ class Stack:
                 decision = self.safety.filter(twist, scan=self._scan if not fault else None, inputs_fault=fault)
         with stages("motors"):
             self.motors.command(self.kinematics.inverse(decision.twist))
-        self.records.append(CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal))
+        self.last_record = CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal)
         return not self.finished
 
     def _starting_up(self, now: float) -> bool:

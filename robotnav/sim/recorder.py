@@ -4,10 +4,17 @@ Once per control cycle the recorder keeps the true pose, the true states of the 
 and, when the stack exposes one, its estimated pose (``stack.estimated_pose``), so localisation
 and perception can be scored against truth later (``trace()``). Collisions and the minimum
 clearance come from the world, which checks them at every physics step.
+
+Memory is bounded: the per-cycle history (``trace()``, the plots, the driven-path shape and the
+tracking scores) keeps the last ``capacity`` cycles, and the figures that a long run needs over
+its whole length (path length, localisation errors, cycle count) are running statistics. The
+harness sizes ``capacity`` to the scenario's time limit, so a scenario's figures cover all of it;
+a soak run keeps a window (``history_cycles`` in the result says how many cycles it held).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
@@ -27,28 +34,64 @@ def driven_path_metrics(xy: np.ndarray, distance_field) -> dict:
             "max_curvature_inv_m": round(float(m["max_curvature_inv_m"]), 6)}
 
 
+class _LocStats:
+    """Running localisation errors: the figures of :func:`localization_metrics`, exact over any
+    number of cycles in constant memory."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.sum_pos2 = self.sum_yaw2 = self.max_pos = self.last_pos = 0.0
+
+    def add(self, est: tuple[float, float, float], true: tuple[float, float, float]) -> None:
+        pos = math.hypot(est[0] - true[0], est[1] - true[1])
+        yaw = math.remainder(est[2] - true[2], math.tau)
+        self.n += 1
+        self.sum_pos2 += pos * pos
+        self.sum_yaw2 += yaw * yaw
+        self.max_pos = max(self.max_pos, pos)
+        self.last_pos = pos
+
+    def figures(self) -> dict:
+        return {"loc_rmse_m": math.sqrt(self.sum_pos2 / self.n),
+                "loc_yaw_rmse_rad": math.sqrt(self.sum_yaw2 / self.n),
+                "loc_final_error_m": self.last_pos, "loc_max_error_m": self.max_pos}
+
+
 class Recorder:
-    def __init__(self, world, goal_xy, goal_tolerance_m: float) -> None:
+    def __init__(self, world, goal_xy, goal_tolerance_m: float, capacity: int = 1 << 16) -> None:
         self.world = world
         self.goal = (float(goal_xy[0]), float(goal_xy[1]))
         self.goal_tolerance_m = float(goal_tolerance_m)
         self.stack_outcome: str | None = None  # set by the harness when the stack reports one
-        self.t: list[float] = []
-        self.true_pose: list[tuple[float, float, float]] = []
-        self.est_pose: list[tuple[float, float, float] | None] = []
-        self.obstacles: list[np.ndarray] = []
-        self.tracks: list[list] = []          # the stack's confirmed moving tracks per cycle
-        self.truth_moving: list[np.ndarray] = []  # visible true moving obstacles (x, y, vx, vy, r)
+        self.capacity = int(capacity)
+        keep = self.capacity
+        self.t: collections.deque[float] = collections.deque(maxlen=keep)
+        self.true_pose: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=keep)
+        self.est_pose: collections.deque[tuple[float, float, float] | None] = collections.deque(maxlen=keep)
+        self.obstacles: collections.deque[np.ndarray] = collections.deque(maxlen=keep)
+        self.tracks: collections.deque[list] = collections.deque(maxlen=keep)  # the stack's moving tracks
+        self.truth_moving: collections.deque[np.ndarray] = collections.deque(maxlen=keep)  # visible true movers
+        self.cycles = 0                    # over the whole run
+        self.path_length_m = 0.0
+        self._loc = _LocStats()
+        self._last_xy: tuple[float, float] | None = None
         obs = list(getattr(world.obstacles, "obstacles", []))
         self._radii = np.array([o.radius_m if o.shape == "circle" else max(o.half_x_m, o.half_y_m)
                                 for o in obs])
 
     def on_cycle(self, t: float, stack) -> None:
         p = self.world.pose
+        self.cycles += 1
+        if self._last_xy is not None:
+            self.path_length_m += math.hypot(p.x - self._last_xy[0], p.y - self._last_xy[1])
+        self._last_xy = (p.x, p.y)
         self.t.append(t)
         self.true_pose.append((p.x, p.y, p.yaw))
         est = getattr(stack, "estimated_pose", None)
-        self.est_pose.append((est.x, est.y, est.yaw) if isinstance(est, Pose2D) else None)
+        e = (est.x, est.y, est.yaw) if isinstance(est, Pose2D) else None
+        self.est_pose.append(e)
+        if e is not None:
+            self._loc.add(e, self.true_pose[-1])
         if len(self.world.obstacles):
             states = self.world.obstacle_states(t)
             self.obstacles.append(states)
@@ -84,19 +127,15 @@ class Recorder:
 
         xy = np.array(self.true_pose).reshape(-1, 3)[:, :2]
         dt = float(np.median(np.diff(self.t))) if len(self.t) > 1 else 0.05
-        out = score_tracks(self.tracks, self.truth_moving, robot_xy_per_cycle=xy, dt_s=dt,
+        out = score_tracks(list(self.tracks), list(self.truth_moving), robot_xy_per_cycle=xy, dt_s=dt,
                            speed_range_mps=(0.3, 1.2))
         return {k: (None if v is None else round(float(v), 6)) for k, v in out.items()}
 
     def localization_figures(self) -> dict:
-        est = [e for e in self.est_pose if e is not None]
-        if not est:
+        """Over the whole run (running statistics)."""
+        if not self._loc.n:
             return {}
-        from robotnav.localization.metrics import localization_metrics
-
-        pairs = [(Pose2D(*e), Pose2D(*g)) for e, g in zip(self.est_pose, self.true_pose, strict=True) if e is not None]
-        m = localization_metrics([a for a, _ in pairs], [b for _, b in pairs])
-        return {k: round(v, 6) for k, v in m.items()}
+        return {k: round(v, 6) for k, v in self._loc.figures().items()}
 
     def trace(self) -> dict:
         """Per-cycle arrays: t (K,), true_pose (K, 3), est_pose (K, 3; NaN when absent),
@@ -111,7 +150,6 @@ class Recorder:
 
     def result(self) -> dict:
         xy = self.driven_xy()
-        seg = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
         end = self.world.pose
         end_err = math.hypot(end.x - self.goal[0], end.y - self.goal[1])
         world = self.world
@@ -121,7 +159,7 @@ class Recorder:
         out = {
             "reached": bool(reached),
             "time_s": round(self.t[-1] if self.t else world.t, 6),
-            "path_length_m": round(float(seg.sum()), 6),
+            "path_length_m": round(self.path_length_m, 6),
             **driven_path_metrics(xy, world.static_map.distance),
             "collisions": len(world.collisions),
             "collision_events": [c.as_dict() for c in world.collisions],
@@ -130,6 +168,8 @@ class Recorder:
             "goal_tolerance_m": self.goal_tolerance_m,
             "end_pose": [round(end.x, 6), round(end.y, 6), round(end.yaw, 6)],
         }
+        if self.cycles > len(self.t):  # shape and tracking figures cover the kept window only
+            out["history_cycles"] = len(self.t)
         if est:
             e = self.est_pose[-1] or est[-1]
             out["end_estimate_error_m"] = round(math.hypot(e[0] - end.x, e[1] - end.y), 6)
