@@ -15,7 +15,7 @@ import sys
 from robotnav import __version__
 from robotnav.core.errors import RobotnavError
 
-COMMANDS = ("check_config", "plan", "sim", "run", "bench", "probe")
+COMMANDS = ("check_config", "plan", "sim", "run", "bench", "probe", "warmup")
 
 log = logging.getLogger("robotnav")
 

@@ -317,7 +317,7 @@ class RayCaster:
 
 def warm_up() -> None:
     """Load (or, once per machine, compile) the casting loops now rather than in the first scan."""
-    if _cast_many.signatures and scan_kernel.signatures:
+    if getattr(_cast_many, "signatures", None) and getattr(scan_kernel, "signatures", None):
         return  # already loaded in this process
     blocked, step, h, w = _tables(np.zeros((3, 3), dtype=bool))
     one = np.ones(1)
