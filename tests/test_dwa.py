@@ -211,7 +211,7 @@ def _chosen_terms(obstacle: bool, **weights):
     else:  # cruising, the goal off to the left: turning in costs progress
         res = ctrl.compute(Pose2D(), Twist2D(0.5, 0.0, 0.0), (3.0, 1.2))
     assert res.ok
-    return {k: float(v[res.best_index]) for k, v in res.terms.items()}
+    return {k: float(v[res.best_index]) for k, v in res.terms.as_dict().items()}
 
 
 def test_sign_convention_higher_weight_prefers_more_of_its_term():
@@ -227,12 +227,12 @@ def test_scores_are_the_normalised_weighted_terms_and_the_best_maximises_them():
     res = controller().compute(Pose2D(), Twist2D(0.2, 0, 0), (3.0, 1.0),
                                static_field=world([(1.0, 0.2, 1.3, 0.6)]).distance)
     s = res.scores
-    total = s["head"] + s["stob"] + s["dyob"] + s["velo"]
-    np.testing.assert_allclose(s["total"][res.admissible], total[res.admissible])
-    assert res.best_index == int(np.argmax(s["total"]))
+    total = s.head + s.stob + s.dyob + s.velo
+    np.testing.assert_allclose(s.total[res.admissible], total[res.admissible])
+    assert res.best_index == int(np.argmax(s.total))
     # each term sums to its weight over the admissible candidates (eqs. 14-17 with sigma = 1)
-    assert s["head"][res.admissible].sum() == pytest.approx(0.7)
-    assert s["stob"][res.admissible].sum() == pytest.approx(0.7)
+    assert s.head[res.admissible].sum() == pytest.approx(0.7)
+    assert s.stob[res.admissible].sum() == pytest.approx(0.7)
 
 
 def test_no_admissible_trajectory_commands_a_stop():
@@ -242,7 +242,7 @@ def test_no_admissible_trajectory_commands_a_stop():
     assert not res.ok and res.reason == NO_ADMISSIBLE
     assert res.twist.is_zero() and res.best_index == -1
     assert not res.admissible.any()
-    assert np.isneginf(res.scores["total"]).all()
+    assert np.isneginf(res.scores.total).all()
 
 
 def test_backs_out_when_it_starts_inside_the_footprint_margin():
@@ -332,7 +332,7 @@ def test_non_finite_points_are_dropped_and_counted_and_empty_scans_are_valid():
     res = ctrl.compute(Pose2D(), Twist2D(0.3, 0, 0), (3.0, 0.0), scan_points_xy=dirty)
     assert res.stats["dropped_points"] == 3
     assert res.twist == clean.twist
-    np.testing.assert_allclose(res.scores["total"], clean.scores["total"])
+    np.testing.assert_allclose(res.scores.total, clean.scores.total)
     free = ctrl.compute(Pose2D(), Twist2D(0.3, 0, 0), (3.0, 0.0))
     for empty in (np.zeros((0, 2)), [], None):
         r = ctrl.compute(Pose2D(), Twist2D(0.3, 0, 0), (3.0, 0.0), scan_points_xy=empty)
@@ -363,7 +363,7 @@ def test_tracks_are_accepted_as_dynamic_obstacles():
     b = ctrl.compute(Pose2D(), Twist2D(0.3, 0, 0), (3.0, 0.0),
                      dynamic_obstacles=[Track((1.0, 0.3), (0.0, -0.2), 0.2)])
     assert a.stats["relevant_obstacles"] == 1 and a.twist == b.twist
-    np.testing.assert_allclose(a.scores["total"], b.scores["total"])
+    np.testing.assert_allclose(a.scores.total, b.scores.total)
 
 
 def test_trajectories_are_the_exact_rollouts_of_each_candidate():

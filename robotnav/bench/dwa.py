@@ -18,7 +18,7 @@ import os
 import numpy as np
 from scipy.spatial import cKDTree
 
-from robotnav.bench import median_ms
+from robotnav.bench import median_ms, normalised, reference_ms
 from robotnav.config import LimitsConfig
 from robotnav.control.clearance import build_window
 from robotnav.control.dwa import DWAController
@@ -172,6 +172,10 @@ def run(quick: bool = False) -> dict:
     default_ctrl = DWAController(dataclasses.replace(DWAParams()), LIMITS, ctrl.kinematics, FOOTPRINT_M, PERIOD_S)
     out["default_cycle_ms_median"] = round(
         median_ms(lambda: default_ctrl.compute(pose, vel, goal, **kw), repeat=repeat, warmup=5), 3)
+    ref = reference_ms(3)
+    out["reference_ms"] = round(ref, 2)
+    out["cycle_ms_median_normalised"] = round(normalised(cycle, ref), 3)
+    out["default_cycle_ms_median_normalised"] = round(normalised(out["default_cycle_ms_median"], ref), 3)
     print(f"candidates {k} x steps {t}, scan {len(scan)} points, {len(obstacles)} moving obstacles")
     print(f"  vectorised cycle   median {cycle:8.3f} ms   (best 5-run batch median {cycle_best:.3f} ms,"
           f" load average {out['load_average_1min']})")
@@ -179,4 +183,6 @@ def run(quick: bool = False) -> dict:
     print(f"  scan clearance at {k * t} points: raster+EDT {raster_ms:.3f} ms, cKDTree {kd_ms:.3f} ms")
     print(f"  default params ({out['default_candidates']} candidates): median {out['default_cycle_ms_median']:.3f} ms")
     print(f"  chosen twist {out['chosen_twist']}  baseline's {out['baseline_twist']}")
+    print(f"  reference (heapq A*) {ref:.1f} ms: normalised cycle {out['cycle_ms_median_normalised']:.3f} ms, "
+          f"default params {out['default_cycle_ms_median_normalised']:.3f} ms")
     return out

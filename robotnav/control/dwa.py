@@ -65,6 +65,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -78,7 +79,6 @@ from robotnav.maps.grid import DistanceField
 
 NO_ADMISSIBLE = "no admissible trajectory"
 EVADING = "ok (evading a moving obstacle: no collision-free trajectory)"
-SCORE_KEYS = ("head", "stob", "dyob", "velo", "total")
 
 
 def scan_points_map(scan: LaserScan, pose: Pose2D) -> np.ndarray:
@@ -88,20 +88,47 @@ def scan_points_map(scan: LaserScan, pose: Pose2D) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
+class DWAScores:
+    """Per candidate (K,), the weighted, normalised terms of eq. 13 (sigma*alpha*normal_head, ...)
+    and their ``total``; rejected candidates score 0 in each term and ``-inf`` in total."""
+
+    head: np.ndarray
+    stob: np.ndarray
+    dyob: np.ndarray
+    velo: np.ndarray
+    total: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DWATerms:
+    """Per candidate (K,), the raw values behind the scores."""
+
+    head_dev_rad: np.ndarray
+    stob_m: np.ndarray
+    dyob_m: np.ndarray
+    velo_mps: np.ndarray
+    clearance_m: np.ndarray
+    free_dist_m: np.ndarray
+    brake_dist_m: np.ndarray
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class DWAResult:
     """One cycle's decision and, for debugging and plots, every candidate's rollout and scores.
 
-    ``scores`` holds the weighted, normalised terms (sigma*alpha*normal_head, ...) and ``total``;
-    rejected candidates score 0 in each term and ``-inf`` in total. ``terms`` holds the raw values
-    (head_dev_rad, stob_m, dyob_m, velo_mps, clearance_m, free_dist_m, brake_dist_m).
+    ``scores`` (:class:`DWAScores`) holds the weighted, normalised terms and their total;
+    ``terms`` (:class:`DWATerms`) the raw values.
     """
 
     twist: Twist2D
     ok: bool
     reason: str
     candidates: np.ndarray              # (K, 3) vx, vy, wz
-    scores: dict
-    terms: dict
+    scores: DWAScores
+    terms: DWATerms
     admissible: np.ndarray              # (K,) bool
     best_index: int                     # -1 when none is admissible
     stats: dict
@@ -131,7 +158,7 @@ class DWAController:
     """The local controller. See the module docstring for the algorithm and its conventions."""
 
     def __init__(self, params: DWAParams, limits, kinematics, footprint_radius_m: float,
-                 control_period_s: float) -> None:
+                 control_period_s: float, fused: bool = True) -> None:
         if not footprint_radius_m > 0:
             raise ValueError(f"footprint_radius_m must be > 0, got {footprint_radius_m}")
         if not control_period_s > 0:
@@ -152,6 +179,10 @@ class DWAController:
         n_stob = max(2, -(-n // 4))  # a quarter of the steps: a score, not the collision test
         self._stob_times32 = (self.times[-1] * np.arange(1, n_stob + 1) / n_stob).astype(np.float32)
         self._t_prev = np.concatenate([[0.0], self.times])
+        # the compiled kernels of robotnav.control.fused (False: the numpy reference, same choices)
+        self.fused = bool(fused)
+        self._no_obstacles = np.zeros((0, 5), dtype=np.float32)
+        self._no_coeffs = np.zeros((1, 4), dtype=np.float32)
 
     # -- velocity space (eqs. 10, 11) -------------------------------------------------------
     def candidates(self, velocity: Twist2D, speed_limit_mps: float | None = None) -> np.ndarray:
@@ -163,7 +194,7 @@ class DWAController:
             vy = _axis(velocity.vy, lim.max_ay_mps2 * dt, -lim.max_vy_mps, lim.max_vy_mps, p.samples_vy)
         else:
             vy = np.zeros(1)
-        g = np.empty((len(vx), len(vy), len(wz), 3))
+        g: np.ndarray = np.empty((len(vx), len(vy), len(wz), 3))
         g[..., 0] = vx[:, None, None]
         g[..., 1] = vy[None, :, None]
         g[..., 2] = wz[None, None, :]
@@ -195,7 +226,7 @@ class DWAController:
         Arrays of the wrong shape are a programming error (ValueError).
         """
         p, r_fp = self.params, self.footprint_radius_m
-        stats = {"dropped_points": 0, "dropped_obstacles": 0}
+        stats: dict[str, Any] = {"dropped_points": 0, "dropped_obstacles": 0}
         goal = np.asarray(local_goal_xy, dtype=float).reshape(-1)
         if goal.shape != (2,) or not np.isfinite(goal).all() or not _finite_pose(pose, velocity):
             return self._stop("invalid input: pose, velocity and local goal must be finite", stats, pose)
@@ -205,7 +236,6 @@ class DWAController:
         v = self.candidates(velocity, speed_limit_mps)
         k, horizon, dt32 = len(v), float(self.times[-1]), self._dtype
         speed = np.hypot(v[:, 0], v[:, 1])
-        px, py = rollout_xy(pose.x, pose.y, pose.yaw, v, self._times32, dtype=dt32, work=self._work)
         # stob's paths: every candidate's translation scaled to the fastest one's speed, its turn
         # kept, so paths of one length are compared; the time-based rollout alone would make
         # slowness look safe and the robot crawl towards anything ahead of it
@@ -213,36 +243,43 @@ class DWAController:
         scale = np.ones(k)
         moving = speed > 1e-9
         scale[moving] = s_ref / speed[moving]
+        px, py = rollout_xy(pose.x, pose.y, pose.yaw, v, self._times32, dtype=dt32, work=self._work)
         vs = v * np.column_stack([scale, scale, np.ones(k)])
         sx, sy = rollout_xy(pose.x, pose.y, pose.yaw, vs, self._stob_times32, dtype=dt32, work=self._work_stob)
+        lo_x, lo_y = min(float(px.min()), float(sx.min())), min(float(py.min()), float(sy.min()))
+        hi_x, hi_y = max(float(px.max()), float(sx.max())), max(float(py.max()), float(sy.max()))
         reach = s_ref * horizon
 
         # static clearance along every rollout (and at the start pose), exact up to `margin`
         margin = p.stob_cap_m + r_fp + 2 * p.local_resolution_m
-        bounds = (pose.x + min(float(px.min()), float(sx.min()), 0.0) - margin,
-                  pose.y + min(float(py.min()), float(sy.min()), 0.0) - margin,
-                  pose.x + max(float(px.max()), float(sx.max()), 0.0) + margin,
-                  pose.y + max(float(py.max()), float(sy.max()), 0.0) + margin)
+        bounds = (pose.x + min(lo_x, 0.0) - margin, pose.y + min(lo_y, 0.0) - margin,
+                  pose.x + max(hi_x, 0.0) + margin, pose.y + max(hi_y, 0.0) + margin)
         window = build_window(bounds, static_field, points, p.local_resolution_m)
         if window is None:
             c_start = math.inf
             min_clear = np.full(k, math.inf)
-            static_hit = np.zeros(k, bool)
+            static_hit: np.ndarray = np.zeros(k, bool)
             free_dist = np.full(k, math.inf)
         else:
             window = window.relative_to(pose.x, pose.y)  # rollouts are relative to the pose
-            clear = window.at(px, py, self._work)
             c_start = window.at_point(0.0, 0.0)
-            min_clear = np.minimum(clear.min(axis=0), window.at(sx, sy, self._work_stob).min(axis=0)).astype(float)
             # overlapping an obstacle already: only going deeper counts as a collision
             threshold = min(r_fp, c_start) if c_start <= r_fp else r_fp
-            hits = clear <= threshold
-            static_hit = hits.any(axis=0)
-            first = np.full(k, len(self.times))
-            if static_hit.any():
-                first[static_hit] = hits[:, static_hit].argmax(axis=0)
+            if self.fused:
+                min_clear32, first, end_clear = self._fused_clearance(window, px, py, sx, sy, threshold)
+                min_clear = min_clear32.astype(float)
+                static_hit = first < len(self.times)
+            else:
+                clear = window.at(px, py, self._work)
+                min_clear = np.minimum(clear.min(axis=0), window.at(sx, sy, self._work_stob).min(axis=0)).astype(float)
+                hits = clear <= threshold
+                static_hit = np.asarray(hits.any(axis=0))
+                first = np.full(k, len(self.times))
+                if static_hit.any():
+                    first[static_hit] = hits[:, static_hit].argmax(axis=0)
+                end_clear = clear[-1]
             t_free = self._t_prev[first]  # time of the last free sample
-            end_margin = np.clip(clear[-1].astype(float) - r_fp, 0.0, p.stob_cap_m)
+            end_margin = np.clip(end_clear.astype(float) - r_fp, 0.0, p.stob_cap_m)
             free_dist = speed * t_free + np.where(static_hit, 0.0, end_margin)
         escaping = c_start <= r_fp
 
@@ -262,7 +299,9 @@ class DWAController:
             stats["relevant_obstacles"] = int(near.sum())
         else:
             near = np.zeros(0, bool)
-        if near.any():
+        if near.any() and self.fused:
+            gap = self._fused_gap(px, py, obstacles[near] - [pose.x, pose.y, 0, 0, 0], r_fp)
+        elif near.any():
             gap = critics.dynamic_gap(px, py, self._times32, obstacles[near] - [pose.x, pose.y, 0, 0, 0],
                                       r_fp, self._work).astype(float)
         else:
@@ -285,16 +324,15 @@ class DWAController:
         stob = critics.stob(min_clear, r_fp, p.stob_cap_m)
         dyob = np.clip(gap, 0.0, p.dyob_cap_m)
         velo = critics.velo((pose.x, pose.y), end_x, end_y, goal, horizon)
-        scores = {
-            "head": p.sigma * p.alpha_head * critics.normalise(head, admissible),
-            "stob": p.sigma * p.beta_stob * critics.normalise(stob, admissible),
-            "dyob": p.sigma * p.delta_dyob * critics.normalise(dyob, admissible),
-            "velo": p.sigma * p.gamma_velo * critics.normalise(velo, admissible),
-        }
-        total = scores["head"] + scores["stob"] + scores["dyob"] + scores["velo"]
-        scores["total"] = np.where(admissible, total, -np.inf)
-        terms = {"head_dev_rad": dev, "stob_m": stob, "dyob_m": dyob, "velo_mps": velo,
-                 "clearance_m": min_clear, "free_dist_m": free_dist, "brake_dist_m": brake_dist}
+        w = p.sigma
+        s_head = w * p.alpha_head * critics.normalise(head, admissible)
+        s_stob = w * p.beta_stob * critics.normalise(stob, admissible)
+        s_dyob = w * p.delta_dyob * critics.normalise(dyob, admissible)
+        s_velo = w * p.gamma_velo * critics.normalise(velo, admissible)
+        total = np.where(admissible, s_head + s_stob + s_dyob + s_velo, -np.inf)
+        scores = DWAScores(s_head, s_stob, s_dyob, s_velo, total)
+        terms = DWATerms(head_dev_rad=dev, stob_m=stob, dyob_m=dyob, velo_mps=velo, clearance_m=min_clear,
+                         free_dist_m=free_dist, brake_dist_m=brake_dist)
         evade = ~static_hit & eq12_ok
         if not admissible.any() and near.any() and evade.any():
             # every motion meets a moving obstacle's prediction: standing still in its way is no
@@ -309,16 +347,48 @@ class DWAController:
         elif not admissible.any():
             best, twist, ok, reason = -1, Twist2D(), False, NO_ADMISSIBLE
         else:
-            best = int(np.argmax(scores["total"]))
+            best = int(np.argmax(total))
             twist, ok = Twist2D(*v[best]), True
             reason = "ok (backing out of an obstacle)" if escaping else "ok"
         return DWAResult(twist=twist, ok=ok, reason=reason, candidates=v, scores=scores, terms=terms,
                          admissible=admissible, best_index=best, stats=stats, start=pose, times=self.times)
 
+    # -- the compiled kernels (robotnav.control.fused) ---------------------------------------
+    def _fused_clearance(self, window, px, py, sx, sy, threshold: float):
+        from robotnav.control import fused
+
+        k = px.shape[1]
+        get = self._work.get
+        min_clear, end_clear = get("fz_min", (k,)), get("fz_end", (k,))
+        first = get("fz_first", (k,), np.int64)
+        coef = get("fz_coef", (window._coeffs[0].size, 4))
+        for j, c in enumerate(window._coeffs):  # interleaved: one cache line per lookup
+            coef[:, j] = c
+        f32 = np.float32
+        fused.evaluate(px, py, sx, sy, coef, window.values.shape[1], f32(window.x0), f32(window.y0),
+                       f32(1.0 / window.resolution), f32(threshold), True, self._times32,
+                       self._no_obstacles, f32(self.footprint_radius_m), get("fz_clear", px.shape),
+                       min_clear, first, end_clear, get("fz_gap", (k,)))
+        return min_clear, first, end_clear
+
+    def _fused_gap(self, px, py, obstacles: np.ndarray, r_fp: float) -> np.ndarray:
+        from robotnav.control import fused
+
+        k = px.shape[1]
+        get = self._work.get
+        gap = get("fz_gap", (k,))
+        dummy = get("fz_dummy", (k,))
+        f32 = np.float32
+        fused.evaluate(px, py, px, py, self._no_coeffs, 1, f32(0.0), f32(0.0), f32(1.0), f32(0.0), False,
+                       self._times32, np.ascontiguousarray(obstacles, dtype=np.float32), f32(r_fp),
+                       get("fz_clear", px.shape), dummy, get("fz_dummy_i", (k,), np.int64), dummy, gap)
+        return gap.astype(float)
+
     def _stop(self, reason: str, stats: dict, pose: Pose2D) -> DWAResult:
         z = np.zeros(0)
         return DWAResult(twist=Twist2D(), ok=False, reason=reason, candidates=np.zeros((0, 3)),
-                         scores={k: z for k in SCORE_KEYS}, terms={}, admissible=np.zeros(0, bool),
+                         scores=DWAScores(z, z, z, z, z), terms=DWATerms(z, z, z, z, z, z, z),
+                         admissible=np.zeros(0, bool),
                          best_index=-1, stats=stats, start=pose, times=self.times)
 
 
