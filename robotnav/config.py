@@ -99,6 +99,10 @@ class SafetyParams:
 @dataclasses.dataclass(frozen=True)
 class LoopParams:
     rate_hz: float = param(20.0, gt=0, le=200)
+    split_scan_cycles: bool = param(
+        False, doc="a new scan is processed (scan match, perception) in a cycle of its own and the "
+                   "DWA runs in the next, so a cycle costs the larger of the two instead of their sum; "
+                   "with the lidar at half the loop rate the DWA then runs at half the loop rate")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,7 +3,9 @@
     .venv/bin/python tools/profile_stack.py config/scenarios/lab_dynamic.yaml [--mode hybrid]
 
 It wraps the public methods of the stack's parts (localiser, perception, navigator, DWA, safety,
-drivers) with timers, runs ``robotnav sim`` and prints count, total, median and p99 per method.
+drivers) with timers, runs ``robotnav sim`` and prints count, total, median and p99 per method,
+raw and normalised by the heapq A* reference of ``robotnav bench planning`` timed after the run
+(``ms * 64 / reference_ms``: the machine the issue's targets are stated for).
 """
 
 from __future__ import annotations
@@ -60,10 +62,16 @@ def main() -> None:
 
     wiring.build_stack = build
     robotnav_main(["--log-level", "warning", "sim", args.scenario, "--mode", args.mode])
-    print(f"{'method':36s} {'calls':>6s} {'total ms':>9s} {'median':>8s} {'p99':>8s}")
+    from robotnav.bench import reference_ms
+
+    ref = reference_ms(5)
+    k = 64.0 / ref
+    print(f"reference (heapq A* on lab 160 x 200): {ref:.1f} ms; normalised = raw x {k:.3f}")
+    print(f"{'method':36s} {'calls':>6s} {'total ms':>9s} {'median':>8s} {'p99':>8s} {'norm p50':>9s} {'norm p99':>9s}")
     for key, v in sorted(TIMES.items(), key=lambda kv: -sum(kv[1])):
         ms = np.array(v) * 1e3
-        print(f"{key:36s} {len(ms):6d} {ms.sum():9.1f} {np.median(ms):8.3f} {np.percentile(ms, 99):8.3f}")
+        p50, p99 = np.median(ms), np.percentile(ms, 99)
+        print(f"{key:36s} {len(ms):6d} {ms.sum():9.1f} {p50:8.3f} {p99:8.3f} {p50 * k:9.3f} {p99 * k:9.3f}")
 
 
 if __name__ == "__main__":

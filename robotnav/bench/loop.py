@@ -32,19 +32,29 @@ def _pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q)) if len(a) else 0.0
 
 
-def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CONFIG) -> tuple[dict, dict]:
-    """Run the scenario once; return (the mission's result, per-stage samples in ms)."""
+def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CONFIG,
+                fused_dwa: bool = True, split_scan_cycles: bool | None = None) -> tuple[dict, dict]:
+    """Run the scenario once; return (the mission's result, per-stage samples in ms).
+    ``fused_dwa`` False runs the DWA's numpy reference instead of its compiled kernel;
+    ``split_scan_cycles`` overrides the config's ``loop.split_scan_cycles``."""
     from robotnav.config import load_config
     from robotnav.runtime.sim_harness import Mission
     from robotnav.runtime.wiring import build_sim_stack
     from robotnav.sim.scenario import load_scenario
 
     cfg = load_config(config_path)
-    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate_hz))
+    split = cfg.loop.split_scan_cycles if split_scan_cycles is None else split_scan_cycles
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate_hz, split_scan_cycles=split))
     scenario = load_scenario(scenario_path, cfg.geometry.footprint_radius_m,
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
     mission = Mission(cfg, scenario)
-    result = mission.run(build_sim_stack, mode=cfg.navigation.mode)
+
+    def factory(ctx):
+        stack = build_sim_stack(ctx)
+        stack.navigator.controller.fused = fused_dwa
+        return stack
+
+    result = mission.run(factory, mode=cfg.navigation.mode)
     samples = {k: v.values() * 1e3 for k, v in mission.loop.stages.samples.items()}
     samples["loop_cycle"] = mission.loop.cycle_s.values() * 1e3
     return result, samples
@@ -61,6 +71,40 @@ def run(quick: bool = False) -> dict:
     wall = time.perf_counter() - wall0
     ref_after = reference_ms(3 if quick else 5)
     ref = statistics.median([ref_before, ref_after])
+    variants = {}
+    if not quick:  # the same run with the DWA's numpy reference: an A/B under the same load
+        ref_b = reference_ms(5)
+        res_b, smp_b = run_mission(fused_dwa=False)
+        ref_b = statistics.median([ref_b, reference_ms(5)])
+        nav = smp_b.get("navigation", np.zeros(0))
+        variants["dwa_numpy_reference"] = {
+            "reference_ms": round(ref_b, 3),
+            "navigation_ms_p50": round(_pct(nav, 50), 4), "navigation_ms_p99": round(_pct(nav, 99), 4),
+            "navigation_ms_p50_normalised": round(normalised(_pct(nav, 50), ref_b), 4),
+            "navigation_ms_p99_normalised": round(normalised(_pct(nav, 99), ref_b), 4),
+            "same_outcome": all(res_b[k] == result[k] for k in ("reached", "collisions", "time_s",
+                                                                 "path_length_m", "end_pose")),
+        }
+        # loop.split_scan_cycles on: a scan's cycle and the DWA's cycle apart
+        ref_c = reference_ms(5)
+        res_c, smp_c = run_mission(split_scan_cycles=True)
+        ref_c = statistics.median([ref_c, reference_ms(5)])
+        st = np.zeros(len(smp_c["loop_cycle"]))
+        for name in STACK_STAGES:
+            if name in smp_c and len(smp_c[name]) == len(st):
+                st += smp_c[name]
+        variants["split_scan_cycles"] = {
+            "reference_ms": round(ref_c, 3),
+            "cycle_ms_p50": round(_pct(st, 50), 4), "cycle_ms_p99": round(_pct(st, 99), 4),
+            "cycle_ms_p50_normalised": round(normalised(_pct(st, 50), ref_c), 4),
+            "cycle_ms_p99_normalised": round(normalised(_pct(st, 99), ref_c), 4),
+            "overruns": int((st > 1e3 / RATE_HZ).sum()),
+            "realtime_factor": round(res_c["time_s"] / max(res_c["wall_s"], 1e-9), 2),
+            "reached": res_c["reached"], "collisions": res_c["collisions"], "time_s": res_c["time_s"],
+            "min_clearance_m": res_c["min_clearance_m"],
+        }
+        variants["split_scan_cycles"]["realtime_factor_normalised"] = round(
+            variants["split_scan_cycles"]["realtime_factor"] * ref_c / 64.0, 2)
 
     period_ms = 1e3 / RATE_HZ
     cycles = len(samples["loop_cycle"])
@@ -87,6 +131,7 @@ def run(quick: bool = False) -> dict:
         "realtime_factor": round(rtf, 2),
         "sim_time_s": sim_s, "mission_wall_s": mission_wall, "bench_wall_s": round(wall, 3),
         "reached": result["reached"], "collisions": result["collisions"],
+        "variants": variants,
     }
     out["cycle_ms_p50_normalised"] = round(normalised(out["cycle_ms_p50"], ref), 4)
     out["cycle_ms_p99_normalised"] = round(normalised(out["cycle_ms_p99"], ref), 4)
@@ -115,3 +160,19 @@ def _print(o: dict) -> None:
         print(f"| {k} p50 / p99 (ms) | {d['p50']:.3f} / {d['p99']:.3f} | {n['p50']:.3f} / {n['p99']:.3f} |")
     print(f"| realtime factor | {o['realtime_factor']:.1f}x | {o['realtime_factor_normalised']:.1f}x |")
     print(f"overruns of the {1e3 / o['rate_hz']:.0f} ms period: stack {o['overruns']}, loop {o['loop_overruns']}")
+    v = o["variants"].get("dwa_numpy_reference")
+    if v:
+        n = o["stage_ms"].get("navigation", {})
+        nn = o["stage_ms_normalised"].get("navigation", {})
+        print(f"navigation stage with the DWA's numpy reference (same scenario, run after): p50 / p99 "
+              f"{v['navigation_ms_p50']:.3f} / {v['navigation_ms_p99']:.3f} ms raw, "
+              f"{v['navigation_ms_p50_normalised']:.3f} / {v['navigation_ms_p99_normalised']:.3f} normalised "
+              f"(reference {v['reference_ms']:.1f} ms); compiled kernel: {n.get('p50', 0):.3f} / {n.get('p99', 0):.3f} raw, "
+              f"{nn.get('p50', 0):.3f} / {nn.get('p99', 0):.3f} normalised; same outcome: {v['same_outcome']}")
+    v = o["variants"].get("split_scan_cycles")
+    if v:
+        print(f"loop.split_scan_cycles on (run after, reference {v['reference_ms']:.1f} ms): cycle p50 / p99 "
+              f"{v['cycle_ms_p50']:.3f} / {v['cycle_ms_p99']:.3f} ms raw, {v['cycle_ms_p50_normalised']:.3f} / "
+              f"{v['cycle_ms_p99_normalised']:.3f} normalised, overruns {v['overruns']}, "
+              f"{v['realtime_factor']:.1f}x real time ({v['realtime_factor_normalised']:.1f}x normalised), "
+              f"{'reached' if v['reached'] else 'NOT reached'} in {v['time_s']:.2f} s, collisions {v['collisions']}")

@@ -44,7 +44,7 @@ class CycleRecord:
 class Stack:
     def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
                  mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float,
-                 static_grid) -> None:
+                 static_grid, split_scan_cycles: bool = False) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer = localizer
         self.perception = perception
@@ -63,6 +63,9 @@ class Stack:
         self._imu_failed_logged = False
         self._t_start: float | None = None
         self.static_field = static_grid.distance
+        self.split_scan_cycles = bool(split_scan_cycles)
+        self._scan_cycle = False   # split: this cycle processes a scan and re-issues the command
+        self._last_cmd: NavCommand | None = None
         self.last_record: CycleRecord | None = None  # only the latest: the loop runs for days
         self.current_tracks: list = []
         self.finished = False
@@ -113,6 +116,10 @@ class Stack:
             scan = self.lidar.latest_scan()
             new_scan = scan is not None and scan.stamp != self._last_scan_stamp
             new_ws = ws is not None and ws.stamp != self._last_ws_stamp
+            if self.split_scan_cycles:
+                # a scan that arrives right after a scan cycle waits one cycle for the DWA's turn
+                new_scan = new_scan and not self._scan_cycle
+                self._scan_cycle = new_scan and self._last_cmd is not None
         with stages("localization"):
             if new_ws:
                 self.localizer.on_wheel_state(ws)
@@ -136,14 +143,18 @@ class Stack:
         with stages("navigation"):
             if self._goal_index < 0 and not self._next_goal(now, est.pose):
                 self.finished, self.outcome = True, "empty mission"
-            cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
-            if cmd.clear_local_layer:
-                self.perception.clear_local()
-            if cmd.status is Status.REACHED:
-                if not self._next_goal(now, est.pose):
-                    self.finished, self.outcome = True, "reached"
-            elif cmd.status is Status.FAILED:
-                self.finished, self.outcome = True, f"failed: {cmd.reason}"
+            if self._scan_cycle and self._last_cmd is not None:
+                cmd = self._last_cmd  # split cycles: the same twist again, the DWA's turn is next
+            else:
+                cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
+                self._last_cmd = cmd
+                if cmd.clear_local_layer:
+                    self.perception.clear_local()
+                if cmd.status is Status.REACHED:
+                    if not self._next_goal(now, est.pose):
+                        self.finished, self.outcome = True, "reached"
+                elif cmd.status is Status.FAILED:
+                    self.finished, self.outcome = True, f"failed: {cmd.reason}"
         with stages("safety"):
             if self._t_start is None:
                 self._t_start = now
@@ -162,7 +173,8 @@ class Stack:
         """Within the first timeout after start, before the lidar and the motor controller have
         both delivered once: holding still then is start-up, not a fault to count."""
         never = self.lidar.health().age_s is None or self.motors.link_health().age_s is None
-        return never and now - self._t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
+        t_start = now if self._t_start is None else self._t_start
+        return never and now - t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
 
     def _input_fault(self, now: float, est) -> str:
         h = self.lidar.health()

@@ -93,7 +93,9 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     kin = kinematics_for(cfg.drive, g.wheel_radius_m, g.lx_m, g.ly_m)
     localizer = Localizer(cfg.localization, kin, grid, initial_pose, t0, g.encoder_counts_per_rev)
     perception = Perception(cfg.perception, grid, g.footprint_radius_m)
-    dwa = DWAController(cfg.dwa, cfg.limits, kin, g.footprint_radius_m, period)
+    # split scan cycles: a DWA command is held for two loop periods
+    dwa = DWAController(cfg.dwa, cfg.limits, kin, g.footprint_radius_m,
+                        period * (2 if cfg.loop.split_scan_cycles else 1))
     planner_name = {"hybrid": "improved", "improved": "improved", "astar": "astar", "dwa": "improved"}[nav_params.mode]
     navigator = Navigator(nav_params, plan_fn=make_plan_fn(cfg, planner_name), static_grid=grid,
                           controller=dwa, limits=cfg.limits, footprint_radius_m=g.footprint_radius_m,
@@ -102,7 +104,7 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     return Stack(drivers=drivers, localizer=localizer, perception=perception, navigator=navigator,
                  safety=safety, kinematics=kin, mission=mission,
                  scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s,
-                 static_grid=grid)
+                 static_grid=grid, split_scan_cycles=cfg.loop.split_scan_cycles)
 
 
 def build_sim_stack(ctx) -> Stack:
