@@ -85,3 +85,11 @@ def test_recorder_window_is_bounded_and_running_figures_are_exact():
     assert loc["loc_rmse_m"] == pytest.approx(math.sqrt(np.mean(np.square(errs))), abs=1e-6)
     assert loc["loc_max_error_m"] == pytest.approx(max(errs), abs=1e-6)
     assert loc["loc_final_error_m"] == pytest.approx(errs[-1], abs=1e-6)
+
+
+def test_soak_refuses_a_non_positive_duration(capsys):
+    from robotnav.cli import main
+
+    assert main(["bench", "soak", "--hours", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--hours" in err[0]

@@ -5,7 +5,8 @@ The lab patrol of ``config/missions/lab_patrol.yaml`` (there and back, forever) 
 CPU allows, for ``H`` simulated hours. Resident memory of this process (``/proc/self/statm``; the
 planner's forked process is not counted) is read after 5 simulated minutes (``rss_mb_start``:
 imports, compiled kernels, caches and ring buffers are all in place by then), every simulated
-10 minutes, and at the end; ``rss_growth_mb`` = end - start. Target: <= 2 MB over 2 hours.
+10 minutes, and in the last simulated second (``rss_mb_end``, before the run is scored;
+``rss_mb_after_scoring`` after); ``rss_growth_mb`` = end - start. Target: <= 2 MB over 2 hours.
 """
 
 from __future__ import annotations
@@ -64,21 +65,26 @@ def run(quick: bool = False, hours: float = 2.0) -> dict:
         return stack
 
     samples: list[tuple[float, float]] = []
-    state = {"next": START_AFTER_S, "wall0": time.perf_counter()}
+    state: dict[str, float | None] = {"next": START_AFTER_S, "wall0": time.perf_counter(), "end": None}
 
     def progress(m) -> None:
         t = m.clock.now()
-        if t >= state["next"]:
+        if state["end"] is None and t >= duration_s - 1.5:  # the last cycles, before any scoring
+            state["end"] = rss_mb()
+        nxt, wall0_ = state["next"], state["wall0"]
+        if nxt is not None and wall0_ is not None and t >= nxt:
             samples.append((round(t, 1), round(rss_mb(), 2)))
             state["next"] = START_AFTER_S + SAMPLE_EVERY_S * len(samples)
             print(f"  sim {t / 60:6.1f} min  rss {samples[-1][1]:7.2f} MB  wall "
-                  f"{time.perf_counter() - state['wall0']:7.1f} s", flush=True)
+                  f"{time.perf_counter() - wall0_:7.1f} s", flush=True)
 
     ref_before = reference_ms(3)
     wall0 = time.perf_counter()
     result = mission.run(factory, progress=progress, progress_every_s=1.0)
     wall = time.perf_counter() - wall0
-    end = rss_mb()
+    after_scoring = rss_mb()
+    end_sample = state["end"]
+    end = end_sample if end_sample is not None else after_scoring
     ref = (ref_before + reference_ms(3)) / 2
     stack = stacks[0]
     start_mb = samples[0][1] if samples else float("nan")
@@ -86,6 +92,7 @@ def run(quick: bool = False, hours: float = 2.0) -> dict:
         "hours": hours, "sim_time_s": result["time_s"], "wall_s": round(wall, 1),
         "rss_mb_start": start_mb, "rss_mb_end": round(end, 2),
         "rss_growth_mb": round(end - start_mb, 2), "rss_mb_series": samples,
+        "rss_mb_after_scoring": round(after_scoring, 2),
         "control_cycles": result["control_cycles"], "collisions": result["collisions"],
         "goals_started": stack.goals_started, "stack_outcome": result["stack_outcome"],
         "realtime_factor": round(result["time_s"] / max(result["wall_s"], 1e-9), 2),
