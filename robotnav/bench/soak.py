@@ -34,6 +34,13 @@ def rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
 
 
+def _nbytes(obj) -> int:
+    """Bytes of the numpy arrays among ``obj``'s attributes (a Path's points, key points...)."""
+    import numpy as np
+
+    return sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray)) if hasattr(obj, "__dict__") else 0
+
+
 def run(quick: bool = False, hours: float = 2.0) -> dict:
     from robotnav.config import load_config
     from robotnav.core.types import Pose2D
@@ -95,6 +102,9 @@ def run(quick: bool = False, hours: float = 2.0) -> dict:
         "rss_mb_after_scoring": round(after_scoring, 2),
         "control_cycles": result["control_cycles"], "collisions": result["collisions"],
         "goals_started": stack.goals_started, "stack_outcome": result["stack_outcome"],
+        # what the navigator keeps of every applied path (helper H2 bounds it): count and array MB
+        "navigator_paths": len(getattr(stack.navigator, "paths", ())),
+        "navigator_paths_mb": round(sum(_nbytes(p) for p in getattr(stack.navigator, "paths", ())) / 2 ** 20, 3),
         "realtime_factor": round(result["time_s"] / max(result["wall_s"], 1e-9), 2),
         "reference_ms": round(ref, 2),
     }
@@ -102,5 +112,6 @@ def run(quick: bool = False, hours: float = 2.0) -> dict:
     print(f"patrol {hours:g} h simulated in {wall:.0f} s ({out['realtime_factor']:.1f}x real time, "
           f"{out['realtime_factor_normalised']:.1f}x normalised): rss {start_mb:.2f} MB after 5 min, "
           f"{end:.2f} MB at the end, growth {out['rss_growth_mb']:+.2f} MB (target <= 2 MB over 2 h); "
-          f"collisions {out['collisions']}")
+          f"collisions {out['collisions']}; the navigator holds {out['navigator_paths']} paths "
+          f"({out['navigator_paths_mb']:.2f} MB of arrays)")
     return out
