@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import functools
 import pathlib
-from typing import Any, Mapping, cast
+from typing import TYPE_CHECKING, Any, Mapping, cast
 
-import cantools
-from cantools.database.errors import DecodeError as _CantoolsDecodeError
-from cantools.database.errors import EncodeError as _CantoolsEncodeError
+if TYPE_CHECKING:  # cantools is imported when a catalogue is loaded: importing a driver stays cheap
+    import cantools
 
 DBC_PATH = pathlib.Path(__file__).with_name("robotnav.dbc")
 
@@ -34,6 +33,9 @@ class Catalog:
     """Codes, lengths, encoding and decoding of every message in the DBC."""
 
     def __init__(self, db: cantools.database.can.Database) -> None:
+        from cantools.database.errors import DecodeError, EncodeError
+
+        self._decode_error, self._encode_error = DecodeError, EncodeError
         self.db = db
         self._by_code = {}
         for m in db.messages:
@@ -87,7 +89,7 @@ class Catalog:
         msg = self.message(name_or_code)
         try:
             return bytes(msg.encode(dict(signals), scaling=scaling, padding=False, strict=True))
-        except (_CantoolsEncodeError, KeyError, TypeError, ValueError) as e:
+        except (self._encode_error, KeyError, TypeError, ValueError) as e:
             raise ValueError(f"{msg.name}: cannot encode {dict(signals)!r}: {e}") from None
 
     def decode(self, code: int, payload: bytes, *, scaling: bool = True) -> dict[str, float | int]:
@@ -101,7 +103,7 @@ class Catalog:
             # one frame, choices as numbers: a flat name -> number dict (cantools' return type
             # also covers multiplexed containers, which this catalogue has none of)
             return cast(dict[str, float | int], msg.decode(payload, decode_choices=False, scaling=scaling))
-        except _CantoolsDecodeError as e:  # pragma: no cover - lengths are checked above
+        except self._decode_error as e:  # pragma: no cover - lengths are checked above
             raise ValueError(f"{msg.name}: {e}") from None
 
     # CAN IDs -------------------------------------------------------------------------------
@@ -132,6 +134,8 @@ def catalog() -> Catalog:
 
 
 def _load_dbc() -> cantools.database.can.Database:
+    import cantools
+
     db = cantools.database.load_file(str(DBC_PATH))
     if not isinstance(db, cantools.database.can.Database):  # a .dbc always loads as a CAN database
         raise TypeError(f"{DBC_PATH}: not a CAN database")

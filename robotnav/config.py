@@ -113,6 +113,10 @@ class LoopParams:
     # watchdog expires within one cycle: it could not stop in time. Above 200 Hz a cycle of the
     # stack (~4 ms here, ~40 ms on the Pi) no longer fits.
     rate_hz: float = param(20.0, ge=1.0, le=200, doc="control loop rate; 1-200 Hz")
+    split_scan_cycles: bool = param(
+        False, doc="a new scan is processed (scan match, perception) in a cycle of its own and the "
+                   "DWA runs in the next, so a cycle costs the larger of the two instead of their sum; "
+                   "with the lidar at half the loop rate the DWA then runs at half the loop rate")
 
 
 @dataclasses.dataclass(frozen=True)

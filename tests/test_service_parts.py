@@ -296,7 +296,7 @@ def sim_service():
     clock = WorldClock(world, SimClock())
     drivers = build_drivers(cfg, clock, world=world, seed=0)
     stack = build_stack(cfg, grid, drivers, initial_pose=start, t0=clock.now(), mission=MissionPlan(()),
-                        deterministic=True, max_records=4)
+                        deterministic=True)
     drivers.open_all()
     stack.cancel()
     notifier = RecordingNotifier()

@@ -23,7 +23,6 @@ import pathlib
 
 log = logging.getLogger("robotnav.serve")
 
-RECORDS_KEPT = 8
 TIMINGS_KEPT = 1200  # cycles of timing kept for the status's p50 / p99 (a minute at 20 Hz)
 HARD_EXIT_AFTER_S = 1.5  # as robotnav run: the unit's TimeoutStopSec is 5 s
 
@@ -122,7 +121,7 @@ def _serve(args, lc) -> int:
     drivers = build_drivers(cfg, clock, world=world, seed=0)
     # the stack first: its planner process is forked before any driver or socket thread exists
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(), mission=MissionPlan(()),
-                        deterministic=False, max_records=RECORDS_KEPT)
+                        deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
     for name in ("motors", "imu", "lidar"):  # opened in this order, closed in the reverse one
         driver = getattr(drivers, name)

@@ -10,11 +10,13 @@ process's :class:`robotnav.runtime.lifecycle.StopFlag`) ends it after the curren
 interrupts its sleep whatever the rate: a clock that can be woken (``wait_until(t, stop)``, the
 robot's MonotonicClock) is woken; any other (a simulated clock stepping its world) is slept on in
 slices of at most :data:`SLEEP_SLICE_S`, which changes nothing a simulation computes.
+
+The loop runs for days on the robot, so its timings live in fixed-size ring buffers: percentiles
+are over the last ``history`` cycles, the cycle count, overruns and maximum over the whole run.
 """
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import logging
 import threading
@@ -42,22 +44,58 @@ class WakeableClock(Protocol):
     def wait_until(self, t: float, stop: Waitable) -> bool: ...
 
 
+#: cycles whose timings are kept for percentiles (~55 min at 20 Hz; 0.5 MB per stage)
+DEFAULT_HISTORY = 1 << 16
+
+
+class RingBuffer:
+    """The last ``capacity`` floats appended, in a preallocated array."""
+
+    __slots__ = ("_buf", "_n")
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError("capacity must be >= 1")
+        self._buf = np.full(int(capacity), np.nan)  # written now: resident from the start, no growth
+        self._n = 0  # appended in all
+
+    def append(self, x: float) -> None:
+        self._buf[self._n % len(self._buf)] = x
+        self._n += 1
+
+    @property
+    def total(self) -> int:
+        """How many were appended (also those already overwritten)."""
+        return self._n
+
+    def __len__(self) -> int:
+        return min(self._n, len(self._buf))
+
+    def values(self) -> np.ndarray:
+        """The kept values, oldest first (a copy)."""
+        cap = len(self._buf)
+        if self._n <= cap:
+            return self._buf[:self._n].copy()
+        i = self._n % cap
+        return np.concatenate([self._buf[i:], self._buf[:i]])
+
+
 class Stages:
     """Timing of named stages within one cycle: ``with stages("perception"): ...``."""
 
     def __init__(self, timer: Callable[[], float], history: int | None = None) -> None:
         self._timer = timer
-        self.history = history
-        self.samples: dict[str, collections.deque[float]] = {}
+        self._history = DEFAULT_HISTORY if history is None else history
+        self.samples: dict[str, RingBuffer] = {}
 
     def __call__(self, name: str) -> _StageTimer:
         return _StageTimer(self, name)
 
     def add(self, name: str, seconds: float) -> None:
-        q = self.samples.get(name)
-        if q is None:
-            q = self.samples[name] = collections.deque(maxlen=self.history)
-        q.append(seconds)
+        buf = self.samples.get(name)
+        if buf is None:
+            buf = self.samples[name] = RingBuffer(self._history)
+        buf.append(seconds)
 
 
 class _StageTimer:
@@ -93,8 +131,8 @@ class LoopReport:
 
 
 class ControlLoop:
-    """``history``: keep only the last N cycle and stage timings (a service that runs for days);
-    None keeps them all (a mission's report)."""
+    """``history``: the ring buffers keep the last N cycle and stage timings (None: DEFAULT_HISTORY);
+    ``stop``: the flag that ends the loop and wakes its sleep (default: its own event)."""
 
     def __init__(self, clock: Clock, body: CycleBody, rate_hz: float,
                  timer: Callable[[], float] = time.perf_counter, history: int | None = None,
@@ -106,9 +144,10 @@ class ControlLoop:
         self.period_s = 1.0 / rate_hz
         self.timer = timer
         self.stages = Stages(timer, history)
-        self.cycle_s: collections.deque[float] = collections.deque(maxlen=history)
-        self.cycles_run = 0
+        self.cycle_s = RingBuffer(DEFAULT_HISTORY if history is None else history)
+        self.cycles = 0
         self.overruns = 0
+        self.cycle_s_max = 0.0
         self._stop: StopEvent = stop if stop is not None else threading.Event()
 
     def request_stop(self) -> None:
@@ -127,7 +166,8 @@ class ControlLoop:
             keep_going = self.body.cycle(self.clock.now(), self.stages)
             took = self.timer() - start
             self.cycle_s.append(took)
-            self.cycles_run += 1
+            self.cycles += 1
+            self.cycle_s_max = max(self.cycle_s_max, took)
             k += 1
             if took > self.period_s:
                 self.overruns += 1
@@ -156,10 +196,10 @@ class ControlLoop:
             clock.sleep_until(now + SLEEP_SLICE_S)
 
     def report(self) -> LoopReport:
-        c = np.array(self.cycle_s) * 1e3 if self.cycle_s else np.zeros(1)
-        stage_ms = {name: {"p50": float(np.percentile(np.array(v) * 1e3, 50)),
-                           "p99": float(np.percentile(np.array(v) * 1e3, 99))}
+        c = self.cycle_s.values() * 1e3 if len(self.cycle_s) else np.zeros(1)
+        stage_ms = {name: {"p50": float(np.percentile(v.values() * 1e3, 50)),
+                           "p99": float(np.percentile(v.values() * 1e3, 99))}
                     for name, v in self.stages.samples.items()}
-        return LoopReport(cycles=len(self.cycle_s), overruns=self.overruns,
+        return LoopReport(cycles=self.cycles, overruns=self.overruns,
                           cycle_ms_p50=float(np.percentile(c, 50)), cycle_ms_p99=float(np.percentile(c, 99)),
-                          cycle_ms_max=float(c.max()), stage_ms=stage_ms)
+                          cycle_ms_max=self.cycle_s_max * 1e3, stage_ms=stage_ms)

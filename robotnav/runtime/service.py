@@ -353,7 +353,7 @@ class Service:
         nav = self.stack.navigator.status
         if nav is Status.RECOVERING:
             return "recovering"
-        rec = self.stack.records[-1] if self.stack.records else None
+        rec = self.stack.last_record
         if rec is not None and rec.safety_cause:
             return "stopped"
         return "navigating"
@@ -397,7 +397,7 @@ class Service:
             drivers[name] = {"ok": h.ok, "status": h.status,
                              "age_s": None if h.age_s is None else round(h.age_s, 4),
                              "counters": dict(h.counters)}
-        rec = st.records[-1] if st.records else None
+        rec = st.last_record
         return {
             "state": self.state_name(now),
             "pose": {"x": p.x, "y": p.y, "yaw": p.yaw, "known": self.pose_known},
@@ -411,7 +411,7 @@ class Service:
             "drivers": drivers,
             "safety": {"cause": rec.safety_cause if rec is not None else "",
                        "stops": st.safety.stop_counts()},
-            "loop": {"rate_hz": self.rate_hz, "cycles": self.loop.cycles_run, "overruns": rep.overruns,
+            "loop": {"rate_hz": self.rate_hz, "cycles": self.loop.cycles, "overruns": rep.overruns,
                      "cycle_ms_p50": rep.cycle_ms_p50, "cycle_ms_p99": rep.cycle_ms_p99},
             "estop": self.estop,
             "map": self.map_path,

@@ -9,7 +9,6 @@ time only from the ``now`` it is handed. It never sees the simulator's true pose
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import logging
 from typing import Sequence
@@ -45,7 +44,7 @@ class CycleRecord:
 class Stack:
     def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
                  mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float,
-                 static_grid, max_records: int | None = None) -> None:
+                 static_grid, split_scan_cycles: bool = False) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer = localizer
         self.perception = perception
@@ -56,6 +55,7 @@ class Stack:
         self.scan_timeout_s = scan_timeout_s
         self.wheel_timeout_s = wheel_timeout_s
         self._goal_index = -1
+        self.goals_started = 0  # goals handed to the navigator (a looping mission counts on)
         self._last_scan_stamp: float | None = None
         self._last_ws_stamp: float | None = None
         self._scan: LaserScan | None = None
@@ -63,8 +63,10 @@ class Stack:
         self._imu_failed_logged = False
         self._t_start: float | None = None
         self.static_field = static_grid.distance
-        # every cycle's record for a mission's plots; a service keeps the last few (max_records)
-        self.records: collections.deque[CycleRecord] = collections.deque(maxlen=max_records)
+        self.split_scan_cycles = bool(split_scan_cycles)
+        self._scan_cycle = False   # split: this cycle processes a scan and re-issues the command
+        self._last_cmd: NavCommand | None = None
+        self.last_record: CycleRecord | None = None  # only the latest: the loop runs for days
         self.current_tracks: list = []
         self.finished = False
         self.outcome = ""
@@ -72,7 +74,7 @@ class Stack:
     # what the simulator's recorder and plots read ------------------------------------------------
     @property
     def estimated_pose(self) -> Pose2D | None:
-        return self.records[-1].pose if self.records else None
+        return self.last_record.pose if self.last_record is not None else None
 
     @property
     def planned_path(self):
@@ -117,6 +119,7 @@ class Stack:
                 return False
             self._goal_index = 0
         g = goals[self._goal_index]
+        self.goals_started += 1
         log.info("mission: goal %d/%d at (%.2f, %.2f)", self._goal_index + 1, len(goals), g.x, g.y)
         self.navigator.set_goal(g, now, pose)
         return True
@@ -129,6 +132,10 @@ class Stack:
             scan = self.lidar.latest_scan()
             new_scan = scan is not None and scan.stamp != self._last_scan_stamp
             new_ws = ws is not None and ws.stamp != self._last_ws_stamp
+            if self.split_scan_cycles:
+                # a scan that arrives right after a scan cycle waits one cycle for the DWA's turn
+                new_scan = new_scan and not self._scan_cycle
+                self._scan_cycle = new_scan and self._last_cmd is not None
         with stages("localization"):
             if new_ws:
                 self.localizer.on_wheel_state(ws)
@@ -152,14 +159,18 @@ class Stack:
         with stages("navigation"):
             if self._goal_index < 0 and not self._next_goal(now, est.pose):
                 self.finished, self.outcome = True, "empty mission"
-            cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
-            if cmd.clear_local_layer:
-                self.perception.clear_local()
-            if cmd.status is Status.REACHED:
-                if not self._next_goal(now, est.pose):
-                    self.finished, self.outcome = True, "reached"
-            elif cmd.status is Status.FAILED:
-                self.finished, self.outcome = True, f"failed: {cmd.reason}"
+            if self._scan_cycle and self._last_cmd is not None:
+                cmd = self._last_cmd  # split cycles: the same twist again, the DWA's turn is next
+            else:
+                cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
+                self._last_cmd = cmd
+                if cmd.clear_local_layer:
+                    self.perception.clear_local()
+                if cmd.status is Status.REACHED:
+                    if not self._next_goal(now, est.pose):
+                        self.finished, self.outcome = True, "reached"
+                elif cmd.status is Status.FAILED:
+                    self.finished, self.outcome = True, f"failed: {cmd.reason}"
         with stages("safety"):
             if self._t_start is None:
                 self._t_start = now
@@ -171,7 +182,7 @@ class Stack:
                 decision = self.safety.filter(twist, scan=self._scan if not fault else None, inputs_fault=fault)
         with stages("motors"):
             self.motors.command(self.kinematics.inverse(decision.twist))
-        self.records.append(CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal))
+        self.last_record = CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal)
         return not self.finished
 
     def _starting_up(self, now: float) -> bool:

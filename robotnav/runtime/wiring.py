@@ -91,8 +91,7 @@ def make_plan_fn(cfg: RobotConfig, planner_name: str):
 
 
 def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2D, t0: float,
-                mission: MissionPlan, deterministic: bool, mode: NavMode | None = None,
-                max_records: int | None = None) -> Stack:
+                mission: MissionPlan, deterministic: bool, mode: NavMode | None = None) -> Stack:
     from robotnav.control.dwa import DWAController
     from robotnav.localization import Localizer
     from robotnav.perception import Perception
@@ -106,7 +105,9 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     kin = kinematics_for(cfg.drive, g.wheel_radius_m, g.lx_m, g.ly_m)
     localizer = Localizer(cfg.localization, kin, grid, initial_pose, t0, g.encoder_counts_per_rev)
     perception = Perception(cfg.perception, grid, g.footprint_radius_m)
-    dwa = DWAController(cfg.dwa, cfg.limits, kin, g.footprint_radius_m, period)
+    # split scan cycles: a DWA command is held for two loop periods
+    dwa = DWAController(cfg.dwa, cfg.limits, kin, g.footprint_radius_m,
+                        period * (2 if cfg.loop.split_scan_cycles else 1))
     strategy = mode_cls(nav_params, controller=dwa, limits=cfg.limits, holonomic=kin.holonomic,
                         footprint_radius_m=g.footprint_radius_m)
     plan_fn = make_plan_fn(cfg, strategy.planner) if strategy.planner is not None else None
@@ -117,7 +118,7 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
     return Stack(drivers=drivers, localizer=localizer, perception=perception, navigator=navigator,
                  safety=safety, kinematics=kin, mission=mission,
                  scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s,
-                 static_grid=grid, max_records=max_records)
+                 static_grid=grid, split_scan_cycles=cfg.loop.split_scan_cycles)
 
 
 def build_sim_stack(ctx) -> Stack:
