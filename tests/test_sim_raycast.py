@@ -43,6 +43,43 @@ def test_static_cast_matches_brute_force(origin):
     _assert_agrees(got, ref, 1e-6)
 
 
+EDGE_BEAMS = ([[3.95, 8.5], [3.95, 8.5], [4.013, 4.0], [3.95, 1.0], [4.013, 4.0]],
+              [3 * math.pi / 2, -math.pi / 2, math.pi, math.pi / 2, 0.0])
+EDGE_CAST = """
+import json, sys
+from robotnav.maps.bundled import bundled_map_path
+from robotnav.maps.io import load_map
+from robotnav.sim.raycast import RayCaster
+origins, angles = json.loads(sys.argv[1])
+caster = RayCaster.from_grid(load_map(bundled_map_path("lab")))
+print(json.dumps(caster.cast(origins, angles, 12.0).tolist()))
+"""
+
+
+def test_a_beam_along_a_cell_edge_ends_at_the_wall():
+    # cos(3*pi/2) is -1.8e-16, not 0: the first beam runs down the grid line x = 3.95 m of the
+    # bundled lab map, and the cell walk once stepped back to that line after each safe step,
+    # forever. Compiled code cannot be interrupted, so the cast runs in a child with a time limit.
+    import json
+    import subprocess
+    import sys
+
+    from robotnav.maps.bundled import bundled_map_path
+    from robotnav.maps.io import load_map
+
+    try:
+        out = subprocess.run([sys.executable, "-c", EDGE_CAST, json.dumps(EDGE_BEAMS)], capture_output=True,
+                             text=True, timeout=120, check=True).stdout
+    except subprocess.TimeoutExpired:
+        pytest.fail("a beam along a cell edge never ended")
+    got = np.array(json.loads(out))
+    g = load_map(bundled_map_path("lab"))
+    ref = reference_ranges(g.blocked, g.resolution, (g.origin.x, g.origin.y), np.array(EDGE_BEAMS[0]),
+                           np.array(EDGE_BEAMS[1]), 12.0)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, ref, atol=g.resolution)  # either side of the line may be taken
+
+
 def test_per_beam_origins_max_range_and_start_inside_a_wall():
     g = _room()
     rng = np.random.default_rng(3)

@@ -75,11 +75,14 @@ def _trace(blocked, step, w, px, py, dx, dy, limit):
             ty = (iy - py) / dy
         else:
             ty = _INF
+        # never backwards: after a safe step the cell comes from the rounded position, so a beam
+        # running along a grid line (a direction component of ~1e-16) can find the line it is on
+        # "behind" it; going back to that parameter would undo the safe step, forever
         if tx < ty:
-            t = tx
+            t = max(t, tx)
             ix += sx
         else:
-            t = ty
+            t = max(t, ty)
             iy += sy
         if t > limit:
             return _INF
