@@ -97,12 +97,7 @@ def _run(args, lc) -> int:
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
                         mission=MissionPlan(goals, loop), deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
-    for name in ("motors", "imu", "lidar"):  # opened in this order, closed in the reverse one
-        driver = getattr(drivers, name)
-        lc.closing(driver.close, name)  # before open(): a stop half-way through closes it too
-        driver.open()
-        if name == "motors":
-            lc.on_stop(stack.stop_motors)
+    drivers.open_under(lc, stack.stop_motors)
     loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz, stop=lc.stop)
     lc.running()
     report = loop_.run(max_cycles=args.max_cycles)

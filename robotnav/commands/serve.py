@@ -123,13 +123,12 @@ def _serve(args, lc) -> int:
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(), mission=MissionPlan(()),
                         deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
-    for name in ("motors", "imu", "lidar"):  # opened in this order, closed in the reverse one
-        driver = getattr(drivers, name)
-        lc.closing(driver.close, name)  # before open(): a stop half-way through closes it too
-        driver.open()
-        if name == "motors":
-            lc.on_stop(stack.stop_motors)
-            lc.on_stop(lambda: notifier.stopping("stopping: motors stopped"))
+
+    def stop_motors() -> None:
+        stack.stop_motors()
+        notifier.stopping("stopping: motors stopped")
+
+    drivers.open_under(lc, stop_motors)
     stack.cancel()  # idle: no mission until a goal arrives
     service = Service(stack=stack, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
                       notifier=notifier, map_path=map_key, pose_known=pose_known, timings_kept=TIMINGS_KEPT,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from robotnav.navigation.modes import MODES
 from robotnav.navigation.navigator import Navigator
 from robotnav.navigation.params import NavMode
 from robotnav.runtime.stack import MissionPlan, Stack
+
+if TYPE_CHECKING:
+    from robotnav.runtime.lifecycle import Lifecycle
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +45,17 @@ class Drivers:
             for d in reversed(opened):
                 d.close()
             raise
+
+    def open_under(self, lc: Lifecycle, stop_motors: Callable[[], object]) -> None:
+        """Open motors, imu and lidar, in this order, inside a Lifecycle: each is registered to be
+        closed (in the reverse order) before it opens, so a stop half-way through closes it too,
+        and once the motors are open ``stop_motors`` is the first thing any stop does."""
+        for name in ("motors", "imu", "lidar"):
+            driver: Lidar | Imu | MotorController = getattr(self, name)
+            lc.closing(driver.close, name)
+            driver.open()
+            if name == "motors":
+                lc.on_stop(stop_motors)
 
     def close_all(self) -> None:
         """Close in reverse order of opening (lidar, imu, motors last: they stop the robot)."""
