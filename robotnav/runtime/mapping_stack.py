@@ -23,7 +23,7 @@ from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D
 from robotnav.mapping import Mapper, MappingParams
 from robotnav.navigation.navigator import Status, WorldView
 from robotnav.perception.scan_points import BeamTrig, arc_deltas, scan_to_points
-from robotnav.runtime.stack import MissionPlan
+from robotnav.runtime.stack import MissionPlan, stale_sensors, starting_up
 
 log = logging.getLogger(__name__)
 
@@ -169,18 +169,13 @@ class MappingStack:
         return not self.finished
 
     def _starting_up(self, now: float) -> bool:
-        never = self.lidar.health().age_s is None or self.motors.link_health().age_s is None
-        return never and self._t_start is not None and now - self._t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
+        return self._t_start is not None and starting_up(self.lidar, self.motors, now, self._t_start,
+                                                         self.scan_timeout_s, self.wheel_timeout_s)
 
     def _input_fault(self, est) -> str:
-        h = self.lidar.health()
-        if h.age_s is None or h.age_s > self.scan_timeout_s or not h.ok:
-            age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
-            return f"lidar stale: last scan {age} ({h.status})"
-        h = self.motors.link_health()
-        if h.age_s is None or h.age_s > self.wheel_timeout_s or not h.ok:
-            age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
-            return f"wheel state stale: last {age} ({h.status})"
+        stale = stale_sensors(self.lidar, self.motors, self.scan_timeout_s, self.wheel_timeout_s)
+        if stale:
+            return stale
         if not est.healthy:
             return f"odometry failed: {est.reason}"
         return ""

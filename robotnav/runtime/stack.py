@@ -22,6 +22,27 @@ from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
 log = logging.getLogger(__name__)
 
 
+def stale_sensors(lidar, motors, scan_timeout_s: float, wheel_timeout_s: float) -> str:
+    """Why the robot must not move for want of fresh data (lidar, then wheel state), or ''."""
+    h = lidar.health()
+    if h.age_s is None or h.age_s > scan_timeout_s or not h.ok:
+        age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
+        return f"lidar stale: last scan {age} ({h.status})"
+    h = motors.link_health()
+    if h.age_s is None or h.age_s > wheel_timeout_s or not h.ok:
+        age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
+        return f"wheel state stale: last {age} ({h.status})"
+    return ""
+
+
+def starting_up(lidar, motors, now: float, t_start: float, scan_timeout_s: float,
+                wheel_timeout_s: float) -> bool:
+    """Within the first timeout after ``t_start``, before the lidar and the motor controller have
+    both delivered once: holding still then is start-up, not a fault to count."""
+    never = lidar.health().age_s is None or motors.link_health().age_s is None
+    return never and now - t_start <= max(scan_timeout_s, wheel_timeout_s)
+
+
 @dataclasses.dataclass(frozen=True)
 class MissionPlan:
     """Goals visited in order, once or in a loop."""
@@ -188,19 +209,13 @@ class Stack:
     def _starting_up(self, now: float) -> bool:
         """Within the first timeout after start, before the lidar and the motor controller have
         both delivered once: holding still then is start-up, not a fault to count."""
-        never = self.lidar.health().age_s is None or self.motors.link_health().age_s is None
         t_start = now if self._t_start is None else self._t_start  # set by cycle() before the call
-        return never and now - t_start <= max(self.scan_timeout_s, self.wheel_timeout_s)
+        return starting_up(self.lidar, self.motors, now, t_start, self.scan_timeout_s, self.wheel_timeout_s)
 
     def _input_fault(self, now: float, est) -> str:
-        h = self.lidar.health()
-        if h.age_s is None or h.age_s > self.scan_timeout_s or not h.ok:
-            age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
-            return f"lidar stale: last scan {age} ({h.status})"
-        h = self.motors.link_health()
-        if h.age_s is None or h.age_s > self.wheel_timeout_s or not h.ok:
-            age = "never" if h.age_s is None else f"{h.age_s:.2f} s ago"
-            return f"wheel state stale: last {age} ({h.status})"
+        stale = stale_sensors(self.lidar, self.motors, self.scan_timeout_s, self.wheel_timeout_s)
+        if stale:
+            return stale
         if not est.healthy:
             return f"localisation failed: {est.reason}"
         ih = self.imu.health()
