@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 
 log = logging.getLogger("robotnav.run")
@@ -33,8 +34,12 @@ def add_parser(sub):
     g.add_argument("--goal", nargs="+", type=float, metavar="V", help="X Y [YAW] in the map frame")
     g.add_argument("--mission", metavar="FILE", help="mission YAML or a bundled mission's name: map, waypoints, loop")
     p.add_argument("--map", metavar="MAP", help="map YAML or a bundled map's name (required with --goal; a mission names its own)")
-    p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
-                   help="initial pose estimate (default: the mission's, else 0 0 0)")
+    p.add_argument("--initial-pose", nargs="+", metavar="X Y YAW | unknown",
+                   help="initial pose estimate (default: the mission's, else 0 0 0); 'unknown': the robot "
+                        "first finds itself on the map, turning in place (global localisation)")
+    p.add_argument("--sim-start", nargs=3, type=float, metavar=("X", "Y", "YAW"),
+                   help="with simulated drivers and an unknown pose: where the simulated robot really starts "
+                        "(default: the mission's initial pose)")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
     return p
 
@@ -59,37 +64,52 @@ def _run(args, lc) -> int:
     from robotnav.runtime.loop import ControlLoop
     from robotnav.runtime.mission_file import load_mission
     from robotnav.runtime.stack import MissionPlan, goals_from
-    from robotnav.runtime.wiring import build_drivers, build_stack
+    from robotnav.runtime.wiring import build_drivers, build_stack, start_global_localisation
 
     cfg = load_config(resources.resolve("config", args.config, "--config"))
+    unknown, given = parse_initial_pose(args.initial_pose)
     if args.goal is not None and len(args.goal) not in (2, 3):
         raise UsageError(f"--goal: expected X Y [YAW], got {len(args.goal)} numbers")
     if args.mission:
         mf = load_mission(resources.resolve("mission", args.mission, "--mission"))
         map_path, goals, loop = mf.map, goals_from(mf.waypoints), mf.loop
-        init = args.initial_pose or mf.initial_pose or (0.0, 0.0, 0.0)
+        init = given or mf.initial_pose or (0.0, 0.0, 0.0)
     else:
         if not args.map:
             raise UsageError("--map: required with --goal (the map the goal is given in)")
         map_path, goals, loop = resources.resolve("map", args.map, "--map"), goals_from([args.goal]), False
-        init = args.initial_pose or (0.0, 0.0, 0.0)
+        init = given or (0.0, 0.0, 0.0)
     grid = load_map(map_path, unknown_is_occupied=cfg.map.unknown_is_occupied)
-    initial = Pose2D(*init)
+    simulated = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend} & {"sim"}
+    if unknown:
+        if simulated and args.sim_start is None and not (args.mission and mf.initial_pose):
+            raise UsageError("--sim-start: required with simulated drivers and an unknown pose "
+                             "(where the simulated robot starts), unless the mission gives initial_pose")
+        true_start = Pose2D(*(args.sim_start or init))
+        initial = Pose2D(grid.origin.x, grid.origin.y, 0.0)  # meaningless until localised
+    else:
+        if args.sim_start is not None:
+            raise UsageError("--sim-start: only with --initial-pose unknown")
+        true_start = initial = Pose2D(*init)
     for i, g in enumerate(goals):
         if not grid.contains([[g.x, g.y]])[0]:
             raise UsageError(f"goal {i + 1} ({g.x:g}, {g.y:g}) is outside the map {map_path}")
     check = GoalCheck(grid, inflation_radius_m(cfg))
-    check.check_pose((initial.x, initial.y))  # a start in a wall: exit 2, not a robot stuck for minutes
-    for i, g in enumerate(goals):  # in an obstacle (exit 2) or cut off from the start (exit 1)
-        check.refuse(f"{map_path}: goal {i + 1}", (g.x, g.y), (initial.x, initial.y))
+    if not unknown or simulated:  # a start in a wall: exit 2, not a robot stuck for minutes
+        check.check_pose((true_start.x, true_start.y))
+    if not unknown:
+        for i, g in enumerate(goals):  # in an obstacle (exit 2) or cut off from the start (exit 1)
+            check.refuse(f"{map_path}: goal {i + 1}", (g.x, g.y), (initial.x, initial.y))
+    else:
+        for i, g in enumerate(goals):  # in an obstacle: exit 2 (reachability waits for the pose)
+            check.refuse(f"{map_path}: goal {i + 1}", (g.x, g.y), None)
 
     log.info("starting (pid %d): config %s, map %s, %d goal%s", os.getpid(), args.config, map_path,
              len(goals), "" if len(goals) == 1 else "s")
-    simulated = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend} & {"sim"}
     if simulated:
         from robotnav.sim.realtime import realtime_world_clock
 
-        clock, world = realtime_world_clock(cfg, grid, initial)
+        clock, world = realtime_world_clock(cfg, grid, true_start)
     else:
         clock, world = MonotonicClock(), None
     drivers = build_drivers(cfg, clock, world=world, seed=0)
@@ -97,6 +117,9 @@ def _run(args, lc) -> int:
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
                         mission=MissionPlan(goals, loop), deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
+    if unknown:
+        start_global_localisation(stack, cfg, grid, clock.now(), threaded=True)
+        lc.closing(stack.close_global_localisation, "global localisation")
     drivers.open_under(lc, stack.stop_motors)
     loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz, stop=lc.stop)
     lc.running()
@@ -106,3 +129,20 @@ def _run(args, lc) -> int:
              stack.outcome or "stopped", report.cycles, report.cycle_ms_p50, report.cycle_ms_p99,
              report.overruns, stack.safety.stop_counts())
     return 0 if not stack.outcome.startswith("failed") else 1
+
+
+def parse_initial_pose(values: list[str] | None) -> tuple[bool, tuple[float, float, float] | None]:
+    """``--initial-pose``: (unknown, (x, y, yaw) or None)."""
+    from robotnav.core.errors import UsageError
+
+    if values is None:
+        return False, None
+    if values == ["unknown"]:
+        return True, None
+    try:
+        nums = tuple(float(v) for v in values)
+    except ValueError:
+        nums = ()
+    if len(nums) != 3 or not all(math.isfinite(v) for v in nums):
+        raise UsageError(f"--initial-pose: expected X Y YAW (finite numbers) or 'unknown', got {' '.join(values)}")
+    return False, (nums[0], nums[1], nums[2])

@@ -87,7 +87,7 @@ def _serve(args, lc) -> int:
     from robotnav.runtime.service import Service, StatePaths, service_summary_for_log
     from robotnav.runtime.socket_server import RequestServer
     from robotnav.runtime.stack import MissionPlan
-    from robotnav.runtime.wiring import build_drivers, build_stack
+    from robotnav.runtime.wiring import build_drivers, build_stack, start_global_localisation
 
     cfg = load_config(resources.resolve("config", args.config, "--config"))
     map_path = _map_path(args, cfg)
@@ -113,8 +113,9 @@ def _serve(args, lc) -> int:
         clock, world = realtime_world_clock(cfg, grid, initial)
     else:
         clock, world = MonotonicClock(), None
-    if not pose_known:
-        log.warning("the robot's pose is unknown: goals are refused until `robotnav pose X Y YAW`")
+    if not pose_known and not cfg.localization.global_localization.start_when_unknown:
+        log.warning("the robot's pose is unknown: goals are refused until `robotnav pose X Y YAW` "
+                    "or `robotnav pose --global`")
 
     notifier = Notifier.from_environ()
     lc.closing(notifier.close, "notifier")
@@ -130,9 +131,17 @@ def _serve(args, lc) -> int:
 
     drivers.open_under(lc, stop_motors)
     stack.cancel()  # idle: no mission until a goal arrives
+
+    def localise(now: float) -> None:
+        start_global_localisation(stack, cfg, grid, now, threaded=True)
+
+    lc.closing(stack.close_global_localisation, "global localisation")
     service = Service(stack=stack, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
                       notifier=notifier, map_path=map_key, pose_known=pose_known, timings_kept=TIMINGS_KEPT,
-                      stop=lc.stop)
+                      stop=lc.stop, localise=localise)
+    if not pose_known and cfg.localization.global_localization.start_when_unknown:
+        log.info("the pose is unknown: finding it on the map (global localisation, turning in place)")
+        localise(clock.now())
     server = RequestServer(pathlib.Path(args.socket) if args.socket else default_socket_path(), service.submit,
                            service.book)
 

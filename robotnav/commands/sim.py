@@ -16,6 +16,9 @@ def add_parser(sub):
     p.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
     p.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="plot map, obstacle tracks, path, trajectory")
+    p.add_argument("--unknown-pose", action="store_true",
+                   help="do not tell the stack where the robot starts: it finds itself on the map first "
+                        "(global localisation, turning in place)")
     p.add_argument("--mode", choices=MODES, default=None,
                    help="navigation mode (default: navigation.mode of the config, hybrid)")
     return p
@@ -37,9 +40,10 @@ def run(args) -> int:
     cfg = load_config(resources.resolve("config", args.config, "--config"))
     scenario = load_scenario(resources.resolve("scenario", args.scenario, "scenario"), cfg.geometry.footprint_radius_m,
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
-    from robotnav.runtime.wiring import build_sim_stack
+    from robotnav.runtime.wiring import build_sim_stack, build_sim_stack_unknown_pose
 
-    factory, mode = build_sim_stack, args.mode or cfg.navigation.mode
+    factory = build_sim_stack_unknown_pose if args.unknown_pose else build_sim_stack
+    mode = args.mode or cfg.navigation.mode
     mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime)
     tty = sys.stdout.isatty()
 

@@ -23,35 +23,10 @@ import math
 
 import numpy as np
 
-from robotnav.core.configschema import param
 from robotnav.core.types import Pose2D
-from robotnav.localization.params import ScanMatchParams
+from robotnav.localization.params import GlobalLocParams, ScanMatchParams
 from robotnav.localization.scanmatch import ScanMatcher
 from robotnav.maps.grid import OccupancyGrid
-
-
-@dataclasses.dataclass(frozen=True)
-class GlobalLocParams:
-    step_m: float = param(0.2, gt=0.0, doc="lattice of candidate positions")
-    yaw_step_rad: float = param(math.radians(3.0), gt=0.0)
-    min_clearance_m: float = param(0.15, ge=0.0, doc="candidates only where the robot could stand")
-    search_points: int = param(72, ge=10, doc="scan endpoints used by the coarse search")
-    max_range_m: float = param(8.0, gt=0.0, doc="endpoints beyond this are not used by the search")
-    cost_cap_m: float = param(0.3, gt=0.0, doc="a point's cost is capped at this distance")
-    hypotheses: int = param(12, ge=1, doc="distinct candidates refined and tracked")
-    distinct_m: float = param(0.5, gt=0.0, doc="two candidates closer than this (and distinct_rad) are one")
-    distinct_rad: float = param(0.35, gt=0.0)
-    fit_sigma_m: float = param(0.04, gt=0.0, doc="a point's fit is exp(-(d / fit_sigma)^2 / 2)")
-    ray_check_beams: int = param(90, ge=10, doc="beams checked for passing through walls")
-    ray_check_margin_m: float = param(0.15, ge=0.0, doc="... on their way, short of the endpoint by this")
-    min_fit: float = param(0.6, gt=0.0, le=1.0, doc="mean fit a converged pose needs")
-    ambiguity_margin: float = param(0.08, gt=0.0, doc="a rival within this fit of the best is a tie")
-    prune_margin: float = param(0.2, gt=0.0, doc="hypotheses this far below the best are dropped")
-    min_scans: int = param(5, ge=1)
-    paired_min_scans: int = param(20, ge=3, doc="a close rival is ruled out only after this many scans ...")
-    paired_min_margin: float = param(0.01, gt=0.0, doc="... if it fits worse by this on average ...")
-    paired_t: float = param(6.0, gt=0.0, doc="... at this many standard errors")
-    max_scans: int = param(150, ge=1, doc="15 s at 10 Hz: then ambiguous or failed")
 
 
 @dataclasses.dataclass(frozen=True)

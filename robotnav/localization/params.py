@@ -8,6 +8,7 @@ velocity variance grows by ``std**2 * dt`` per prediction.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Literal
 
 from robotnav.core.configschema import Invalid, param
@@ -103,6 +104,37 @@ class MagnetometerParams:
 
 
 @dataclasses.dataclass(frozen=True)
+class GlobalLocParams:
+    """Global localisation (section ``localization.global_localization``): see
+    :mod:`robotnav.localization.global_loc`."""
+
+    step_m: float = param(0.2, gt=0.0, doc="lattice of candidate positions")
+    yaw_step_rad: float = param(math.radians(3.0), gt=0.0)
+    min_clearance_m: float = param(0.15, ge=0.0, doc="candidates only where the robot could stand")
+    search_points: int = param(72, ge=10, doc="scan endpoints used by the coarse search")
+    max_range_m: float = param(8.0, gt=0.0, doc="endpoints beyond this are not used by the search")
+    cost_cap_m: float = param(0.3, gt=0.0, doc="a point's cost is capped at this distance")
+    hypotheses: int = param(12, ge=1, doc="distinct candidates refined and tracked")
+    distinct_m: float = param(0.5, gt=0.0, doc="two candidates closer than this (and distinct_rad) are one")
+    distinct_rad: float = param(0.35, gt=0.0)
+    fit_sigma_m: float = param(0.04, gt=0.0, doc="a point's fit is exp(-(d / fit_sigma)^2 / 2)")
+    ray_check_beams: int = param(90, ge=10, doc="beams checked for passing through walls")
+    ray_check_margin_m: float = param(0.15, ge=0.0, doc="... on their way, short of the endpoint by this")
+    min_fit: float = param(0.6, gt=0.0, le=1.0, doc="mean fit a converged pose needs")
+    ambiguity_margin: float = param(0.08, gt=0.0, doc="a rival within this fit of the best is a tie")
+    prune_margin: float = param(0.2, gt=0.0, doc="hypotheses this far below the best are dropped")
+    min_scans: int = param(5, ge=1)
+    paired_min_scans: int = param(20, ge=3, doc="a close rival is ruled out only after this many scans ...")
+    paired_min_margin: float = param(0.01, gt=0.0, doc="... if it fits worse by this on average ...")
+    paired_t: float = param(6.0, gt=0.0, doc="... at this many standard errors")
+    max_scans: int = param(150, ge=1, doc="15 s at 10 Hz: then ambiguous or failed")
+    # the robot's part (robotnav.runtime.global_localisation)
+    spin_wz_radps: float = param(0.5, gt=0.0, le=3.0, doc="the robot turns in place at this rate while localising")
+    time_limit_s: float = param(20.0, gt=0.0, le=600.0, doc="not converged by then: failed")
+    start_when_unknown: bool = param(True, doc="robotnav serve with no known pose starts the search by itself")
+
+
+@dataclasses.dataclass(frozen=True)
 class LocalizationParams:
     scan_matching: bool = True
     use_magnetometer: bool = False  # off indoors; applied only once calibrated
@@ -149,6 +181,7 @@ class LocalizationParams:
     encoder_wrap_counts: int = param(0, ge=0, le=1 << 62, doc="counter modulus (e.g. 65536); 0 = never wraps")
     scan_match: ScanMatchParams = dataclasses.field(default_factory=ScanMatchParams)
     magnetometer: MagnetometerParams = dataclasses.field(default_factory=MagnetometerParams)
+    global_localization: GlobalLocParams = dataclasses.field(default_factory=GlobalLocParams)
 
     def check(self) -> None:
         # the robot would start (and stay, without scan matching) unhealthy otherwise

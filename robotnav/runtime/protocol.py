@@ -18,7 +18,7 @@ from typing import Any, Mapping
 MAX_LINE_BYTES = 64 * 1024
 SOCKET_NAME = "robotnav.sock"
 
-COMMANDS = ("status", "goto", "wait", "cancel", "pose", "mission", "estop", "resume")
+COMMANDS = ("status", "goto", "wait", "cancel", "pose", "localise", "mission", "estop", "resume")
 
 # error codes and the exit status a client command gives for each
 EXIT_STATUS: Mapping[str, int] = MappingProxyType({

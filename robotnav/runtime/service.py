@@ -25,7 +25,7 @@ import math
 import os
 import pathlib
 import queue
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -99,7 +99,8 @@ class Service:
 
     def __init__(self, *, stack: Stack, clock, rate_hz: float, goal_check: GoalCheck,
                  notifier: Notifier, map_path: str, pose_known: bool,
-                 timings_kept: int | None = 1200, stop: StopEvent | None = None) -> None:
+                 timings_kept: int | None = 1200, stop: StopEvent | None = None,
+                 localise: Callable[[float], None] | None = None) -> None:
         self.stack = stack
         self.clock = clock
         self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept, stop=stop)
@@ -107,6 +108,8 @@ class Service:
         self.notifier = notifier
         self.map_path = map_path
         self.pose_known = pose_known
+        self.localise = localise  # starts a global localisation (robotnav pose --global)
+        self._was_localising = False
         self.rate_hz = rate_hz
         self.book = GoalBook()
         self.requests: queue.SimpleQueue[tuple[dict, concurrent.futures.Future]] = queue.SimpleQueue()
@@ -183,8 +186,11 @@ class Service:
     def _accepting_goals(self) -> dict | None:
         if self.estop:
             return protocol.error("estop", "e-stop is latched: `robotnav resume` first")
+        if self.stack.global_loc is not None:
+            return protocol.error("pose_unknown", "the robot is still finding itself on the map (`robotnav status`)")
         if not self.pose_known:
-            return protocol.error("pose_unknown", "the robot's pose is unknown: set it with `robotnav pose X Y YAW`")
+            return protocol.error("pose_unknown", "the robot's pose is unknown: set it with `robotnav pose X Y YAW` "
+                                                  "or find it with `robotnav pose --global`")
         return None
 
     def _start_task(self, goals: tuple[Goal, ...], loop: bool, now: float) -> Task:
@@ -261,10 +267,23 @@ class Service:
         if self._task is not None:
             self._end_task("cancelled", "the pose was reset")
         pose = Pose2D(x, y, yaw)
+        self.stack.close_global_localisation()  # the operator's word ends a search in progress
         self.stack.localizer.reset(pose, now)
         self.pose_known = True
         log.info("pose set to (%.2f, %.2f, %.2f)", x, y, yaw)
         return {"ok": True, "pose": {"x": pose.x, "y": pose.y, "yaw": pose.yaw}}
+
+    def _cmd_localise(self, req: dict, now: float) -> dict:
+        """``robotnav pose --global``: find the pose on the map, turning in place."""
+        if self.estop:
+            return protocol.error("estop", "e-stop is latched: `robotnav resume` first")
+        if self.localise is None:
+            return protocol.error("bad_request", "global localisation is not available in this service")
+        if self._task is not None:
+            self._end_task("cancelled", "global localisation")
+        self.localise(now)
+        log.info("global localisation started")
+        return {"ok": True, "localising": True}
 
     def _cmd_estop(self, req: dict, now: float) -> dict:
         if self._task is not None:
@@ -297,6 +316,12 @@ class Service:
     # after each cycle ------------------------------------------------------------------------
     def _after_cycle(self, now: float) -> None:
         st = self.stack
+        localising = st.global_loc is not None
+        if self._was_localising and not localising:
+            if st.global_result.startswith("converged"):
+                self.pose_known = True
+            log.info("global localisation %s", st.global_result)
+        self._was_localising = localising
         if self._task is not None and st.finished:
             outcome = st.outcome
             if outcome == "reached":
@@ -348,6 +373,8 @@ class Service:
             return "fault"
         if not self.ready:
             return "starting"
+        if self.stack.global_loc is not None:
+            return "localising"
         if self._task is None:
             return "idle"
         nav = self.stack.navigator.status
@@ -402,7 +429,10 @@ class Service:
             "state": self.state_name(now),
             "pose": {"x": p.x, "y": p.y, "yaw": p.yaw, "known": self.pose_known},
             "covariance_xy_yaw": np.asarray(est.cov)[:3, :3].tolist(),
-            "localization": {"healthy": est.healthy, "reason": est.reason},
+            "localization": {"healthy": est.healthy, "reason": est.reason,
+                             "global": {"active": st.global_loc is not None,
+                                        "status": (st.global_loc.describe() if st.global_loc is not None
+                                                   else st.global_result)}},
             "goal": goal,
             "last_goal": None if last is None else last.as_dict(),
             "speed": {"vx_mps": tw.vx, "vy_mps": tw.vy, "wz_radps": tw.wz},

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from robotnav.control.safety import SafetyDecision
 from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D
 from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
+
+if TYPE_CHECKING:
+    from robotnav.runtime.global_localisation import GlobalLocalisation
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +94,8 @@ class Stack:
         self.current_tracks: list = []
         self.finished = False
         self.outcome = ""
+        self.global_loc: GlobalLocalisation | None = None  # while the pose is being searched for
+        self.global_result = ""  # how the last search ended (its description)
 
     # what the simulator's recorder and plots read ------------------------------------------------
     @property
@@ -110,9 +115,11 @@ class Stack:
                 "scan_match_rejected": int(loc.get("scan_match_rejected", 0)),
                 "gated_measurements": int(loc.get("gated_measurements", 0)),
                 "localization_stats": loc,
+                "global_localization": self.global_result,
                 "perception_stats": self.perception.stats()}
 
     def close(self) -> None:
+        self.close_global_localisation()
         self.navigator.close()
 
     # mission ---------------------------------------------------------------------------------
@@ -126,6 +133,45 @@ class Stack:
         self.mission = mission
         self._goal_index = -1
         self.finished, self.outcome = False, ""
+
+    def localise_globally(self, session: GlobalLocalisation) -> None:
+        """Find the pose on the map (:mod:`robotnav.runtime.global_localisation`) before anything
+        else: the navigator waits, the robot turns in place through the safety layer, and once the
+        search has converged the EKF restarts at the pose found. A search that ends ambiguous or
+        failed ends the mission (``outcome``) and leaves the pose unknown."""
+        if self.global_loc is not None:
+            self.global_loc.close()
+        self.global_loc, self.global_result = session, ""
+        self.navigator.cancel()
+        if self._goal_index >= 0:
+            self._goal_index -= 1  # the current goal is taken again once the pose is known
+
+    def close_global_localisation(self) -> None:
+        """Stop a search in progress (its worker thread is joined)."""
+        gl, self.global_loc = self.global_loc, None
+        if gl is not None:
+            gl.close()
+
+    def _global_step(self, now: float, est, new_scan: bool, scan) -> NavCommand:
+        gl = self.global_loc
+        assert gl is not None
+        gl.on_cycle(now, est.twist, scan if new_scan else None)
+        state = gl.state
+        if state == "localising":
+            return NavCommand(gl.twist(), Status.IDLE, "localising")
+        self.global_result = gl.describe()
+        pose = gl.pose_now()
+        gl.close()
+        self.global_loc = None
+        if state == "converged" and pose is not None:
+            log.info("global localisation %s", self.global_result)
+            self.localizer.reset(pose, now)
+            self.perception.clear_local()  # what was seen before was placed at a meaningless pose
+            return NavCommand(ZERO_TWIST, Status.IDLE, "localised")
+        log.warning("global localisation %s: the pose stays unknown", self.global_result)
+        if self.mission.goals:
+            self.finished, self.outcome = True, f"failed: global localisation {self.global_result}"
+        return NavCommand(ZERO_TWIST, Status.FAILED, self.global_result)
 
     def cancel(self) -> None:
         """Drop the mission: the navigator goes idle (zero twist), localisation keeps running."""
@@ -178,25 +224,17 @@ class Stack:
                              [(t.position[0], t.position[1], t.velocity[0], t.velocity[1], t.radius)
                               for t in tracks])
         with stages("navigation"):
-            if self._goal_index < 0 and not self._next_goal(now, est.pose):
-                self.finished, self.outcome = True, "empty mission"
-            if self._scan_cycle and self._last_cmd is not None:
-                cmd = self._last_cmd  # split cycles: the same twist again, the DWA's turn is next
+            localising = self.global_loc is not None
+            if localising:
+                cmd = self._global_step(now, est, new_scan, scan)
             else:
-                cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
-                self._last_cmd = cmd
-                if cmd.clear_local_layer:
-                    self.perception.clear_local()
-                if cmd.status is Status.REACHED:
-                    if not self._next_goal(now, est.pose):
-                        self.finished, self.outcome = True, "reached"
-                elif cmd.status is Status.FAILED:
-                    self.finished, self.outcome = True, f"failed: {cmd.reason}"
+                cmd = self._navigate(now, est.pose, view)
         with stages("safety"):
             if self._t_start is None:
                 self._t_start = now
-            fault = self._input_fault(now, est)
-            twist = ZERO_TWIST if self.finished else cmd.twist
+            # while the pose is being searched for, the EKF's health says nothing: only the sensors count
+            fault = self._input_fault(now, est, pose_known=not localising)
+            twist = cmd.twist if localising or not self.finished else ZERO_TWIST
             if fault and self._starting_up(now):
                 decision = SafetyDecision(ZERO_TWIST, True, "waiting for first sensor data")
             else:
@@ -206,17 +244,33 @@ class Stack:
         self.last_record = CycleRecord(now, est.pose, cmd, decision.cause, cmd.local_goal)
         return not self.finished
 
+    def _navigate(self, now: float, pose: Pose2D, view: WorldView) -> NavCommand:
+        if self._goal_index < 0 and not self._next_goal(now, pose):
+            self.finished, self.outcome = True, "empty mission"
+        if self._scan_cycle and self._last_cmd is not None:
+            return self._last_cmd  # split cycles: the same twist again, the DWA's turn is next
+        cmd = self.navigator.step(now, pose, self.safety.last_command, view)
+        self._last_cmd = cmd
+        if cmd.clear_local_layer:
+            self.perception.clear_local()
+        if cmd.status is Status.REACHED:
+            if not self._next_goal(now, pose):
+                self.finished, self.outcome = True, "reached"
+        elif cmd.status is Status.FAILED:
+            self.finished, self.outcome = True, f"failed: {cmd.reason}"
+        return cmd
+
     def _starting_up(self, now: float) -> bool:
         """Within the first timeout after start, before the lidar and the motor controller have
         both delivered once: holding still then is start-up, not a fault to count."""
         t_start = now if self._t_start is None else self._t_start  # set by cycle() before the call
         return starting_up(self.lidar, self.motors, now, t_start, self.scan_timeout_s, self.wheel_timeout_s)
 
-    def _input_fault(self, now: float, est) -> str:
+    def _input_fault(self, now: float, est, pose_known: bool = True) -> str:
         stale = stale_sensors(self.lidar, self.motors, self.scan_timeout_s, self.wheel_timeout_s)
         if stale:
             return stale
-        if not est.healthy:
+        if pose_known and not est.healthy:
             return f"localisation failed: {est.reason}"
         ih = self.imu.health()
         if not ih.ok and not self._imu_failed_logged:

@@ -19,7 +19,7 @@ from robotnav.core.clock import Clock
 from robotnav.core.errors import ConfigError
 from robotnav.core.types import Pose2D
 from robotnav.navigation.modes import MODES
-from robotnav.navigation.navigator import Navigator
+from robotnav.navigation.navigator import Goal, Navigator
 from robotnav.navigation.params import NavMode
 from robotnav.runtime.stack import MissionPlan, Stack
 
@@ -139,9 +139,28 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
 def build_sim_stack(ctx) -> Stack:
     """The full stack for the simulator's harness (``robotnav sim``): the robot's own wiring, with
     the scenario's start as the initial estimate and deterministic planning latency."""
-    from robotnav.navigation.navigator import Goal
-
     goal = Goal(float(ctx.goal_xy[0]), float(ctx.goal_xy[1]), ctx.goal_yaw)
     return build_stack(ctx.config, ctx.map, Drivers(ctx.lidar, ctx.imu, ctx.motors),
                        initial_pose=ctx.start, t0=ctx.clock.now(), mission=MissionPlan((goal,)),
                        deterministic=True, mode=ctx.mode)
+
+
+def start_global_localisation(stack: Stack, cfg: RobotConfig, grid, now: float, *, threaded: bool) -> None:
+    """Make the stack find its pose on ``grid`` before it does anything else (the robot turns in
+    place): :meth:`Stack.localise_globally`."""
+    from robotnav.runtime.global_localisation import GlobalLocalisation
+
+    stack.localise_globally(GlobalLocalisation(grid, cfg.localization.global_localization,
+                                               threaded=threaded, t_start=now))
+
+
+def build_sim_stack_unknown_pose(ctx) -> Stack:
+    """``robotnav sim --unknown-pose``: the stack is not told where the robot starts (its estimate
+    starts at the map's origin) and finds itself on the map before it drives."""
+    goal = Goal(float(ctx.goal_xy[0]), float(ctx.goal_xy[1]), ctx.goal_yaw)
+    o = ctx.map.origin
+    stack = build_stack(ctx.config, ctx.map, Drivers(ctx.lidar, ctx.imu, ctx.motors),
+                        initial_pose=Pose2D(o.x, o.y, 0.0), t0=ctx.clock.now(), mission=MissionPlan((goal,)),
+                        deterministic=True, mode=ctx.mode)
+    start_global_localisation(stack, ctx.config, ctx.map, ctx.clock.now(), threaded=False)
+    return stack
