@@ -74,6 +74,10 @@ def _mapping_run(cfg, label: str) -> dict:
             "end_error_m": round(math.hypot(e.x - true_end.x, e.y - true_end.y), 4),
             "end_yaw_error_rad": round(abs(math.remainder(e.yaw - true_end.yaw, 2 * math.pi)), 4),
             "mapping_ms_p50": stage.get("p50"), "mapping_ms_p99": stage.get("p99"),
+            # the cycle waits for the loop-closure worker only when the simulator outruns it (a
+            # keyframe is ~1 s apart on the robot, a fraction of that here): included in the p99
+            "loop_wait_ms_max": round(stack.mapper.loop_wait_ms_max, 2),
+            "loop_wait_ms_total": round(stack.mapper.loop_wait_ms_total, 2),
             "sim_s": result["time_s"], "wall_s": result["wall_s"]}
 
 
@@ -137,13 +141,14 @@ def run(quick: bool) -> dict:
                 m[k.replace("_ms_", "_norm_")] = round(m[k] * 64.0 / ref, 3)
     print(f"reference: heapq A* on lab 160x200 {ref:.1f} ms (63.6 ms on the quiet development machine)")
     print("| run | complete | keyframes | loop closures | area m2 | agreement | walls within 1 cell | "
-          "end error cm | mapping ms p50 / p99 (normalised) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "end error cm | mapping ms p50 / p99 (normalised) | waited for the loop-closure worker, ms max / total |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for m in maps:
         print(f"| {m['label']} | {m['complete']} | {m['keyframes']} | {m['loop_closures']} | {m['area_m2']} | "
               f"{100 * m['agreement']:.1f} % | {100 * m['walls_within_one_cell']:.1f} % | "
               f"{100 * m['end_error_m']:.1f} | {m['mapping_ms_p50']:.2f} / {m['mapping_ms_p99']:.2f} "
-              f"({m.get('mapping_norm_p50')} / {m.get('mapping_norm_p99')}) |")
+              f"({m.get('mapping_norm_p50')} / {m.get('mapping_norm_p99')}) | "
+              f"{m['loop_wait_ms_max']:.1f} / {m['loop_wait_ms_total']:.1f} |")
     n = 5 if quick else 20
     glob = [_global_trials("lab", n, 11), _global_trials("maze", n, 12)]
     print("| map | trials | correct (10 cm / 5 deg) | wrong | ambiguous | failed | converge s p50 / max | "

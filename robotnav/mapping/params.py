@@ -44,6 +44,9 @@ class MappingParams:
     loop_submap_window: int = param(8, ge=1, doc="keyframes either side of the old one in its submap")
     loop_min_inlier_fraction: float = param(0.6, gt=0.0, le=1.0)
     loop_cooldown: int = param(2, ge=0, doc="keyframes after a closure before the next attempt")
+    loop_worker: bool = param(True, doc="compute a loop closure on a worker thread, off the control cycle")
+    loop_apply_after: int = param(1, ge=0, doc="keyframes after the attempt at which its result is applied "
+                                  "(waiting for the worker if need be: deterministic); 0 = at once, inline")
     loop_std_m: float = param(0.03, gt=0.0)
     loop_std_rad: float = param(0.01, gt=0.0)
     odom_std_m: float = param(0.02, gt=0.0, doc="sequential edge: std per edge plus odom_rel_std x dist")

@@ -12,7 +12,12 @@ robot comes back within ``loop_radius_m`` of a keyframe made long ago (``loop_mi
 ``loop_min_travel_m`` driven), the keyframe's scan is matched, with a coarse search first, against
 a submap rasterised from that old keyframe and its neighbours: an accepted match is a loop edge,
 the graph is optimised (:mod:`robotnav.mapping.posegraph`) and the grid rebuilt from every
-keyframe at its corrected pose. Matching against the local map rather than the whole map keeps the
+keyframe at its corrected pose. That work (a coarse search, a sparse least-squares solve, a grid
+rebuild: over 100 ms on the Pi) runs on a worker thread on a snapshot of the keyframes' poses,
+while scans keep arriving; its result is applied when the next keyframe is made
+(``loop_apply_after``), waiting for the worker if it is not done, so the outcome does not depend on
+the thread's timing. Applying it moves the keyframes made meanwhile, the current pose and the
+odometry correction by the correction of the keyframe the loop was closed at. Matching against the local map rather than the whole map keeps the
 drift of a long loop visible to the loop closure instead of smearing it into the map's old part.
 
 The map's frame is the frame of the initial pose: the first keyframe is at ``initial_pose``.
@@ -23,6 +28,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
+import time
 
 import numpy as np
 
@@ -66,6 +73,16 @@ class MapperStats:
         return d
 
 
+class _LoopJob:
+    """A loop closure being computed on a worker thread from a snapshot of the keyframes' poses."""
+
+    def __init__(self, k: int, poses: np.ndarray) -> None:
+        self.k = k
+        self.poses = poses                 # (k + 1, 3) the poses it started from
+        self.result: tuple[Edge, np.ndarray, LogOddsGrid] | None = None
+        self.thread: threading.Thread | None = None
+
+
 def _pose_array(poses: list[Pose2D]) -> np.ndarray:
     return np.array([[p.x, p.y, p.yaw] for p in poses], dtype=float).reshape(-1, 3)
 
@@ -93,6 +110,8 @@ class Mapper:
         self.edges: list[Edge] = []
         self._matcher: ScanMatcher | None = None
         self._last_loop_kf = -10 ** 9
+        self._job: _LoopJob | None = None
+        self.loop_wait_ms_max = self.loop_wait_ms_total = 0.0
         self._travel = 0.0
         self._last_pose: Pose2D | None = None
         self._last_odom: Pose2D | None = None
@@ -165,6 +184,9 @@ class Mapper:
 
     def _add_keyframe(self, pose, odom, hits, free, sensor) -> None:
         p = self.p
+        job = self._job
+        if job is not None and len(self.keyframes) - job.k >= p.loop_apply_after:
+            pose = self._apply_loop(job).compose(pose)
         if len(self.keyframes) >= p.max_keyframes:
             self.counts["keyframes_dropped"] += 1
             return
@@ -184,10 +206,11 @@ class Mapper:
             self._try_loop_closure(k)
         self._rebuild_matcher(k)
 
-    def _integrate(self, kf: Keyframe) -> None:
-        pose = kf.pose
-        self.grid.integrate(pose.transform_points(kf.sensor_base[None, :])[0],
-                            pose.transform_points(kf.hits_base), pose.transform_points(kf.free_base), kf.index)
+    def _integrate(self, kf: Keyframe, grid: LogOddsGrid | None = None, pose: Pose2D | None = None) -> None:
+        pose = kf.pose if pose is None else pose
+        (self.grid if grid is None else grid).integrate(
+            pose.transform_points(kf.sensor_base[None, :])[0], pose.transform_points(kf.hits_base),
+            pose.transform_points(kf.free_base), kf.index)
 
     def _rebuild_matcher(self, k: int) -> None:
         g, p = self.grid, self.p
@@ -205,7 +228,7 @@ class Mapper:
     # loop closure -----------------------------------------------------------------------------
     def _try_loop_closure(self, k: int) -> None:
         p = self.p
-        if k - self._last_loop_kf < p.loop_cooldown or k < p.loop_min_gap:
+        if self._job is not None or k - self._last_loop_kf < p.loop_cooldown or k < p.loop_min_gap:
             return
         poses = _pose_array([kf.pose for kf in self.keyframes])
         travel = np.array([kf.travel_m for kf in self.keyframes])
@@ -220,32 +243,82 @@ class Mapper:
         j = int(old[near][np.argmin(dist[near])])
         self.counts["loop_attempts"] += 1
         limit = k - p.loop_min_gap
-        members = [i for i in range(max(j - p.loop_submap_window, 0), min(j + p.loop_submap_window, limit) + 1)]
-        submap = self._raster([self.keyframes[i] for i in members])
+        members = list(range(max(j - p.loop_submap_window, 0), min(j + p.loop_submap_window, limit) + 1))
+        job = self._job = _LoopJob(k, poses.copy())
+        edges = list(self.edges)
+        kfs = list(self.keyframes)  # their scans never change; their poses are job.poses
+        if not p.loop_worker or p.loop_apply_after == 0:
+            job.result = self._close_loop(j, k, members, job.poses, edges, kfs)
+            if p.loop_apply_after == 0:
+                self._apply_loop(job)
+            return
+        job.thread = threading.Thread(target=lambda: setattr(job, "result", self._close_loop(
+            j, k, members, job.poses, edges, kfs)), name="loop-closure", daemon=True)
+        job.thread.start()
+
+    def _close_loop(self, j: int, k: int, members: list[int], poses: np.ndarray, edges: list[Edge],
+                    kfs: list[Keyframe]) -> tuple[Edge, np.ndarray, LogOddsGrid] | None:
+        """The worker's part: match keyframe ``k`` against the submap around ``j``, optimise the
+        graph and rebuild the grid, all on the snapshot; None when the match is not good enough."""
+        p = self.p
+        submap = self._raster([kfs[i] for i in members], poses[members])
         if submap is None:
-            return
-        cur = self.keyframes[k]
-        res = ScanMatcher(submap, self.loop_match_params).match(cur.hits_base, cur.pose, 1.0, 1.0)
+            return None
+        cur = kfs[k]
+        res = ScanMatcher(submap, self.loop_match_params).match(cur.hits_base, Pose2D(*poses[k]), 1.0, 1.0)
         if not res.ok or res.inlier_fraction < p.loop_min_inlier_fraction:
-            return
+            return None
         z = relative(poses[[j]], _pose_array([res.pose]))[0]
-        self.edges.append(Edge(j, k, (float(z[0]), float(z[1]), float(z[2])),
-                               (p.loop_std_m, p.loop_std_m, p.loop_std_rad), loop=True))
-        new = optimize(poses, self.edges)
-        for kf, row in zip(self.keyframes, new, strict=True):
-            kf.pose = Pose2D(float(row[0]), float(row[1]), float(row[2]))
-        self.grid.reset()
+        edge = Edge(j, k, (float(z[0]), float(z[1]), float(z[2])),
+                    (p.loop_std_m, p.loop_std_m, p.loop_std_rad), loop=True)
+        new = optimize(poses, edges + [edge])
+        g = self.grid
+        grid = LogOddsGrid(g.shape, g.resolution, g.origin_xy, g.hit, g.miss, g.clamp,
+                           g.clear_margin_m, g.clear_margin_frac)
+        for kf, row in zip(kfs, new, strict=True):
+            self._integrate(kf, grid, Pose2D(float(row[0]), float(row[1]), float(row[2])))
+        return edge, new, grid
+
+    def _apply_loop(self, job: _LoopJob) -> Pose2D:
+        """Install a finished loop closure; the correction it made to keyframe ``job.k`` (identity
+        when the match was refused), which also moves everything since."""
+        self._job = None
+        if job.thread is not None:
+            t0 = time.perf_counter()  # a statistic only: how long the cycle waited for the worker
+            job.thread.join()
+            wait_ms = (time.perf_counter() - t0) * 1e3
+            self.loop_wait_ms_max = max(self.loop_wait_ms_max, wait_ms)
+            self.loop_wait_ms_total += wait_ms
+        if job.result is None:
+            return Pose2D()
+        edge, new, grid = job.result
+        k = job.k
+        corr = Pose2D(*new[k]).compose(Pose2D(*job.poses[k]).inverse())
         for kf in self.keyframes:
+            kf.pose = Pose2D(*new[kf.index]) if kf.index <= k else corr.compose(kf.pose)
+        self.edges.append(edge)
+        self.grid = grid
+        for kf in self.keyframes[k + 1:]:
             self._integrate(kf)
-        last = self.keyframes[-1]
-        self.map_from_odom = last.pose.compose(last.odom.inverse())
-        self.pose = self._last_pose = last.pose
+        if self.map_from_odom is not None:
+            self.map_from_odom = corr.compose(self.map_from_odom)
+        self.pose = corr.compose(self.pose)
+        if self._last_pose is not None:
+            self._last_pose = corr.compose(self._last_pose)
         self.counts["loop_closures"] += 1
         self._last_loop_kf = k
+        self._rebuild_matcher(len(self.keyframes) - 1)
+        return corr
 
-    def _raster(self, kfs: list[Keyframe]) -> OccupancyGrid | None:
-        """The endpoints of keyframes ``kfs`` at their poses, as occupied cells of a small grid."""
-        pts = np.concatenate([kf.pose.transform_points(kf.hits_base) for kf in kfs])
+    def close(self) -> Pose2D:
+        """Wait for a loop closure in progress and install it (the map then holds it); the
+        correction it made (identity when none)."""
+        return self._apply_loop(self._job) if self._job is not None else Pose2D()
+
+    def _raster(self, kfs: list[Keyframe], poses: np.ndarray) -> OccupancyGrid | None:
+        """The endpoints of keyframes ``kfs`` at ``poses`` (rows x, y, yaw), as occupied cells of
+        a small grid."""
+        pts = np.concatenate([Pose2D(*row).transform_points(kf.hits_base) for kf, row in zip(kfs, poses, strict=True)])
         if len(pts) == 0:
             return None
         res = self.p.resolution_m

@@ -73,6 +73,7 @@ class MappingStack:
                 "safety_stop_causes": self.safety.stop_counts()}
 
     def close(self) -> None:
+        self.pose = self.mapper.close().compose(self.pose)  # a loop closure still on the worker
         self.navigator.close()
 
     def stop_motors(self) -> None:
