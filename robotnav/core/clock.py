@@ -91,3 +91,8 @@ class PacedSimClock(SimClock):
     def sleep_until(self, t: float) -> None:
         self._wall.sleep_until(self._wall0 + (t - self._sim0))
         super().sleep_until(t)
+
+    def resync(self) -> None:
+        """Pace from here: simulated time now is wall time now (after a slow start-up, so the
+        simulation does not race to catch up with the seconds spent loading)."""
+        self._wall0, self._sim0 = self._wall.now(), self.now()

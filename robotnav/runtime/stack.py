@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from robotnav.control.safety import SafetyDecision
-from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
 
 log = logging.getLogger(__name__)
@@ -89,6 +89,9 @@ class Stack:
         self._last_cmd: NavCommand | None = None
         self.last_record: CycleRecord | None = None  # only the latest: the loop runs for days
         self.current_tracks: list = []
+        # manual control (teleop): while set, this twist replaces the navigator's (which is not
+        # stepped: navigation is paused) and still goes through the safety layer
+        self.manual_twist: Twist2D | None = None
         self.finished = False
         self.outcome = ""
 
@@ -96,6 +99,11 @@ class Stack:
     @property
     def estimated_pose(self) -> Pose2D | None:
         return self.last_record.pose if self.last_record is not None else None
+
+    @property
+    def scan(self) -> LaserScan | None:
+        """The latest raw scan the stack has processed (base_link via its mount), or None."""
+        return self._scan
 
     @property
     def planned_path(self):
@@ -178,9 +186,12 @@ class Stack:
                              [(t.position[0], t.position[1], t.velocity[0], t.velocity[1], t.radius)
                               for t in tracks])
         with stages("navigation"):
-            if self._goal_index < 0 and not self._next_goal(now, est.pose):
+            manual = self.manual_twist
+            if manual is None and self._goal_index < 0 and not self._next_goal(now, est.pose):
                 self.finished, self.outcome = True, "empty mission"
-            if self._scan_cycle and self._last_cmd is not None:
+            if manual is not None:
+                cmd = NavCommand(manual, Status.IDLE, "manual control")
+            elif self._scan_cycle and self._last_cmd is not None:
                 cmd = self._last_cmd  # split cycles: the same twist again, the DWA's turn is next
             else:
                 cmd = self.navigator.step(now, est.pose, self.safety.last_command, view)
@@ -195,8 +206,8 @@ class Stack:
         with stages("safety"):
             if self._t_start is None:
                 self._t_start = now
-            fault = self._input_fault(now, est)
-            twist = ZERO_TWIST if self.finished else cmd.twist
+            fault = self._input_fault(now, est, manual=manual is not None)
+            twist = ZERO_TWIST if self.finished and manual is None else cmd.twist
             if fault and self._starting_up(now):
                 decision = SafetyDecision(ZERO_TWIST, True, "waiting for first sensor data")
             else:
@@ -212,11 +223,12 @@ class Stack:
         t_start = now if self._t_start is None else self._t_start  # set by cycle() before the call
         return starting_up(self.lidar, self.motors, now, t_start, self.scan_timeout_s, self.wheel_timeout_s)
 
-    def _input_fault(self, now: float, est) -> str:
+    def _input_fault(self, now: float, est, manual: bool = False) -> str:
         stale = stale_sensors(self.lidar, self.motors, self.scan_timeout_s, self.wheel_timeout_s)
         if stale:
             return stale
-        if not est.healthy:
+        # manual driving needs no pose: the stop zone is on the raw scan, in base_link
+        if not est.healthy and not manual:
             return f"localisation failed: {est.reason}"
         ih = self.imu.health()
         if not ih.ok and not self._imu_failed_logged:
