@@ -18,7 +18,7 @@ from typing import Any, Mapping
 MAX_LINE_BYTES = 64 * 1024
 SOCKET_NAME = "robotnav.sock"
 
-COMMANDS = ("status", "goto", "wait", "cancel", "pose", "mission", "estop", "resume")
+COMMANDS = ("status", "goto", "wait", "cancel", "pose", "mission", "estop", "resume", "teleop", "teleop_end")
 
 # error codes and the exit status a client command gives for each
 EXIT_STATUS: Mapping[str, int] = MappingProxyType({
@@ -28,7 +28,7 @@ EXIT_STATUS: Mapping[str, int] = MappingProxyType({
     "no_path": 1,          # no free connection from the robot to the goal
     "estop": 1,            # e-stop latched: goals refused until resume
     "pose_unknown": 1,     # the robot's pose has not been set: goals refused until it is
-    "busy": 1,             # the control loop did not answer in time
+    "busy": 1,             # the control loop did not answer in time; or teleop holds the robot
     "unavailable": 1,      # no service on the socket
 })
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from robotnav.core.errors import GoalOccupied, NoPath, OutsideMap, PlanningError, StartOccupied
-from robotnav.core.types import Pose2D
+from robotnav.core.types import Pose2D, Twist2D
 from robotnav.navigation.navigator import Goal, Status
 from robotnav.runtime import protocol
 from robotnav.runtime.goal_check import GoalCheck
@@ -38,6 +38,8 @@ from robotnav.runtime.loop import ControlLoop, StopEvent
 from robotnav.runtime.notify import Notifier
 from robotnav.runtime.socket_server import GoalBook, Task
 from robotnav.runtime.stack import MissionPlan, Stack
+from robotnav.teleop.lease import TeleopLease
+from robotnav.teleop.obstacle import nearest_obstacle
 
 log = logging.getLogger(__name__)
 
@@ -119,6 +121,7 @@ class Service:
         self._overruns_seen = 0
         self._on_time = True
         self._last_fault = ""
+        self.teleop: TeleopLease | None = None  # a teleop client drives: navigation is paused
 
     # the client threads' side ---------------------------------------------------------------
     def submit(self, req: dict) -> concurrent.futures.Future:
@@ -130,6 +133,7 @@ class Service:
     def cycle(self, now: float, stages) -> bool:
         with stages("requests"):
             self._drain(now)
+            self._teleop_tick(now)
         self.stack.cycle(now, stages)
         self._after_cycle(now)
         return True
@@ -183,6 +187,8 @@ class Service:
     def _accepting_goals(self) -> dict | None:
         if self.estop:
             return protocol.error("estop", "e-stop is latched: `robotnav resume` first")
+        if self.teleop is not None:
+            return protocol.error("busy", "teleop is driving the robot: goals are refused until it ends")
         if not self.pose_known:
             return protocol.error("pose_unknown", "the robot's pose is unknown: set it with `robotnav pose X Y YAW`")
         return None
@@ -267,6 +273,7 @@ class Service:
         return {"ok": True, "pose": {"x": pose.x, "y": pose.y, "yaw": pose.yaw}}
 
     def _cmd_estop(self, req: dict, now: float) -> dict:
+        self._end_teleop("e-stop")
         if self._task is not None:
             self._end_task("cancelled", "e-stop")
         self.estop = True
@@ -293,6 +300,69 @@ class Service:
         if was:
             log.info("e-stop cleared by request")
         return {"ok": True, "estop": False, "was_latched": was}
+
+    # teleop ----------------------------------------------------------------------------------
+    def _cmd_teleop(self, req: dict, now: float) -> dict:
+        """A teleop client's command: the first takes the robot over (the current goal is
+        cancelled, goals are refused meanwhile); each one holds for the lease's deadman."""
+        session = req.get("session")
+        if not isinstance(session, str) or not 0 < len(session) <= 64:
+            raise ValueError("teleop: session: expected a string of 1 to 64 characters")
+        vx, vy, wz = (float(_number(req, k) or 0.0) for k in ("vx", "vy", "wz"))
+        if self.estop:
+            return protocol.error("estop", "e-stop is latched: `robotnav resume` first")
+        lease = self.teleop
+        if lease is not None and lease.session != session:
+            return protocol.error("busy", f"teleop session {lease.session} is driving the robot")
+        if lease is None:
+            lease = self.teleop = TeleopLease(session, now)
+            if self._task is not None:
+                self._end_task("cancelled", "teleop took over")
+            log.info("teleop %s: took over (navigation paused)", session)
+        lease.update(Twist2D(vx, vy, wz), now)
+        self.stack.manual_twist = lease.command(now)
+        return {"ok": True, "teleop": self.teleop_view(now)}
+
+    def _cmd_teleop_end(self, req: dict, now: float) -> dict:
+        lease = self.teleop
+        if lease is None or req.get("session") not in (None, lease.session):
+            return {"ok": True, "ended": False}
+        self._end_teleop("ended by the client")
+        return {"ok": True, "ended": True}
+
+    def _teleop_tick(self, now: float) -> None:
+        """The lease's deadman (zero velocity) and its end when the client has gone silent."""
+        lease = self.teleop
+        if lease is None:
+            return
+        if lease.lost(now):
+            self._end_teleop(f"no message for {lease.silent_s(now):.2f} s (connection lost)")
+        else:
+            self.stack.manual_twist = lease.command(now)
+
+    def _end_teleop(self, why: str) -> None:
+        lease, self.teleop = self.teleop, None
+        if lease is None:
+            return
+        self.stack.manual_twist = None
+        # idle: the navigator's zero twist from the next cycle, braking at the safety layer's
+        # limits (as the deadman does); no goal to resume, the robot stays where teleop left it
+        self.stack.cancel()
+        log.info("teleop %s ended (%s): stopping", lease.session, why)
+
+    def teleop_view(self, now: float) -> dict:
+        """What a teleop client shows: what was sent, why not more, where, the nearest obstacle."""
+        st = self.stack
+        est = st.localizer.estimate(now)
+        sent = st.safety.last_command
+        rec = st.last_record
+        near = nearest_obstacle(st.scan)
+        return {"sent": {"vx": sent.vx, "vy": sent.vy, "wz": sent.wz},
+                "safety_cause": rec.safety_cause if rec is not None else "",
+                "pose": {"x": est.pose.x, "y": est.pose.y, "yaw": est.pose.yaw} if self.pose_known else None,
+                "localisation": "localisation ok" if est.healthy else f"localisation: {est.reason}",
+                "nearest": None if near is None else near.as_dict(),
+                "lease": None if self.teleop is None else self.teleop.as_dict(now)}
 
     # after each cycle ------------------------------------------------------------------------
     def _after_cycle(self, now: float) -> None:
@@ -344,6 +414,8 @@ class Service:
     def state_name(self, now: float) -> str:
         if self.estop:
             return "e-stop"
+        if self.teleop is not None:
+            return "teleop"
         if self.input_fault() and self.ready:
             return "fault"
         if not self.ready:
@@ -414,6 +486,7 @@ class Service:
             "loop": {"rate_hz": self.rate_hz, "cycles": self.loop.cycles, "overruns": rep.overruns,
                      "cycle_ms_p50": rep.cycle_ms_p50, "cycle_ms_p99": rep.cycle_ms_p99},
             "estop": self.estop,
+            "teleop": None if self.teleop is None else self.teleop.as_dict(now),
             "map": self.map_path,
             "uptime_s": now - self.t_start,
         }
