@@ -192,3 +192,65 @@ def test_the_stop_zone_holds_the_robot_in_front_of_a_wall():
         assert b2["svx"] < 0
     finally:
         assert t.close() == 0
+
+
+# taking over a running service ------------------------------------------------------------------
+def test_teleop_takes_over_a_running_service_and_the_robot_stops_on_exit(tmp_path):
+    import json
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    from teleop_pty import ROOT
+
+    sock = tmp_path / "robotnav.sock"
+    log = open(tmp_path / "serve.log", "w")
+    serve = subprocess.Popen([sys.executable, "-m", "robotnav", "serve", "--config", "sim", "--map", "lab",
+                              "--initial-pose", "1.5", "1.5", "0", "--socket", str(sock),
+                              "--state-dir", str(tmp_path / "state")],
+                             cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+
+    def status():
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(10)
+            s.connect(str(sock))
+            s.sendall(b'{"cmd": "status"}\n')
+            with s.makefile("rb") as f:
+                return json.loads(f.readline())["status"]
+
+    def wait_status(pred, what, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                st = status()
+                if pred(st):
+                    return st
+            except (OSError, ValueError):
+                pass
+            assert serve.poll() is None, (tmp_path / "serve.log").read_text()
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {what}: {(tmp_path / 'serve.log').read_text()[-2000:]}")
+
+    t = None
+    try:
+        wait_status(lambda st: st["state"] == "idle", "the service ready", START_TIMEOUT_S)
+        t = Teleop(["--config", "sim", "--socket", str(sock)])
+        b0 = t.wait(lambda b: b.get("x") is not None, "the first screen", START_TIMEOUT_S)
+        assert wait_status(lambda st: st["state"] == "teleop", "teleop to take over", 30)["teleop"]
+        b1 = t.hold("i", lambda b: b["x"] > b0["x"] + 0.15, "0.15 m forward through the service")
+        assert b1["svx"] > 0 and abs(b1["y"] - b0["y"]) < 0.05
+        assert t.close() == 0  # Ctrl-C: teleop_end
+        t = None
+        st = wait_status(lambda st: st["state"] == "idle" and st["teleop"] is None, "the service idle again", 30)
+        st = wait_status(lambda st: abs(st["speed"]["vx_mps"]) < 0.02, "the robot stopped", 30)
+    finally:
+        if t is not None:
+            t.close()
+        serve.send_signal(__import__("signal").SIGTERM)
+        try:
+            serve.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            serve.kill()
+            serve.wait()
+        log.close()

@@ -147,6 +147,8 @@ def _serve(args, lc) -> int:
     lc.closing(service.fail_pending, "pending requests")
     server.start()
     lc.running()
+    if simulated:
+        clock.base.resync()  # real time from the first cycle: no race through the start-up's seconds
     service.loop.run(max_cycles=args.max_cycles)
     stack.stop_motors()
     notifier.stopping("stopping: motors stopped")
