@@ -66,6 +66,15 @@ class BoardConfig:
     pid_q16: tuple[int, int, int] = (3277, 81920, 0)  # kp 0.05 duty/(rad/s), ki 1.25, kd 0
     battery_v: float = 12.0
     step_s: float = 0.001
+    # wiring faults (the wheel test finds them): drive output k turns wheel motor_ports[k] (a
+    # motor plugged into another wheel's port; its encoder stays with its wheel), and a reversed
+    # output turns its wheel backwards (motor leads swapped). Encoders are in WHEEL_ORDER.
+    motor_ports: tuple[int, int, int, int] = (0, 1, 2, 3)
+    motor_reversed: tuple[bool, bool, bool, bool] = (False, False, False, False)
+
+    def __post_init__(self) -> None:
+        if sorted(self.motor_ports) != [0, 1, 2, 3] or len(self.motor_reversed) != 4:
+            raise ValueError("motor_ports: a permutation of 0..3; motor_reversed: 4 flags")
 
 
 class McuFirmware:
@@ -107,6 +116,7 @@ class McuFirmware:
         self.trip_times: list[float] = []
         self.stopped_times: list[float] = []  # when all wheels fell below 5 % of no-load after a trip
         self._watch_stop = False
+        self._miswired = b.motor_ports != (0, 1, 2, 3) or any(b.motor_reversed)
         self._c = {n: self.cat.code(n) for n in self.cat.names()}
         self._version = (b.protocol_version if b.protocol_version is not None else self.cat.protocol_version)
 
@@ -282,6 +292,10 @@ class McuFirmware:
             self._integ = np.clip(self._integ + e * dt, -lim, lim)
             u = np.clip(kp * e + ki * self._integ + kd * (e - self._prev_e) / dt, -1.0, 1.0)
             self._prev_e = e
+            if self._miswired:  # output k's duty reaches wheel motor_ports[k], maybe reversed
+                drive = np.zeros(4)
+                drive[list(b.motor_ports)] = np.where(b.motor_reversed, -u, u)
+                u = drive
             domega = (b.no_load_radps * u - self.omega) / b.motor_tau_s
         else:
             self._integ[:] = 0.0
@@ -653,6 +667,26 @@ def _check_args(args) -> str | None:
     return None
 
 
+WHEEL_SHORT = ("fl", "fr", "rl", "rr")
+
+
+def _wiring(args) -> tuple[tuple[int, int, int, int], tuple[bool, bool, bool, bool]] | str:
+    """``--swap`` / ``--reverse`` as BoardConfig's motor_ports and motor_reversed, or the problem."""
+    ports = [0, 1, 2, 3]
+    if args.swap:
+        names = [n.strip().lower() for n in args.swap.split(",")]
+        if len(names) != 2 or not all(n in WHEEL_SHORT for n in names) or names[0] == names[1]:
+            return f"--swap: expected two different wheels of fl, fr, rl, rr (e.g. fl,rl), got {args.swap!r}"
+        a, b = (WHEEL_SHORT.index(n) for n in names)
+        ports[a], ports[b] = b, a
+    rev = [False] * 4
+    for w in args.reverse:
+        if w.lower() not in WHEEL_SHORT:
+            return f"--reverse: expected one of fl, fr, rl, rr, got {w!r}"
+        rev[WHEEL_SHORT.index(w.lower())] = True
+    return (ports[0], ports[1], ports[2], ports[3]), (rev[0], rev[1], rev[2], rev[3])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Serve until a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT): each one removes the pty's
     symlink and its directory before exiting 0. Bad arguments: one line, exit 2. The emulator
@@ -674,12 +708,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--node", type=int, default=0, help="CAN node id (0..15)")
     p.add_argument("--flip", type=float, default=0.0, help="fraction of bytes to flip (serial)")
     p.add_argument("--protocol-version", type=int, default=None, help="claim another protocol version")
+    p.add_argument("--swap", metavar="A,B", help="wiring fault: the motors of two wheels swapped (fl, fr, rl, rr), e.g. fl,rl")
+    p.add_argument("--reverse", metavar="W", action="append", default=[],
+                   help="wiring fault: this wheel's motor leads reversed (fl, fr, rl, rr; repeatable)")
     args = p.parse_args(argv)
     problem = _check_args(args)
     if problem:
         print(f"{p.prog}: {problem}", file=sys.stderr)
         return 2
-    fw = McuFirmware(BoardConfig(node_id=args.node, protocol_version=args.protocol_version))
+    wiring = _wiring(args)
+    if isinstance(wiring, str):
+        print(f"{p.prog}: {wiring}", file=sys.stderr)
+        return 2
+    fw = McuFirmware(BoardConfig(node_id=args.node, protocol_version=args.protocol_version,
+                                 motor_ports=wiring[0], motor_reversed=wiring[1]))
     faults = LinkFaults(flip_tx=args.flip, flip_rx=args.flip)
     emu: _EmulatorThread
     if args.can:

@@ -1,7 +1,9 @@
 """Probe the motor MCU: version, status and a few wheel states (run this first after wiring).
 
 ``robotnav probe motors --port /dev/ttyACM0`` or ``--can can0 [--interface socketcan|virtual|slcan]``.
-It never commands motion: it connects, does the version handshake, and listens.
+Without ``--spin`` it never commands motion: it connects, does the version handshake, and
+listens. With ``--spin`` (wheels off the ground!) it then spins each wheel in turn slowly and says
+which encoder moved, which way and how fast, naming a swapped or reversed motor (exit 1 if any).
 """
 
 from __future__ import annotations
@@ -29,6 +31,12 @@ def add_arguments(p) -> None:
     p.add_argument("--timeout", type=float, default=2.0,
                    help="wait this long for each handshake, s (default 2; sized for a loaded Pi)")
     p.add_argument("--attempts", type=int, default=3, help="handshakes to try before giving up (default 3)")
+    p.add_argument("--spin", action="store_true",
+                   help="wheel test (wheels off the ground!): spin each wheel in turn, report which moved, which way, how fast")
+    p.add_argument("--spin-speed", type=float, default=3.0, metavar="RADPS",
+                   help="wheel speed of the test, rad/s (default 3, about half a turn a second)")
+    p.add_argument("--spin-time", type=float, default=1.0, metavar="S", help="how long each wheel spins, s (default 1)")
+    p.add_argument("--json", metavar="FILE", help="with --spin: write the results as JSON")
 
 
 def _check(args) -> None:
@@ -45,6 +53,10 @@ def _check(args) -> None:
         raise UsageError(f"--timeout: expected a number of seconds > 0, got {args.timeout}")
     if not 1 <= args.attempts <= 20:
         raise UsageError(f"--attempts: expected a whole number from 1 to 20, got {args.attempts}")
+    if not 0.2 <= args.spin_speed <= 10.0:
+        raise UsageError(f"--spin-speed: expected a number of rad/s from 0.2 to 10 (slow: wheels off the ground), got {args.spin_speed}")
+    if not 0.2 <= args.spin_time <= 10.0:
+        raise UsageError(f"--spin-time: expected a number of seconds from 0.2 to 10, got {args.spin_time}")
 
 
 def _driver(args):
@@ -90,7 +102,28 @@ def run(args) -> int:
                     print(f"  wheel state t=+{s.stamp - t0:.3f} s counts {s.encoder_counts} "
                           f"speeds {s.wheel_speeds_radps} rad/s")
             time.sleep(0.005)
+        spun_ok = _spin(d, args) if args.spin and seen >= args.states else True
         h = d.health()
         counters = ", ".join(f"{k} {v}" for k, v in sorted(h.counters.items()))
         print(f"  link: {h.status}; {counters}")
-    return 0 if seen >= args.states else 1
+    return 0 if seen >= args.states and spun_ok else 1
+
+
+def _spin(d, args) -> bool:
+    """The wheel test; True when every wheel is wired right."""
+    import json
+
+    from drivers.motors.spin import spin_wheels, summary
+
+    print(f"wheel test (wheels off the ground): each wheel in turn at {args.spin_speed:+.2f} rad/s "
+          f"for {args.spin_time:g} s", flush=True)
+    results = spin_wheels(d, MonotonicClock(), counts_per_rev=args.counts_per_rev, speed_radps=args.spin_speed,
+                          spin_s=args.spin_time)
+    for r in results:
+        print(f"  {r.line()}")
+    faults = summary(results)
+    print("  wiring: " + ("every wheel turns the right way on its own port" if not faults else "; ".join(faults)))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"wheels": [r.as_dict() for r in results], "faults": faults}, f, indent=2)
+    return not faults
