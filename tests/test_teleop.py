@@ -5,13 +5,12 @@ shifted keys strafe, the deadman stops the robot, the stop zone holds it in fron
 import math
 
 import pytest
+from teleop_pty import Teleop
 
 from robotnav.core.clock import SimClock
 from robotnav.core.types import ZERO_TWIST, Twist2D
 from robotnav.teleop.deadman import TeleopSession
 from robotnav.teleop.keys import MOVE_KEYS, KeyMap
-
-from teleop_pty import Teleop
 
 
 def _session(clock, lin=0.2, ang=0.8, deadman_s=0.5):
@@ -242,8 +241,8 @@ def test_teleop_takes_over_a_running_service_and_the_robot_stops_on_exit(tmp_pat
         assert b1["svx"] > 0 and abs(b1["y"] - b0["y"]) < 0.05
         assert t.close() == 0  # Ctrl-C: teleop_end
         t = None
-        st = wait_status(lambda st: st["state"] == "idle" and st["teleop"] is None, "the service idle again", 30)
-        st = wait_status(lambda st: abs(st["speed"]["vx_mps"]) < 0.02, "the robot stopped", 30)
+        wait_status(lambda st: st["state"] == "idle" and st["teleop"] is None, "the service idle again", 30)
+        wait_status(lambda st: abs(st["speed"]["vx_mps"]) < 0.02, "the robot stopped", 30)
     finally:
         if t is not None:
             t.close()
