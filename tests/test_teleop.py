@@ -122,6 +122,8 @@ def test_the_deadman_time_is_configurable_and_a_quit_key_stops():
 # on a pty against the simulated robot -------------------------------------------------------------
 SIM = ["--config", "sim", "--map", "lab"]
 START_TIMEOUT_S = 180  # imports, numba cache, the drivers opening: on a loaded machine
+# real time on a pty, start-up included: well over pytest's 120 s default on a loaded machine
+realtime = pytest.mark.timeout(420)
 
 
 @pytest.fixture(scope="module")
@@ -138,6 +140,7 @@ def _stopped(b):
     return b["deadman"] == "stopped" and b["svx"] == b["svy"] == b["swz"] == 0.0
 
 
+@realtime
 def test_forward_key_drives_plus_x_in_base_link_and_the_deadman_stops_it(open_room):
     t = open_room
     b0 = t.wait(_stopped, "standing still")
@@ -152,6 +155,7 @@ def test_forward_key_drives_plus_x_in_base_link_and_the_deadman_stops_it(open_ro
     assert b2["x"] - b1["x"] < 0.2
 
 
+@realtime
 def test_shifted_keys_strafe(open_room):
     t = open_room
     b0 = t.wait(_stopped, "standing still")
@@ -164,6 +168,7 @@ def test_shifted_keys_strafe(open_room):
     assert b3["avy"] == pytest.approx(-0.2)
 
 
+@realtime
 def test_turn_key_turns_counter_clockwise(open_room):
     t = open_room
     b0 = t.wait(_stopped, "standing still")
@@ -171,6 +176,7 @@ def test_turn_key_turns_counter_clockwise(open_room):
     assert math.hypot(b1["x"] - b0["x"], b1["y"] - b0["y"]) < 0.05
 
 
+@realtime
 def test_the_stop_zone_holds_the_robot_in_front_of_a_wall():
     # facing the lab's west wall (its face at x = 0.075) from 0.8 m, at the fastest forward speed
     t = Teleop([*SIM, "--initial-pose", "0.8", "1.0", str(math.pi), "--speed", "0.5"])
@@ -194,6 +200,7 @@ def test_the_stop_zone_holds_the_robot_in_front_of_a_wall():
 
 
 # taking over a running service ------------------------------------------------------------------
+@realtime
 def test_teleop_takes_over_a_running_service_and_the_robot_stops_on_exit(tmp_path):
     import json
     import socket

@@ -33,6 +33,9 @@ def add_parser(sub):
     p.add_argument("--turn", type=float, default=0.8, metavar="RADPS", help="initial angular speed, rad/s (default %(default)s)")
     p.add_argument("--deadman", type=float, default=0.5, metavar="S",
                    help="no key for this long means zero velocity, s (default %(default)s)")
+    p.add_argument("--gamepad", metavar="DEVICE",
+                   help="also drive with an evdev gamepad, e.g. /dev/input/event3 (needs evdev): left stick "
+                        "drives and strafes, right stick turns, only while L1 (the deadman button) is held")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
     return p
 
@@ -105,8 +108,14 @@ def _local(args, lc) -> int:
                         deterministic=False, mode="dwa")
     lc.closing(stack.navigator.close, "planner")
     drivers.open_under(lc, stack.stop_motors)
+    gamepad = None
+    if args.gamepad:
+        from robotnav.teleop.gamepad import open_gamepad
+
+        gamepad = open_gamepad(args.gamepad)
+        lc.closing(gamepad.device.close, "gamepad")
     keys, screen = _keys_and_screen(lc)
-    body = TeleopBody(stack, _session(args, cfg.limits, clock), keys, screen)
+    body = TeleopBody(stack, _session(args, cfg.limits, clock), keys, screen, gamepad=gamepad)
     loop = ControlLoop(clock, body, cfg.loop.rate_hz, stop=lc.stop)
     lc.running()
     if simulated:
@@ -121,6 +130,10 @@ def _local(args, lc) -> int:
 
 def _remote(args, lc) -> int:
     from robotnav.commands._client import connect, request
+    from robotnav.core.errors import UsageError
+
+    if args.gamepad:
+        raise UsageError("--gamepad: not with --socket yet (drive the service from the keyboard)")
     from robotnav.config import load_config
     from robotnav.core import resources
     from robotnav.core.clock import MonotonicClock

@@ -9,6 +9,7 @@ import math
 
 from robotnav.core.types import ZERO_TWIST
 from robotnav.teleop.deadman import TeleopSession
+from robotnav.teleop.gamepad import Gamepad
 from robotnav.teleop.obstacle import nearest_obstacle
 from robotnav.teleop.screen import Screen, View
 from robotnav.teleop.terminal import KeyReader
@@ -20,8 +21,9 @@ class TeleopBody:
     """The control loop's body: keys → session → ``stack.manual_twist`` → the stack's cycle."""
 
     def __init__(self, stack, session: TeleopSession, keys: KeyReader, screen: Screen,
-                 redraw_period_s: float = REDRAW_PERIOD_S) -> None:
+                 redraw_period_s: float = REDRAW_PERIOD_S, gamepad: Gamepad | None = None) -> None:
         self.stack = stack
+        self.gamepad = gamepad
         self.session = session
         self.keys = keys
         self.screen = screen
@@ -37,13 +39,23 @@ class TeleopBody:
             self.stack.manual_twist = ZERO_TWIST
             self.stack.stop_motors()
             return False
-        self.stack.manual_twist = self.session.command()
+        self.stack.manual_twist = self._command()
         self.stack.cycle(now, stages)
         if now >= self._next_draw:
             self._next_draw = now + self.redraw_period_s
             with stages("screen"):
                 self.screen.draw(self.view(now))
         return True
+
+    def _command(self):
+        """The gamepad's sticks while its deadman button is held, else the keys' twist."""
+        keys = self.session.command()
+        if self.gamepad is None:
+            return keys
+        self.gamepad.poll()
+        km = self.session.keymap
+        pad = self.gamepad.command(km.linear_mps, km.angular_radps)
+        return keys if pad is None else pad
 
     def view(self, now: float) -> View:
         st = self.stack
@@ -56,4 +68,6 @@ class TeleopBody:
                     deadman_s=self.session.deadman.timeout_s, deadman_expired=self.session.deadman_expired,
                     last_key=km.last_key, pose=est.pose,
                     localisation="localisation ok" if est.healthy else f"localisation: {est.reason}",
-                    nearest=nearest_obstacle(st.scan))
+                    nearest=nearest_obstacle(st.scan),
+                    note="" if self.gamepad is None else (self.gamepad.lost or
+                          f"gamepad: deadman {'held' if self.gamepad.deadman_held else 'released'}"))
