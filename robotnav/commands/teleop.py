@@ -58,13 +58,23 @@ def run(args) -> int:
 
 
 def _keys_and_screen(lc):
-    from robotnav.teleop.screen import Screen
+    from robotnav.teleop.screen import Screen, ScreenLog
     from robotnav.teleop.terminal import KeyReader
 
     keys = KeyReader(sys.stdin.fileno())
     lc.closing(keys.restore, "terminal")
     keys.open()
-    return keys, Screen(sys.stdout, ansi=sys.stdout.isatty())
+    screen = Screen(sys.stdout, ansi=sys.stdout.isatty())
+    if screen.ansi and sys.stderr.isatty():  # log lines above the screen, not through it
+        root = logging.getLogger()
+        saved = root.handlers[:]
+        fmt = saved[0].formatter if saved else None
+        root.handlers[:] = [ScreenLog(screen, fmt)]
+
+        def restore() -> None:
+            root.handlers[:] = saved
+        lc.closing(restore, "log")
+    return keys, screen
 
 
 def _session(args, limits, clock):

@@ -10,7 +10,9 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
+import threading
 from typing import TextIO
 
 from robotnav.core.types import Pose2D, Twist2D
@@ -64,8 +66,13 @@ class Screen:
         self.out = out
         self.ansi = ansi
         self._drawn = 0
+        self._lock = threading.Lock()  # log lines come from driver threads too
 
     def draw(self, view: View) -> None:
+        with self._lock:
+            self._draw(view)
+
+    def _draw(self, view: View) -> None:
         rows = lines(view)
         if self.ansi:
             up = f"\x1b[{self._drawn}F" if self._drawn else ""
@@ -80,10 +87,28 @@ class Screen:
             pass
 
     def message(self, text: str) -> None:
-        """A line below the screen (the next draw starts afresh under it)."""
+        """A line in place of the screen (the next draw starts afresh under it)."""
+        with self._lock:
+            up = f"\x1b[{self._drawn}F\x1b[J" if self.ansi and self._drawn else ""
+            try:
+                self.out.write(up + text.rstrip("\n") + "\n")
+                self.out.flush()
+            except (OSError, ValueError):
+                pass
+            self._drawn = 0
+
+
+class ScreenLog(logging.Handler):
+    """Log records as lines above the screen, so they neither scroll it away nor get overdrawn."""
+
+    def __init__(self, screen: Screen, formatter: logging.Formatter | None = None) -> None:
+        super().__init__()
+        self.screen = screen
+        if formatter is not None:
+            self.setFormatter(formatter)
+
+    def emit(self, record: logging.LogRecord) -> None:
         try:
-            self.out.write(text.rstrip("\n") + "\n")
-            self.out.flush()
-        except (OSError, ValueError):
-            pass
-        self._drawn = 0
+            self.screen.message(self.format(record))
+        except Exception:
+            self.handleError(record)
