@@ -260,3 +260,29 @@ def test_teleop_takes_over_a_running_service_and_the_robot_stops_on_exit(tmp_pat
             serve.kill()
             serve.wait()
         log.close()
+
+
+# bad input: one line, exit 2, nothing opened ---------------------------------------------------
+@pytest.mark.parametrize("args,expect", [
+    (["--speed", "0"], "--speed: expected a number > 0"),
+    (["--deadman", "-1"], "--deadman: expected a number > 0"),
+    ([*SIM, "--initial-pose", "4.0", "6.0", "0"], "obstacle"),  # inside the lab's cross wall
+    (["--config", "sim", "--map", "no_such_map"], "--map"),
+])
+def test_bad_teleop_arguments_are_one_line_and_exit_2(args, expect, capsys):
+    import logging
+    import signal
+
+    from robotnav import cli
+
+    root = logging.getLogger()
+    saved = root.handlers[:], root.level
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)}
+    try:
+        assert cli.main(["teleop", *args]) == 2
+    finally:
+        root.handlers[:], root.level = saved[0], saved[1]
+        for s, h in handlers.items():
+            signal.signal(s, h)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("robotnav: ") and expect in err[0], err
