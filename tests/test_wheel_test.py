@@ -30,8 +30,9 @@ def _restore_logging_and_signals():
 
 def probe(emu, tmp_path, *extra):
     out = tmp_path / "spin.json"
-    status = cli.main(["probe", "motors", "--port", emu.path, "--spin", "--spin-time", "0.5",
-                       "--json", str(out), *extra])
+    where = ["--port", emu.path] if isinstance(emu, SerialEmulator) else \
+        ["--can", emu.channel, "--interface", "virtual", "--node", str(emu.firmware.board.node_id)]
+    status = cli.main(["probe", "motors", *where, "--spin", "--spin-time", "0.5", "--json", str(out), *extra])
     return status, json.loads(out.read_text())
 
 

@@ -62,6 +62,8 @@ def _check(args) -> None:
 def _driver(args):
     deps = DriverDeps(MonotonicClock(), counts_per_rev=args.counts_per_rev)
     common = {"handshake_timeout_s": args.timeout, "open_attempts": args.attempts}
+    if args.spin:  # a pause in the wheel states on a busy Pi is not a lost link (the MCU's watchdog still stops)
+        common["link_timeout_s"] = 0.5
     if args.port:
         from drivers.motors.mcu_serial import McuSerial
 

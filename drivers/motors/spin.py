@@ -167,6 +167,10 @@ def spin_wheels(motors: MotorController, clock: Clock, *, counts_per_rev: int, s
                 motors.command(cmd)
                 t_next += period_s
                 clock.sleep_until(t_next)
+                h = motors.link_health()
+                if not h.ok:  # commands or states lost: no verdict is better than a wrong one
+                    raise DeviceError(f"motors: the link failed during the wheel test ({h.status}); "
+                                      f"nothing concluded")
                 s = motors.latest_state()
                 if s is not None and np.max(np.abs(s.wheel_speeds_radps)) > runaway_factor * abs(speed_radps):
                     runaway = True
