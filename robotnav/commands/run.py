@@ -122,6 +122,8 @@ def _run(args, lc) -> int:
         lc.closing(stack.close_global_localisation, "global localisation")
     drivers.open_under(lc, stack.stop_motors)
     loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz, stop=lc.stop)
+    if world is not None:
+        clock.base.resync()  # real time from the first cycle: no race through the start-up's seconds
     lc.running()
     report = loop_.run(max_cycles=args.max_cycles)
     stack.stop_motors()

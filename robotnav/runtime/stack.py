@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from robotnav.control.safety import SafetyDecision
-from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.navigation.navigator import Goal, NavCommand, Status, WorldView
 
 if TYPE_CHECKING:
@@ -92,6 +92,9 @@ class Stack:
         self._last_cmd: NavCommand | None = None
         self.last_record: CycleRecord | None = None  # only the latest: the loop runs for days
         self.current_tracks: list = []
+        # manual control (teleop): while set, this twist replaces the navigator's (which is not
+        # stepped: navigation is paused) and still goes through the safety layer
+        self.manual_twist: Twist2D | None = None
         self.finished = False
         self.outcome = ""
         self.global_loc: GlobalLocalisation | None = None  # while the pose is being searched for
@@ -101,6 +104,11 @@ class Stack:
     @property
     def estimated_pose(self) -> Pose2D | None:
         return self.last_record.pose if self.last_record is not None else None
+
+    @property
+    def scan(self) -> LaserScan | None:
+        """The latest raw scan the stack has processed (base_link via its mount), or None."""
+        return self._scan
 
     @property
     def planned_path(self):
@@ -225,16 +233,20 @@ class Stack:
                               for t in tracks])
         with stages("navigation"):
             localising = self.global_loc is not None
+            manual = self.manual_twist
             if localising:
                 cmd = self._global_step(now, est, new_scan, scan)
+            elif manual is not None:
+                cmd = NavCommand(manual, Status.IDLE, "manual control")
             else:
                 cmd = self._navigate(now, est.pose, view)
         with stages("safety"):
             if self._t_start is None:
                 self._t_start = now
-            # while the pose is being searched for, the EKF's health says nothing: only the sensors count
-            fault = self._input_fault(now, est, pose_known=not localising)
-            twist = cmd.twist if localising or not self.finished else ZERO_TWIST
+            # the pose means nothing while it is searched for, and manual driving needs none (the
+            # stop zone is on the raw scan, in base_link): then only the sensors' freshness counts
+            fault = self._input_fault(now, est, pose_needed=not localising and manual is None)
+            twist = cmd.twist if localising or manual is not None or not self.finished else ZERO_TWIST
             if fault and self._starting_up(now):
                 decision = SafetyDecision(ZERO_TWIST, True, "waiting for first sensor data")
             else:
@@ -266,11 +278,11 @@ class Stack:
         t_start = now if self._t_start is None else self._t_start  # set by cycle() before the call
         return starting_up(self.lidar, self.motors, now, t_start, self.scan_timeout_s, self.wheel_timeout_s)
 
-    def _input_fault(self, now: float, est, pose_known: bool = True) -> str:
+    def _input_fault(self, now: float, est, pose_needed: bool = True) -> str:
         stale = stale_sensors(self.lidar, self.motors, self.scan_timeout_s, self.wheel_timeout_s)
         if stale:
             return stale
-        if pose_known and not est.healthy:
+        if pose_needed and not est.healthy:
             return f"localisation failed: {est.reason}"
         ih = self.imu.health()
         if not ih.ok and not self._imu_failed_logged:
