@@ -6,7 +6,7 @@ import importlib
 import json
 
 BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar",
-           "mapping", "loop", "soak")
+           "mapping", "loop", "soak", "record")
 
 
 def add_parser(sub):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 
@@ -18,6 +19,9 @@ def add_parser(sub):
     p.add_argument("--plot", metavar="OUT.png", help="plot map, obstacle tracks, path, trajectory")
     p.add_argument("--mode", choices=MODES, default=None,
                    help="navigation mode (default: navigation.mode of the config, hybrid)")
+    from robotnav.telemetry.session import add_arguments
+
+    add_arguments(p, blackbox_default="none in the simulator")
     return p
 
 
@@ -41,13 +45,27 @@ def run(args) -> int:
 
     factory, mode = build_sim_stack, args.mode or cfg.navigation.mode
     mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime)
+    from robotnav.telemetry.session import options_from_args
+
+    topts = dataclasses.replace(options_from_args(args, blackbox_dir=None), lossless=not args.realtime)
+    telemetry = None
+    if topts.active:
+        from robotnav.telemetry.simrun import sim_telemetry
+
+        factory, telemetry = sim_telemetry(topts, mission, scenario, mode)
     tty = sys.stdout.isatty()
 
     def progress(m) -> None:
         print(f"\r  t {m.clock.now():7.2f} s   to goal {m.distance_to_goal():6.2f} m   "
               f"speed {m.speed_mps():4.2f} m/s ", end="", flush=True)
 
-    result = mission.run(factory, mode=mode, progress=progress if tty else None)
+    try:
+        result = mission.run(factory, mode=mode, progress=progress if tty else None)
+    finally:
+        if telemetry is not None:
+            telemetry.close()
+    if telemetry is not None:
+        result["telemetry"] = telemetry.stats()
     if tty:
         print()
     summary = (f"{scenario.name} (seed {result['seed']}, {mode}): "
@@ -57,6 +75,8 @@ def run(args) -> int:
                f"{result['end_error_m']:.3f} m, wall {result['wall_s']:.2f} s "
                f"({result['time_s'] / max(result['wall_s'], 1e-9):.0f}x real time)")
     print(summary)
+    for f in (telemetry.stats()["record_files"] if telemetry is not None else []):
+        print(f"wrote {f}")
     if json_out is not None:
         print(f"wrote {write_output(json_out, json.dumps(result, indent=2) + chr(10), '--json')}")
     if plot_out is not None:

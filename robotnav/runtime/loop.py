@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
 from typing import Callable, Protocol, runtime_checkable
@@ -70,6 +71,10 @@ class RingBuffer:
 
     def __len__(self) -> int:
         return min(self._n, len(self._buf))
+
+    def last(self) -> float:
+        """The newest value (NaN when empty), without copying the buffer."""
+        return float(self._buf[(self._n - 1) % len(self._buf)]) if self._n else math.nan
 
     def values(self) -> np.ndarray:
         """The kept values, oldest first (a copy)."""

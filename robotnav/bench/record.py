@@ -1,0 +1,78 @@
+"""``robotnav bench record``: what recording costs the control cycle.
+
+The full stack on ``lab_dynamic`` (``config/sim.yaml``, 20 Hz), paced in real time as on the robot
+(the loop sleeps between cycles; the telemetry writer works in that idle time), run alternately
+without telemetry and with everything on (``--record`` to a temporary MCAP file and the black
+box), the same simulated seconds each. Printed: the loop's cycle-time median and p99 of each
+variant (pooled over its runs), their ratio (with / without) and the messages dropped. The issue's
+target: p99 grows by at most 10 %.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import tempfile
+import time
+
+import numpy as np
+
+from robotnav.bench.loop import CONFIG, SCENARIO
+
+
+def _run(sim_s: float, telemetry_dir: pathlib.Path | None) -> tuple[np.ndarray, dict]:
+    from robotnav.config import load_config
+    from robotnav.runtime.sim_harness import Mission
+    from robotnav.runtime.wiring import build_sim_stack
+    from robotnav.sim.scenario import load_scenario
+    from robotnav.telemetry.recorder import TelemetryOptions
+    from robotnav.telemetry.simrun import sim_telemetry
+
+    cfg = load_config(CONFIG)
+    scenario = load_scenario(SCENARIO, cfg.geometry.footprint_radius_m, unknown_is_occupied=cfg.map.unknown_is_occupied)
+    scenario = dataclasses.replace(scenario, time_limit_s=sim_s)
+    mission = Mission(cfg, scenario, realtime=True)
+    tel = None
+    factory = build_sim_stack
+    if telemetry_dir is not None:
+        opts = TelemetryOptions(record=telemetry_dir / f"bench-{time.monotonic_ns()}.mcap",
+                                blackbox_dir=telemetry_dir / "blackbox")
+        factory, tel = sim_telemetry(opts, mission, scenario, cfg.navigation.mode)
+    try:
+        mission.run(factory, mode=cfg.navigation.mode)
+    finally:
+        if tel is not None:
+            tel.close()
+    cycle_ms = mission.loop.cycle_s.values() * 1e3
+    return cycle_ms[5:], (tel.stats() if tel is not None else {})  # the first cycles load numba
+
+
+def run(quick: bool = False) -> dict:
+    from robotnav.planning import warm_up
+
+    warm_up()
+    sim_s, pairs = (6.0, 1) if quick else (12.0, 2)
+    off: list[np.ndarray] = []
+    on: list[np.ndarray] = []
+    dropped = messages = 0
+    with tempfile.TemporaryDirectory(prefix="robotnav-bench-record-") as d:
+        for _ in range(pairs):  # alternated: both variants see the same drift in the machine's load
+            off.append(_run(sim_s, None)[0])
+            c, st = _run(sim_s, pathlib.Path(d))
+            on.append(c)
+            dropped += int(st.get("dropped", 0))
+            messages += int(st.get("messages", 0))
+    a, b = np.concatenate(off), np.concatenate(on)
+    out = {"scenario": SCENARIO.stem, "sim_s_per_run": sim_s, "runs_per_variant": pairs,
+           "cycles_off": int(a.size), "cycles_on": int(b.size),
+           "off_ms_p50": round(float(np.median(a)), 4), "off_ms_p99": round(float(np.percentile(a, 99)), 4),
+           "on_ms_p50": round(float(np.median(b)), 4), "on_ms_p99": round(float(np.percentile(b, 99)), 4),
+           "messages_written": messages, "snapshots_dropped": dropped}
+    out["ratio_p50"] = round(out["on_ms_p50"] / max(out["off_ms_p50"], 1e-9), 3)
+    out["ratio_p99"] = round(out["on_ms_p99"] / max(out["off_ms_p99"], 1e-9), 3)
+    print(f"  cycle without telemetry: p50 {out['off_ms_p50']:.2f} ms, p99 {out['off_ms_p99']:.2f} ms "
+          f"({out['cycles_off']} cycles)")
+    print(f"  cycle with --record and the black box: p50 {out['on_ms_p50']:.2f} ms, p99 {out['on_ms_p99']:.2f} ms "
+          f"({out['cycles_on']} cycles; {messages} messages, {dropped} snapshots dropped)")
+    print(f"  ratio with / without: p50 {out['ratio_p50']:.3f}, p99 {out['ratio_p99']:.3f} (target p99 <= 1.10)")
+    return out

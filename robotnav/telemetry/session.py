@@ -1,0 +1,173 @@
+"""Wiring telemetry into a run: the stack wrapper, the run's set-up for replay, the CLI options.
+
+``robotnav run``, ``serve`` and ``sim`` call :func:`add_arguments` on their parser and
+:func:`options_from_args`; when any sink is asked for (or the black box is on) they tap their
+drivers (:func:`robotnav.telemetry.taps.tap_drivers`) before building the stack and hand the loop a
+:class:`TappedStack` instead of the stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from robotnav.core.errors import UsageError
+from robotnav.core.types import Pose2D
+from robotnav.telemetry import raw
+from robotnav.telemetry.recorder import Telemetry, TelemetryOptions
+from robotnav.telemetry.taps import CycleTap, DwaTap, LocalizerTap
+
+META_VERSION = 1
+
+
+class TappedStack:
+    """The stack, as the loop (or the service, or the simulator's harness) sees it: each cycle is
+    followed by a telemetry snapshot; mission changes and pose resets are recorded as events;
+    everything else is the stack's own."""
+
+    def __init__(self, stack: Any, telemetry: Telemetry, tap: CycleTap,
+                 loop_getter: Callable[[], Any] | None = None) -> None:
+        self._stack = stack
+        self._tel = telemetry
+        self._tap = tap
+        self._loop_getter = loop_getter
+        self._dwa: DwaTap | None = None
+        mode = getattr(getattr(stack, "navigator", None), "mode", None)
+        ctrl = getattr(mode, "controller", None)
+        if ctrl is not None:
+            self._dwa = DwaTap(ctrl)
+            mode.controller = self._dwa
+        self._localizer = LocalizerTap(stack.localizer, tap)
+        stack.localizer = self._localizer  # the stack's own estimate is the one recorded
+
+    @property
+    def telemetry(self) -> Telemetry:
+        return self._tel
+
+    @property
+    def stack(self) -> Any:
+        return self._stack
+
+    @property
+    def localizer(self) -> Any:
+        return self._localizer
+
+    def cycle(self, now: float, stages) -> bool:
+        tel = self._tel
+        if tel.loop is None and self._loop_getter is not None:
+            tel.loop = self._loop_getter()
+        tel.cycle_begin()
+        try:
+            keep = self._stack.cycle(now, stages)
+        except Exception as e:
+            tel.trigger(f"crash: {e!r}", now, force=True)
+            tel.cycle_end()
+            raise
+        with stages("telemetry"):
+            dwa = None
+            if self._dwa is not None:
+                dwa, self._dwa.last = self._dwa.last, None
+            tel.on_cycle(now, self._stack, self._tap.take(), dwa, self._localizer.last_estimate)
+        tel.cycle_end()
+        return keep
+
+    def set_mission(self, mission: Any) -> None:
+        self._tap.event({"kind": "mission", "goals": goals_json(mission.goals), "loop": bool(mission.loop)})
+        self._stack.set_mission(mission)
+
+    def cancel(self) -> None:
+        self._tap.event({"kind": "cancel"})
+        self._stack.cancel()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stack, name)
+
+
+def goals_json(goals: Sequence[Any]) -> list[list[float | None]]:
+    return [[float(g.x), float(g.y), None if g.yaw is None else float(g.yaw)] for g in goals]
+
+
+def grid_json(grid: Any) -> dict:
+    occ = np.asarray(grid.occupied, bool)
+    return {"shape": list(occ.shape), "occupied": raw.arr(occ, "u1"),
+            "unknown": None if grid.unknown is None else raw.arr(np.asarray(grid.unknown, bool), "u1"),
+            "resolution": float(grid.resolution), "origin": raw.pose_dict(grid.origin),
+            "unknown_is_occupied": bool(grid.unknown_is_occupied), "name": str(grid.name)}
+
+
+def grid_from_json(d: dict) -> Any:
+    from robotnav.maps.grid import OccupancyGrid
+
+    shape = tuple(int(v) for v in d["shape"])
+    occ = raw.unarr(d["occupied"], "u1").reshape(shape).astype(bool)
+    unk = None if d.get("unknown") is None else raw.unarr(d["unknown"], "u1").reshape(shape).astype(bool)
+    return OccupancyGrid(occ, float(d["resolution"]), Pose2D(*d["origin"]), unk,
+                         bool(d["unknown_is_occupied"]), str(d.get("name", "")))
+
+
+def run_meta(*, cfg: Any, grid: Any, initial_pose: Pose2D, t0: float, goals: Sequence[Any], loop: bool,
+             mode: str, deterministic: bool, command: str, extra: dict | None = None) -> dict:
+    """What ``robotnav replay`` needs to rebuild the stack exactly: the configuration's text, the
+    map the stack was given, the initial estimate and its time, the mission, the mode."""
+    try:
+        config_yaml = pathlib.Path(cfg.source).read_text()
+    except (OSError, TypeError):
+        config_yaml = ""
+    m = {"version": META_VERSION, "command": command, "config_source": str(cfg.source),
+         "config_yaml": config_yaml, "map": grid_json(grid), "initial_pose": raw.pose_dict(initial_pose),
+         "t0": float(t0), "mission": {"goals": goals_json(goals), "loop": bool(loop)}, "mode": str(mode),
+         "deterministic": bool(deterministic), "rate_hz": float(cfg.loop.rate_hz)}
+    if extra:
+        m.update(extra)
+    return m
+
+
+# ------------------------------------------------------------------------------------------------
+# command-line options
+def add_arguments(p: argparse.ArgumentParser, *, blackbox_default: str) -> None:
+    g = p.add_argument_group("recording and live view")
+    g.add_argument("--record", metavar="FILE.mcap", help="record every channel to this MCAP file")
+    g.add_argument("--record-dir", metavar="DIR", help="record to rotating MCAP files in DIR")
+    g.add_argument("--record-max-mb", type=float, default=1024.0, metavar="N",
+                   help="--record-dir: delete the oldest files beyond N MB (default: %(default)s)")
+    g.add_argument("--live", metavar="[HOST:]PORT",
+                   help="serve the Foxglove WebSocket protocol (bound to 127.0.0.1 unless HOST is given)")
+    g.add_argument("--blackbox-dir", metavar="DIR",
+                   help=f"where the black box (the last 30 s) is written on a safety stop, fault or crash "
+                        f"(default: {blackbox_default})")
+    g.add_argument("--no-blackbox", action="store_true", help="keep no black box")
+
+
+def parse_live(spec: str | None) -> tuple[str, int] | None:
+    if spec is None:
+        return None
+    host, _, port = spec.rpartition(":")
+    host = host.strip("[]") or "127.0.0.1"
+    try:
+        n = int(port)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= 65535:
+        raise UsageError(f"--live: expected [HOST:]PORT with PORT 0-65535, got {spec!r}")
+    return host, n
+
+
+def options_from_args(args: argparse.Namespace, *, blackbox_dir: pathlib.Path | None) -> TelemetryOptions:
+    """``blackbox_dir``: the command's default (None: no black box unless ``--blackbox-dir``)."""
+    from robotnav.core.outputs import check_output
+
+    record = check_output(getattr(args, "record", None), "--record", (".mcap",))
+    if record is not None and getattr(args, "record_dir", None):
+        raise UsageError("--record and --record-dir: give one of them")
+    if not args.record_max_mb > 0:
+        raise UsageError(f"--record-max-mb: expected a size > 0 MB, got {args.record_max_mb:g}")
+    bb = pathlib.Path(args.blackbox_dir) if args.blackbox_dir else blackbox_dir
+    if args.no_blackbox:
+        bb = None
+    return TelemetryOptions(record=None if record is None else pathlib.Path(record),
+                            record_dir=pathlib.Path(args.record_dir) if args.record_dir else None,
+                            record_max_mb=float(args.record_max_mb), live=parse_live(args.live),
+                            blackbox_dir=bb)
