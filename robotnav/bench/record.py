@@ -63,7 +63,7 @@ def run(quick: bool = False) -> dict:
             dropped += int(st.get("dropped", 0))
             messages += int(st.get("messages", 0))
     a, b = np.concatenate(off), np.concatenate(on)
-    out = {"scenario": SCENARIO.stem, "sim_s_per_run": sim_s, "runs_per_variant": pairs,
+    out: dict = {"scenario": SCENARIO.stem, "sim_s_per_run": sim_s, "runs_per_variant": pairs,
            "cycles_off": int(a.size), "cycles_on": int(b.size),
            "off_ms_p50": round(float(np.median(a)), 4), "off_ms_p99": round(float(np.percentile(a, 99)), 4),
            "on_ms_p50": round(float(np.median(b)), 4), "on_ms_p99": round(float(np.percentile(b, 99)), 4),

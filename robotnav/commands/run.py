@@ -35,7 +35,12 @@ def add_parser(sub):
     p.add_argument("--map", metavar="MAP", help="map YAML or a bundled map's name (required with --goal; a mission names its own)")
     p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                    help="initial pose estimate (default: the mission's, else 0 0 0)")
+    p.add_argument("--state-dir", metavar="DIR",
+                   help="where the black box goes by default (DIR/blackbox; default: $STATE_DIRECTORY, else ~/.local/state/robotnav)")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
+    from robotnav.telemetry.session import add_arguments
+
+    add_arguments(p, blackbox_default="STATE_DIR/blackbox")
     return p
 
 
@@ -92,13 +97,22 @@ def _run(args, lc) -> int:
         clock, world = realtime_world_clock(cfg, grid, initial)
     else:
         clock, world = MonotonicClock(), None
-    drivers = build_drivers(cfg, clock, world=world, seed=0)
+    from robotnav.commands.serve import _state_dir
+    from robotnav.telemetry import session as telemetry
+
+    topts = telemetry.options_from_args(args, blackbox_dir=telemetry.default_blackbox_dir(_state_dir(args.state_dir)))
+    drivers, tap = telemetry.tap_if_active(topts, build_drivers(cfg, clock, world=world, seed=0))
     # the stack first: its planner process is forked before any driver thread exists
-    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
+    t0 = clock.now()
+    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=t0,
                         mission=MissionPlan(goals, loop), deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
+    body, tel = telemetry.attach(topts, tap, stack, lc, cfg=cfg, grid=grid, now=clock.now, initial_pose=initial,
+                                 t0=t0, mission=stack.mission, mode=None, command="run")
     drivers.open_under(lc, stack.stop_motors)
-    loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz, stop=lc.stop)
+    loop_ = ControlLoop(clock, body, cfg.loop.rate_hz, stop=lc.stop)
+    if tel is not None:
+        tel.loop = loop_
     lc.running()
     report = loop_.run(max_cycles=args.max_cycles)
     stack.stop_motors()

@@ -39,6 +39,9 @@ def add_parser(sub):
     p.add_argument("--state-dir", metavar="DIR",
                    help="where the last pose is kept (default: $STATE_DIRECTORY, else ~/.local/state/robotnav)")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
+    from robotnav.telemetry.session import add_arguments
+
+    add_arguments(p, blackbox_default="STATE_DIR/blackbox")
     return p
 
 
@@ -118,21 +121,29 @@ def _serve(args, lc) -> int:
 
     notifier = Notifier.from_environ()
     lc.closing(notifier.close, "notifier")
-    drivers = build_drivers(cfg, clock, world=world, seed=0)
+    from robotnav.telemetry import session as telemetry
+
+    topts = telemetry.options_from_args(args, blackbox_dir=telemetry.default_blackbox_dir(state.state_dir))
+    drivers, tap = telemetry.tap_if_active(topts, build_drivers(cfg, clock, world=world, seed=0))
     # the stack first: its planner process is forked before any driver or socket thread exists
-    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(), mission=MissionPlan(()),
+    t0 = clock.now()
+    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=t0, mission=MissionPlan(()),
                         deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
+    body, tel = telemetry.attach(topts, tap, stack, lc, cfg=cfg, grid=grid, now=clock.now, initial_pose=initial,
+                                 t0=t0, mission=stack.mission, mode=None, command="serve")
 
     def stop_motors() -> None:
         stack.stop_motors()
         notifier.stopping("stopping: motors stopped")
 
     drivers.open_under(lc, stop_motors)
-    stack.cancel()  # idle: no mission until a goal arrives
-    service = Service(stack=stack, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
+    body.cancel()  # idle: no mission until a goal arrives
+    service = Service(stack=body, clock=clock, rate_hz=cfg.loop.rate_hz, goal_check=goal_check,
                       notifier=notifier, map_path=map_key, pose_known=pose_known, timings_kept=TIMINGS_KEPT,
                       stop=lc.stop)
+    if tel is not None:
+        tel.loop = service.loop
     server = RequestServer(pathlib.Path(args.socket) if args.socket else default_socket_path(), service.submit,
                            service.book)
 

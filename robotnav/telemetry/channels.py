@@ -243,7 +243,7 @@ def _dwa_scene(d: Any, stamp: fm.Timestamp, top: int) -> fm.SceneUpdate:
         if idx:
             px, py = rollout_xy(d.start.x, d.start.y, d.start.yaw, d.candidates[idx], d.times)
             px, py = np.asarray(px), np.asarray(py)
-            for j, i in enumerate(idx):
+            for j in range(len(idx)):
                 xs, ys = d.start.x + px[:, j], d.start.y + py[:, j]
                 best = j == 0 and d.best_index >= 0
                 lines.append(fm.LinePrimitive(
@@ -258,21 +258,27 @@ def _dwa_scene(d: Any, stamp: fm.Timestamp, top: int) -> fm.SceneUpdate:
 def _tracks_scene(tracks: list, stamp: fm.Timestamp) -> fm.SceneUpdate:
     rows = np.array([[tr.position[0], tr.position[1], tr.velocity[0], tr.velocity[1], tr.radius]
                      for tr in tracks], dtype=float).reshape(-1, 5)
-    return _obstacles_scene(rows, stamp, "tracks", color(0.9, 0.1, 0.1, 0.6))
+    return _obstacles_scene(rows, stamp, "track", color(0.9, 0.1, 0.1, 0.6), [int(tr.id) for tr in tracks])
 
 
-def _obstacles_scene(rows: np.ndarray, stamp: fm.Timestamp, ns: str, col: fm.Color) -> fm.SceneUpdate:
-    cyl, arrows = [], []
-    for x, y, vx, vy, r in np.asarray(rows, float).reshape(-1, 5):
-        cyl.append(fm.CylinderPrimitive(pose=fpose(x, y, 0.0, 0.15), size=fm.Vector3(x=2 * r, y=2 * r, z=0.3),
-                                        bottom_scale=1.0, top_scale=1.0, color=col))
+_LIFETIME = fm.Duration.from_secs(0.5)  # an obstacle no longer reported fades from the 3-D view
+
+
+def _obstacles_scene(rows: np.ndarray, stamp: fm.Timestamp, ns: str, col: fm.Color,
+                     ids: list[int] | None = None) -> fm.SceneUpdate:
+    """One entity per obstacle (``{ns}-{id}``): a cylinder and, when it moves, a velocity arrow."""
+    ents = []
+    rows = np.asarray(rows, float).reshape(-1, 5)
+    for i, (x, y, vx, vy, r) in enumerate(rows):
+        cyl = [fm.CylinderPrimitive(pose=fpose(x, y, 0.0, 0.15), size=fm.Vector3(x=2 * r, y=2 * r, z=0.3),
+                                    bottom_scale=1.0, top_scale=1.0, color=col)]
         v = math.hypot(vx, vy)
-        if v > 1e-3:
-            arrows.append(fm.ArrowPrimitive(pose=fpose(x, y, math.atan2(vy, vx), 0.3), shaft_length=v,
-                                            shaft_diameter=0.03, head_length=0.08, head_diameter=0.08,
-                                            color=col))
-    return fm.SceneUpdate(entities=[fm.SceneEntity(timestamp=stamp, frame_id=MAP, id=ns, cylinders=cyl,
-                                                   arrows=arrows)])
+        arrows = [fm.ArrowPrimitive(pose=fpose(x, y, math.atan2(vy, vx), 0.3), shaft_length=v,
+                                    shaft_diameter=0.03, head_length=0.08, head_diameter=0.08,
+                                    color=col)] if v > 1e-3 else []
+        ents.append(fm.SceneEntity(timestamp=stamp, frame_id=MAP, id=f"{ns}-{i if ids is None else ids[i]}",
+                                   lifetime=_LIFETIME, cylinders=cyl, arrows=arrows))
+    return fm.SceneUpdate(entities=ents)
 
 
 def log_msg(t: float, level: int, name: str, message: str) -> bytes:

@@ -34,12 +34,28 @@ import time
 from typing import Any, Callable
 
 import foxglove
-from foxglove.mcap import MCAPWriteOptions
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from robotnav.core.types import Pose2D
-from robotnav.telemetry.channels import CHANNELS, SPECS, ChannelSpec, Snapshot, encode_cycle, grid_msg, log_msg
+from robotnav.telemetry.channels import (
+    CHANNELS,
+    SPECS,
+    ChannelSpec,
+    Snapshot,
+    encode_cycle,
+    grid_msg,
+    log_msg,
+)
 
 log = logging.getLogger(__name__)
+
+WRITE_WINDOW = 0.8
+"""The writer works from a cycle's end to this fraction of the period after its start, so that it
+does not hold the interpreter when the next cycle is due (Python threads share one GIL)."""
+
+CHUNK_B = 256 * 1024
+"""MCAP chunk size: a chunk is compressed (LZ4: fast, on the Pi too) in one call on the writer
+thread, so small chunks keep each call short."""
 
 SEGMENTS_PER_BUDGET = 4
 """``--record-max-mb N``: each file is at most N / 4 MB, so deleting the oldest keeps ≥ 3/4 of N."""
@@ -113,13 +129,14 @@ class RecordSink(_ContextSink):
             self._seq += 1
             stamp = time.strftime("%Y%m%d-%H%M%S")
             path = self.dir / f"robotnav-{stamp}-{os.getpid()}-{self._seq:04d}.mcap"
-            chunk = max(16_384, min(1 << 20, self.segment_b // 8))
+            chunk = max(16_384, min(CHUNK_B, self.segment_b // 8))
         else:
             assert self.path is not None
-            path, chunk = self.path, 1 << 20
+            path, chunk = self.path, CHUNK_B
             path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.ctx,
-                                          writer_options=MCAPWriteOptions(chunk_size=chunk))
+                                          writer_options=MCAPWriteOptions(chunk_size=chunk,
+                                                                                 compression=MCAPCompression.Lz4))
         self._current = path
         self.files.append(path)
         self.on_open(self)
@@ -293,9 +310,16 @@ class Telemetry:
         self._handler: _LogHandler | None = None
         self._idle = threading.Event()  # set while no control cycle runs
         self._idle.set()
+        self._gen = 0  # cycles ended
+        self._closing = False
+        self._began = -math.inf  # perf_counter at the start of the last cycle
+        self.period_s = 1.0 / float(self.meta.get("rate_hz", 20.0))
 
     # set-up -------------------------------------------------------------------------------------
     def start(self) -> Telemetry:
+        """Open the sinks and start the writer thread (a second call does nothing)."""
+        if self._thread is not None:
+            return self
         o = self.opts
         if o.record is not None or o.record_dir is not None:
             self.record = RecordSink(o.record, o.record_dir, o.record_max_mb, self._on_file_open)
@@ -308,6 +332,11 @@ class Telemetry:
         self._thread.start()
         self._handler = _LogHandler(self)
         logging.getLogger().addHandler(self._handler)
+        sinks = [f"recording {o.record or o.record_dir}" if self.record else "",
+                 f"live view on port {self.live.port}" if self.live else "",
+                 f"black box ({o.blackbox_s:g} s) in {o.blackbox_dir}" if self.blackbox else ""]
+        self._put(("log", self._now(), logging.INFO, "robotnav.telemetry",
+                   "telemetry: " + ", ".join(x for x in sinks if x)))
         return self
 
     def _on_file_open(self, sink: RecordSink) -> None:
@@ -332,9 +361,29 @@ class Telemetry:
     def cycle_begin(self) -> None:
         if not self.opts.lossless:
             self._idle.clear()
+            self._began = time.perf_counter()
 
     def cycle_end(self) -> None:
+        self._gen += 1
         self._idle.set()
+
+    def _wait_turn(self) -> None:
+        """On the writer thread, between two messages: return when the control loop is idle and
+        its next cycle is not due within the last :data:`WRITE_WINDOW` of its period."""
+        if self.opts.lossless:
+            return
+        gen = None
+        while True:
+            self._idle.wait()
+            now = time.perf_counter()
+            if self._closing or now > self._began + 2 * self.period_s:
+                return  # the loop has ended or pauses: nothing to sit out
+            if gen is not None and self._gen == gen:
+                time.sleep(0.002)  # sitting out the next cycle
+                continue
+            if now < self._began + self.period_s * WRITE_WINDOW:
+                return
+            gen = self._gen
 
     def on_cycle(self, now: float, stack: Any, inputs: Any, dwa: Any, est: Any = None) -> None:
         """Take one cycle's snapshot (references and a few small copies) and queue it. ``est``:
@@ -432,8 +481,8 @@ class Telemetry:
 
     def _emit(self, t: float, messages) -> None:
         live_map = self.live is not None
-        idle = self._idle
-        idle.wait()  # a control cycle runs: let it have the interpreter (the GIL)
+        wait = self._wait_turn
+        wait()  # a control cycle runs or is due: let it have the interpreter (the GIL)
         for topic, payload in messages:  # encoded lazily, one message at a time
             self.written += 1
             if self.blackbox is not None:
@@ -442,7 +491,7 @@ class Telemetry:
                 self.record.log(topic, payload, t)
             if self.live is not None:
                 self.live.offer(topic, payload, t)
-            idle.wait()
+            wait()
         if live_map and self._map_bytes is not None:
             assert self.live is not None
             self.live.offer("/map", self._map_bytes, t)
@@ -452,6 +501,7 @@ class Telemetry:
         if self._handler is not None:
             logging.getLogger().removeHandler(self._handler)
             self._handler = None
+        self._closing = True
         if self._thread is not None:
             self._q.put(("stop",))
             self._thread.join(timeout=30.0)

@@ -35,9 +35,9 @@ class TappedStack:
         self._tap = tap
         self._loop_getter = loop_getter
         self._dwa: DwaTap | None = None
-        mode = getattr(getattr(stack, "navigator", None), "mode", None)
+        mode: Any = getattr(getattr(stack, "navigator", None), "mode", None)
         ctrl = getattr(mode, "controller", None)
-        if ctrl is not None:
+        if mode is not None and ctrl is not None:
             self._dwa = DwaTap(ctrl)
             mode.controller = self._dwa
         self._localizer = LocalizerTap(stack.localizer, tap)
@@ -109,13 +109,15 @@ def grid_from_json(d: dict) -> Any:
 
 
 def run_meta(*, cfg: Any, grid: Any, initial_pose: Pose2D, t0: float, goals: Sequence[Any], loop: bool,
-             mode: str, deterministic: bool, command: str, extra: dict | None = None) -> dict:
+             mode: str, deterministic: bool, command: str, extra: dict | None = None,
+             config_yaml: str | None = None) -> dict:
     """What ``robotnav replay`` needs to rebuild the stack exactly: the configuration's text, the
     map the stack was given, the initial estimate and its time, the mission, the mode."""
-    try:
-        config_yaml = pathlib.Path(cfg.source).read_text()
-    except (OSError, TypeError):
-        config_yaml = ""
+    if config_yaml is None:
+        try:
+            config_yaml = pathlib.Path(cfg.source).read_text()
+        except (OSError, TypeError):
+            config_yaml = ""
     m = {"version": META_VERSION, "command": command, "config_source": str(cfg.source),
          "config_yaml": config_yaml, "map": grid_json(grid), "initial_pose": raw.pose_dict(initial_pose),
          "t0": float(t0), "mission": {"goals": goals_json(goals), "loop": bool(loop)}, "mode": str(mode),
@@ -171,3 +173,33 @@ def options_from_args(args: argparse.Namespace, *, blackbox_dir: pathlib.Path | 
                             record_dir=pathlib.Path(args.record_dir) if args.record_dir else None,
                             record_max_mb=float(args.record_max_mb), live=parse_live(args.live),
                             blackbox_dir=bb)
+
+
+def tap_if_active(opts: TelemetryOptions, drivers: Any) -> tuple[Any, CycleTap | None]:
+    """The drivers, tapped when any telemetry sink is on (before the stack is built on them)."""
+    if not opts.active:
+        return drivers, None
+    from robotnav.telemetry.taps import tap_drivers
+
+    tap = CycleTap()
+    return tap_drivers(drivers, tap), tap
+
+
+def attach(opts: TelemetryOptions, tap: CycleTap | None, stack: Any, lc: Any, *, cfg: Any, grid: Any,
+           now: Callable[[], float], initial_pose: Pose2D, t0: float, mission: Any, mode: str | None,
+           command: str) -> tuple[Any, Telemetry | None]:
+    """(what the loop runs: the stack or a :class:`TappedStack`, the telemetry or None). The
+    telemetry is started, and registered with the Lifecycle ``lc`` to be closed (its writer thread
+    joined, a pending black box written) when the run ends, after the drivers."""
+    if tap is None:
+        return stack, None
+    meta = run_meta(cfg=cfg, grid=grid, initial_pose=initial_pose, t0=t0, goals=mission.goals,
+                    loop=mission.loop, mode=mode or cfg.navigation.mode, deterministic=False, command=command)
+    tel = Telemetry(opts, meta=meta, now=now, grid=grid)
+    lc.closing(tel.close, "telemetry")
+    tel.start()
+    return TappedStack(stack, tel, tap), tel
+
+
+def default_blackbox_dir(state_dir: pathlib.Path | None) -> pathlib.Path | None:
+    return None if state_dir is None else state_dir / "blackbox"

@@ -1,0 +1,267 @@
+"""Recording, replay, the black box and the live view, on short simulated runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import threading
+
+import pytest
+
+from robotnav.core.types import DeviceHealth
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SIM_S = 3.0
+
+pytest.importorskip("foxglove")
+pytest.importorskip("mcap")
+
+
+def _mission(sim_s: float = SIM_S, scenario: str = "lab_dynamic"):
+    from robotnav.config import load_config
+    from robotnav.runtime.sim_harness import Mission
+    from robotnav.sim.scenario import load_scenario
+
+    cfg = load_config(ROOT / "config" / "sim.yaml")
+    sc = load_scenario(ROOT / "config" / "scenarios" / f"{scenario}.yaml", cfg.geometry.footprint_radius_m,
+                       unknown_is_occupied=cfg.map.unknown_is_occupied)
+    sc = dataclasses.replace(sc, time_limit_s=sim_s)
+    return cfg, sc, Mission(cfg, sc)
+
+
+def _record(tmp_path: pathlib.Path, wrap_lidar=None, **opts):
+    from robotnav.telemetry.recorder import TelemetryOptions
+    from robotnav.telemetry.simrun import sim_telemetry
+
+    cfg, sc, m = _mission()
+    out = tmp_path / "run.mcap"
+    factory, tel = sim_telemetry(TelemetryOptions(record=out, lossless=True, **opts), m, sc, "hybrid")
+    if wrap_lidar is not None:
+        inner = factory
+
+        def factory(ctx):  # noqa: F811
+            return inner(dataclasses.replace(ctx, lidar=wrap_lidar(ctx.lidar, ctx.clock)))
+    try:
+        result = m.run(factory, mode="hybrid")
+    finally:
+        tel.close()
+    return out, result, tel, m
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    return _record(tmp_path_factory.mktemp("rec"))
+
+
+def _summary(path: pathlib.Path):
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    assert s is not None and s.statistics is not None
+    counts = {}
+    schemas = {}
+    for cid, ch in s.channels.items():
+        counts[ch.topic] = s.statistics.channel_message_counts.get(cid, 0)
+        schemas[ch.topic] = s.schemas[ch.schema_id].name
+    return counts, schemas
+
+
+def test_recording_has_every_channel_with_its_schema_and_rate(recorded):
+    path, result, tel, m = recorded
+    counts, schemas = _summary(path)
+    expected = {"/scan": "foxglove.LaserScan", "/tf": "foxglove.FrameTransforms", "/pose": "foxglove.PoseInFrame",
+                "/plan": "foxglove.PosesInFrame", "/local_goal": "foxglove.PoseInFrame",
+                "/dwa": "foxglove.SceneUpdate", "/tracks": "foxglove.SceneUpdate", "/costmap": "foxglove.Grid",
+                "/map": "foxglove.Grid", "/log": "foxglove.Log", "/truth/pose": "foxglove.PoseInFrame",
+                "/truth/obstacles": "foxglove.SceneUpdate", "/imu": "robotnav.Imu", "/wheels": "robotnav.Wheels",
+                "/cmd_vel": "robotnav.CmdVel", "/safety": "robotnav.Safety",
+                "/diagnostics": "robotnav.Diagnostics", "/pose/covariance": "robotnav.PoseCovariance",
+                "/robotnav/cycle": "robotnav.Cycle", "/robotnav/meta": "robotnav.Meta"}
+    for topic, schema in expected.items():
+        assert schemas.get(topic) == schema, topic
+        assert counts[topic] > 0, topic
+    cycles = result["control_cycles"]
+    assert cycles >= 50  # 3 s at 20 Hz
+    for topic in ("/pose", "/tf", "/cmd_vel", "/robotnav/cycle", "/truth/pose", "/diagnostics"):
+        assert counts[topic] == cycles, topic
+    # the simulated lidar turns at 10 Hz: a scan every other cycle
+    assert abs(counts["/scan"] - SIM_S * 10) <= 2
+    assert counts["/imu"] >= 4 * cycles  # the IMU samples faster than the loop
+    assert counts["/costmap"] <= SIM_S + 2  # the costmap at 1 Hz
+    assert tel.dropped == 0
+
+
+def test_replay_reproduces_the_recorded_poses_and_is_deterministic(recorded):
+    from robotnav.telemetry.replay import replay
+
+    path, result, _tel, _m = recorded
+    a = replay(path)
+    b = replay(path)
+    assert a["cycles"] == result["control_cycles"]
+    assert a["pose_diff_m_max"] <= 1e-3
+    assert a["cmd_diff_max"] <= 1e-9 and a["status_mismatches"] == 0
+    a.pop("wall_s"), b.pop("wall_s")
+    assert a == b
+
+
+def test_replay_with_another_config_shows_the_change(recorded, tmp_path):
+    import yaml
+
+    from robotnav.telemetry.replay import replay
+
+    path = recorded[0]
+    cfg = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
+    cfg["limits"]["max_vx_mps"] = 0.2  # slower: the commands change, the estimate follows the sensors
+    alt = tmp_path / "slow.yaml"
+    alt.write_text(yaml.safe_dump(cfg))
+    res = replay(path, config=str(alt))
+    assert res["cmd_diff_max"] > 0.05
+    assert res["first_divergence_t_s"] is not None
+
+
+def test_replay_record_and_report_trace(recorded, tmp_path):
+    from robotnav.telemetry.replay import replay
+    from robotnav.telemetry.trace import trace_from_mcap
+
+    path, result, _tel, _m = recorded
+    out = tmp_path / "again.mcap"
+    replay(path, record=out)
+    assert replay(out)["pose_diff_m_max"] <= 1e-3  # a replay's recording replays too
+    tr = trace_from_mcap(path)
+    n = result["control_cycles"]
+    assert tr.estimate.shape == (n, 4) and tr.truth.shape == (n, 4) and tr.speed_mps.shape == (n,)
+    assert tr.grid is not None and tr.start == (1.0, 1.0, 0.0)
+    assert tr.goal is not None and len(tr.plans) >= 1 and tr.plans[0][1].shape[1] == 2
+    assert len(tr.people) >= 1 and all(p.shape[1] == 3 for p in tr.people)
+    assert tr.scans and tr.scans[0][1].shape[1] == 2 and tr.dwa
+    assert abs(tr.truth[-1, 1] - tr.estimate[-1, 1]) < 0.2  # the estimate follows the truth
+
+
+class _FailingLidar:
+    """The simulated lidar, reported failed from ``t_fail`` on (an injected fault)."""
+
+    def __init__(self, inner, clock, t_fail: float, crash: bool = False) -> None:
+        self.inner, self.clock, self.t_fail, self.crash = inner, clock, t_fail, crash
+
+    def health(self):
+        if self.clock.now() >= self.t_fail:
+            return DeviceHealth(False, True, 9.0, "injected fault")
+        return self.inner.health()
+
+    def latest_scan(self):
+        if self.crash and self.clock.now() >= self.t_fail:
+            raise RuntimeError("injected crash")
+        return self.inner.latest_scan()
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def _blackbox_files(d: pathlib.Path):
+    return sorted(d.glob("blackbox-*.mcap"))
+
+
+def _meta(path: pathlib.Path) -> dict:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        for _s, _c, msg in make_reader(f).iter_messages(topics=["/robotnav/meta"]):
+            return json.loads(msg.data)
+    raise AssertionError("no meta")
+
+
+def test_black_box_is_written_on_an_injected_fault(tmp_path):
+    bb = tmp_path / "bb"
+    _path, _res, tel, _m = _record(tmp_path, wrap_lidar=lambda lidar, c: _FailingLidar(lidar, c, 2.0), blackbox_dir=bb)
+    files = _blackbox_files(bb)
+    assert len(files) == 1, tel.stats()
+    meta = _meta(files[0])
+    assert "injected fault" in meta["blackbox_reason"]
+    counts, _ = _summary(files[0])
+    assert counts["/robotnav/cycle"] >= 30 and counts["/scan"] > 0  # the run up to the stop
+
+
+def test_black_box_is_written_on_a_crash_and_nothing_without_a_cause(tmp_path):
+    bb = tmp_path / "bb"
+    with pytest.raises(RuntimeError, match="injected crash"):
+        _record(tmp_path, wrap_lidar=lambda lidar, c: _FailingLidar(lidar, c, 1.0, crash=True), blackbox_dir=bb)
+    files = _blackbox_files(bb)
+    assert len(files) == 1 and "crash" in _meta(files[0])["blackbox_reason"]
+    quiet = tmp_path / "quiet"
+    _record(tmp_path / "q", blackbox_dir=quiet)
+    assert _blackbox_files(quiet) == []
+
+
+def test_black_box_ring_is_bounded_in_time_and_bytes(tmp_path):
+    from robotnav.telemetry.recorder import BlackBox
+
+    box = BlackBox(tmp_path, seconds=30.0, max_bytes=10_000, keep=3)
+    for k in range(10_000):  # 100 s at 100 Hz
+        box.add(k * 0.01, "/log", b"x" * 10)
+    assert len(box) <= 3001
+    for k in range(100):
+        box.add(100 + k * 0.01, "/log", b"y" * 1000)
+    assert len(box) <= 10
+
+
+def test_live_view_serves_the_channels_on_loopback(tmp_path):
+    from websockets.sync.client import connect
+
+    from robotnav.telemetry.recorder import TelemetryOptions
+    from robotnav.telemetry.simrun import sim_telemetry
+
+    cfg, sc, m = _mission(2.0)
+    factory, tel = sim_telemetry(TelemetryOptions(live=("127.0.0.1", 0), lossless=True), m, sc, "hybrid")
+    tel.start()
+    try:
+        assert tel.live is not None
+        got: dict = {"advertised": {}, "binary": []}
+        subscribed = threading.Event()
+        received = threading.Event()
+        with connect(f"ws://127.0.0.1:{tel.live.port}", subprotocols=["foxglove.sdk.v1"],
+                     open_timeout=30) as ws:
+            def reader():
+                try:
+                    for msg in ws:
+                        if isinstance(msg, str):
+                            d = json.loads(msg)
+                            if d.get("op") == "advertise":
+                                for ch in d["channels"]:
+                                    got["advertised"][ch["topic"]] = ch
+                                if "/pose" in got["advertised"] and not subscribed.is_set():
+                                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                                        {"id": 1, "channelId": got["advertised"]["/pose"]["id"]}]}))
+                                    subscribed.set()
+                        elif msg[:1] == b"\x01":
+                            got["binary"].append(msg)
+                            received.set()
+                except Exception:
+                    pass
+
+            th = threading.Thread(target=reader, daemon=True)
+            th.start()
+            assert subscribed.wait(30)
+            m.run(factory, mode="hybrid")
+            assert received.wait(30)
+            ws.close()
+            th.join(10)
+        adv = got["advertised"]
+        for topic in ("/scan", "/tf", "/pose", "/plan", "/dwa", "/tracks", "/cmd_vel", "/log", "/map"):
+            assert topic in adv, topic
+        assert adv["/pose"]["schemaName"] == "foxglove.PoseInFrame"
+        assert "/robotnav/cycle" not in adv  # replay data stays in the recording
+        assert int.from_bytes(got["binary"][0][1:5], "little") == 1  # our subscription
+    finally:
+        tel.close()
+
+
+def test_live_option_binds_loopback_unless_a_host_is_given():
+    from robotnav.core.errors import UsageError
+    from robotnav.telemetry.session import parse_live
+
+    assert parse_live("8765") == ("127.0.0.1", 8765)
+    assert parse_live("0.0.0.0:9000") == ("0.0.0.0", 9000)
+    with pytest.raises(UsageError, match="--live"):
+        parse_live("host:notaport")
