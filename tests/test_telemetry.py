@@ -265,3 +265,53 @@ def test_live_option_binds_loopback_unless_a_host_is_given():
     assert parse_live("0.0.0.0:9000") == ("0.0.0.0", 9000)
     with pytest.raises(UsageError, match="--live"):
         parse_live("host:notaport")
+
+
+def test_record_dir_rotates_files_and_deletes_the_oldest(tmp_path):
+    import os
+
+    from mcap.reader import make_reader
+
+    from robotnav.telemetry.recorder import RecordSink
+
+    sink = RecordSink(None, tmp_path, 0.4, on_open=lambda s: None)  # 400 kB budget: 100 kB files
+    payload = os.urandom(4000)  # incompressible
+    for k in range(1000):  # 4 MB in all
+        sink.log("/robotnav/cycle", payload, k * 0.05)
+        sink.after_cycle()
+    sink.close()
+    kept = sorted(tmp_path.glob("robotnav-*.mcap"))
+    assert len(sink.files) >= 10  # rotated
+    assert 2 <= len(kept) < len(sink.files)  # the oldest deleted
+    assert sum(p.stat().st_size for p in kept) <= 0.4e6 + 200_000  # the budget and the open file
+    assert kept[-1] == sink.files[-1]
+    counts = []
+    for p in kept:  # every kept file is a whole MCAP file
+        with open(p, "rb") as f:
+            counts.append(sum(1 for _ in make_reader(f).iter_messages()))
+    assert all(n > 0 for n in counts[:-1])  # the newest may have just been opened
+
+
+def test_foxglove_layout_shows_recorded_channels():
+    from robotnav.telemetry.channels import SPECS
+
+    layout = json.loads((ROOT / "config" / "foxglove" / "robotnav.json").read_text())
+    panels, topics = [], set()
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node.get("type") == "panel":
+                panels.append(node["panelType"])
+                cfg = node.get("config") or {}
+                topics.update((cfg.get("topics") or {}).keys())
+                topics.update(p["value"].split(".")[0] for p in cfg.get("paths") or [])
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(layout)
+    assert {"ThreeDee", "Plot", "RosOut"} <= set(panels)
+    assert {"/map", "/scan", "/plan", "/tracks", "/dwa", "/cmd_vel", "/diagnostics"} <= topics
+    assert topics <= set(SPECS)  # every topic the layout names is one we record

@@ -119,7 +119,7 @@ class RecordSink(_ContextSink):
         self.files: list[pathlib.Path] = []
         self._writer: Any = None
         self._current: pathlib.Path | None = None
-        self._since_check = 0
+        self._in_file = 0
         self._seq = 0
         self._open()
 
@@ -138,23 +138,18 @@ class RecordSink(_ContextSink):
                                           writer_options=MCAPWriteOptions(chunk_size=chunk,
                                                                                  compression=MCAPCompression.Lz4))
         self._current = path
+        self._in_file = 0
         self.files.append(path)
         self.on_open(self)
 
+    def log(self, topic: str, payload: bytes, t: float) -> None:
+        super().log(topic, payload, t)
+        self._in_file += len(payload)
+
     def after_cycle(self) -> None:
-        """Rotate when the current file is over its share of the budget (checked every 20 cycles)."""
-        if self.dir is None:
-            return
-        self._since_check += 1
-        if self._since_check < 20:
-            return
-        self._since_check = 0
-        assert self._current is not None
-        try:
-            size = self._current.stat().st_size
-        except OSError:
-            return
-        if size < self.segment_b:
+        """Rotate when the current file holds its share of the budget (counted before
+        compression: the file on disk is no larger than that and its framing)."""
+        if self.dir is None or self._in_file < self.segment_b:
             return
         self._writer.close()
         self._open()

@@ -8,6 +8,11 @@ before it (a new mission, a cancel, a pose reset). Replay builds the same stack
 at the recorded times: deterministic, and as fast as the CPU allows. It compares each cycle's
 estimate and command with the recorded ones.
 
+Planning is replayed deterministically (a plan is applied ``navigation.plan_latency_s`` of
+recorded time after it was asked for), also for a run on the robot whose planner took the time it
+took: the estimate is replayed exactly whatever the planner does, the commands differ where the
+recorded planning latency differed from that.
+
 A file that starts mid-run (a rotated segment, a black box) starts from the first cycle's
 recorded estimate: the filter's history before it is not in the file, so the figures differ more.
 """
@@ -193,7 +198,7 @@ def replay(path: pathlib.Path, *, config: str | None = None, record: pathlib.Pat
     stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=t0,
                         mission=MissionPlan(goals_from([g if g[2] is not None else g[:2] for g in mission["goals"]]),
                                             bool(mission["loop"])),
-                        deterministic=bool(meta.get("deterministic", True)), mode=meta.get("mode"))
+                        deterministic=True, mode=meta.get("mode"))
     body: Any = stack
     clock_t = [t0]
     if record is not None:
@@ -203,7 +208,7 @@ def replay(path: pathlib.Path, *, config: str | None = None, record: pathlib.Pat
         tel = Telemetry(TelemetryOptions(record=record, lossless=True),
                         meta=run_meta(cfg=cfg, grid=grid, initial_pose=initial, t0=t0,
                                       goals=stack.mission.goals, loop=stack.mission.loop,
-                                      mode=str(meta.get("mode")), deterministic=bool(meta.get("deterministic", True)),
+                                      mode=str(meta.get("mode")), deterministic=True,
                                       command="replay", extra={"replayed_from": str(path)},
                                       config_yaml=_config_text(meta, config)),
                         now=lambda: clock_t[0], grid=grid).start()
