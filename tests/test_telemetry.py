@@ -181,6 +181,10 @@ def test_black_box_is_written_on_an_injected_fault(tmp_path):
     assert "injected fault" in meta["blackbox_reason"]
     counts, _ = _summary(files[0])
     assert counts["/robotnav/cycle"] >= 30 and counts["/scan"] > 0  # the run up to the stop
+    from robotnav.telemetry.replay import replay
+
+    res = replay(files[0])  # a black box replays, from its first recorded estimate
+    assert res["segment"] and res["cycles"] >= 29 and res["pose_diff_m_max"] < 0.05
 
 
 def test_black_box_is_written_on_a_crash_and_nothing_without_a_cause(tmp_path):
@@ -312,6 +316,6 @@ def test_foxglove_layout_shows_recorded_channels():
                 walk(v)
 
     walk(layout)
-    assert {"ThreeDee", "Plot", "RosOut"} <= set(panels)
+    assert {"ThreeDee", "Plot", "Log"} <= set(panels)
     assert {"/map", "/scan", "/plan", "/tracks", "/dwa", "/cmd_vel", "/diagnostics"} <= topics
     assert topics <= set(SPECS)  # every topic the layout names is one we record

@@ -11,6 +11,7 @@ target: p99 grows by at most 10 %.
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import tempfile
 import time
@@ -51,6 +52,7 @@ def run(quick: bool = False) -> dict:
     from robotnav.planning import warm_up
 
     warm_up()
+    load = os.getloadavg()[0]
     sim_s, pairs = (6.0, 1) if quick else (12.0, 2)
     off: list[np.ndarray] = []
     on: list[np.ndarray] = []
@@ -67,12 +69,14 @@ def run(quick: bool = False) -> dict:
            "cycles_off": int(a.size), "cycles_on": int(b.size),
            "off_ms_p50": round(float(np.median(a)), 4), "off_ms_p99": round(float(np.percentile(a, 99)), 4),
            "on_ms_p50": round(float(np.median(b)), 4), "on_ms_p99": round(float(np.percentile(b, 99)), 4),
-           "messages_written": messages, "snapshots_dropped": dropped}
+           "messages_written": messages, "snapshots_dropped": dropped,
+           "load_average_1min_before": round(load, 2), "load_average_1min_after": round(os.getloadavg()[0], 2)}
     out["ratio_p50"] = round(out["on_ms_p50"] / max(out["off_ms_p50"], 1e-9), 3)
     out["ratio_p99"] = round(out["on_ms_p99"] / max(out["off_ms_p99"], 1e-9), 3)
     print(f"  cycle without telemetry: p50 {out['off_ms_p50']:.2f} ms, p99 {out['off_ms_p99']:.2f} ms "
           f"({out['cycles_off']} cycles)")
     print(f"  cycle with --record and the black box: p50 {out['on_ms_p50']:.2f} ms, p99 {out['on_ms_p99']:.2f} ms "
           f"({out['cycles_on']} cycles; {messages} messages, {dropped} snapshots dropped)")
-    print(f"  ratio with / without: p50 {out['ratio_p50']:.3f}, p99 {out['ratio_p99']:.3f} (target p99 <= 1.10)")
+    print(f"  ratio with / without: p50 {out['ratio_p50']:.3f}, p99 {out['ratio_p99']:.3f} (target p99 <= 1.10); "
+          f"load average {load:.1f} -> {out['load_average_1min_after']:.1f}")
     return out

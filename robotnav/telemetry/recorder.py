@@ -116,7 +116,7 @@ class RecordSink(_ContextSink):
         self.budget_b = int(max_mb * 1e6)
         self.segment_b = max(64_000, self.budget_b // SEGMENTS_PER_BUDGET)
         self.on_open = on_open
-        self.files: list[pathlib.Path] = []
+        self.files: collections.deque[pathlib.Path] = collections.deque(maxlen=1000)  # opened, newest last
         self._writer: Any = None
         self._current: pathlib.Path | None = None
         self._in_file = 0
@@ -207,7 +207,7 @@ class BlackBox:
         self.dir, self.seconds, self.max_bytes, self.keep = directory, float(seconds), int(max_bytes), int(keep)
         self._ring: collections.deque[tuple[float, str, bytes]] = collections.deque()
         self._bytes = 0
-        self.files: list[pathlib.Path] = []
+        self.files: collections.deque[pathlib.Path] = collections.deque(maxlen=1000)  # written, newest last
 
     def add(self, t: float, topic: str, payload: bytes) -> None:
         self._ring.append((t, topic, payload))
@@ -336,7 +336,7 @@ class Telemetry:
 
     def _on_file_open(self, sink: RecordSink) -> None:
         t = self._last_t
-        sink.log("/robotnav/meta", json.dumps(self._segment_meta(segment=len(sink.files) > 1)).encode(), t)
+        sink.log("/robotnav/meta", json.dumps(self._segment_meta(segment=self.cycles > 0)).encode(), t)
         if self._map_bytes is not None:
             sink.log("/map", self._map_bytes, t)
 
