@@ -31,7 +31,7 @@ def _mission(sim_s: float = SIM_S, scenario: str = "lab_dynamic"):
 
 
 def _record(tmp_path: pathlib.Path, wrap_lidar=None, **opts):
-    from robotnav.telemetry.recorder import TelemetryOptions
+    from robotnav.telemetry.options import TelemetryOptions
     from robotnav.telemetry.simrun import sim_telemetry
 
     cfg, sc, m = _mission()
@@ -213,7 +213,7 @@ def test_black_box_ring_is_bounded_in_time_and_bytes(tmp_path):
 def test_live_view_serves_the_channels_on_loopback(tmp_path):
     from websockets.sync.client import connect
 
-    from robotnav.telemetry.recorder import TelemetryOptions
+    from robotnav.telemetry.options import TelemetryOptions
     from robotnav.telemetry.simrun import sim_telemetry
 
     cfg, sc, m = _mission(2.0)
@@ -263,7 +263,7 @@ def test_live_view_serves_the_channels_on_loopback(tmp_path):
 
 def test_live_option_binds_loopback_unless_a_host_is_given():
     from robotnav.core.errors import UsageError
-    from robotnav.telemetry.session import parse_live
+    from robotnav.telemetry.options import parse_live
 
     assert parse_live("8765") == ("127.0.0.1", 8765)
     assert parse_live("0.0.0.0:9000") == ("0.0.0.0", 9000)

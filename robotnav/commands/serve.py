@@ -39,7 +39,7 @@ def add_parser(sub):
     p.add_argument("--state-dir", metavar="DIR",
                    help="where the last pose is kept (default: $STATE_DIRECTORY, else ~/.local/state/robotnav)")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
-    from robotnav.telemetry.session import add_arguments
+    from robotnav.telemetry.options import add_arguments
 
     add_arguments(p, blackbox_default="STATE_DIR/blackbox")
     return p
@@ -122,8 +122,9 @@ def _serve(args, lc) -> int:
     notifier = Notifier.from_environ()
     lc.closing(notifier.close, "notifier")
     from robotnav.telemetry import session as telemetry
+    from robotnav.telemetry.options import options_from_args
 
-    topts = telemetry.options_from_args(args, blackbox_dir=telemetry.default_blackbox_dir(state.state_dir))
+    topts = options_from_args(args, blackbox_dir=telemetry.default_blackbox_dir(state.state_dir))
     drivers, tap = telemetry.tap_if_active(topts, build_drivers(cfg, clock, world=world, seed=0))
     # the stack first: its planner process is forked before any driver or socket thread exists
     t0 = clock.now()

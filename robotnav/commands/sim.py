@@ -19,7 +19,7 @@ def add_parser(sub):
     p.add_argument("--plot", metavar="OUT.png", help="plot map, obstacle tracks, path, trajectory")
     p.add_argument("--mode", choices=MODES, default=None,
                    help="navigation mode (default: navigation.mode of the config, hybrid)")
-    from robotnav.telemetry.session import add_arguments
+    from robotnav.telemetry.options import add_arguments
 
     add_arguments(p, blackbox_default="none in the simulator")
     return p
@@ -45,7 +45,7 @@ def run(args) -> int:
 
     factory, mode = build_sim_stack, args.mode or cfg.navigation.mode
     mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime)
-    from robotnav.telemetry.session import options_from_args
+    from robotnav.telemetry.options import options_from_args
 
     topts = dataclasses.replace(options_from_args(args, blackbox_dir=None), lossless=not args.realtime)
     telemetry = None

@@ -21,7 +21,6 @@ The thread is joined by :meth:`Telemetry.close`.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import json
 import logging
 import math
@@ -46,6 +45,7 @@ from robotnav.telemetry.channels import (
     grid_msg,
     log_msg,
 )
+from robotnav.telemetry.options import TelemetryOptions
 
 log = logging.getLogger(__name__)
 
@@ -59,29 +59,6 @@ thread, so small chunks keep each call short."""
 
 SEGMENTS_PER_BUDGET = 4
 """``--record-max-mb N``: each file is at most N / 4 MB, so deleting the oldest keeps ≥ 3/4 of N."""
-
-
-@dataclasses.dataclass(frozen=True)
-class TelemetryOptions:
-    record: pathlib.Path | None = None
-    record_dir: pathlib.Path | None = None
-    record_max_mb: float = 1024.0
-    live: tuple[str, int] | None = None
-    blackbox_dir: pathlib.Path | None = None
-    blackbox_s: float = 30.0
-    blackbox_max_mb: float = 64.0
-    blackbox_keep: int = 20
-    blackbox_min_interval_s: float = 10.0
-    queue_size: int = 512
-    costmap_period_s: float = 1.0
-    lossless: bool = False
-    """Wait for room in the queue instead of dropping (the simulator off real time: simulated time
-    waits, and replay needs every cycle). Otherwise the writer also pauses while a control cycle
-    runs, so it works in the loop's idle time and contends with a cycle for the GIL at most once."""
-
-    @property
-    def active(self) -> bool:
-        return bool(self.record or self.record_dir or self.live or self.blackbox_dir)
 
 
 def _ns(t: float) -> int:

@@ -189,7 +189,8 @@ def replay(path: pathlib.Path, *, config: str | None = None, record: pathlib.Pat
     tel = None
     tap = None
     if record is not None:
-        from robotnav.telemetry.recorder import Telemetry, TelemetryOptions
+        from robotnav.telemetry.options import TelemetryOptions
+        from robotnav.telemetry.recorder import Telemetry
         from robotnav.telemetry.session import run_meta
         from robotnav.telemetry.taps import CycleTap, tap_drivers
 

@@ -8,7 +8,8 @@ from typing import Any, Callable
 import numpy as np
 
 from robotnav.core.types import Pose2D
-from robotnav.telemetry.recorder import Telemetry, TelemetryOptions
+from robotnav.telemetry.options import TelemetryOptions
+from robotnav.telemetry.recorder import Telemetry
 from robotnav.telemetry.session import TappedStack, run_meta
 from robotnav.telemetry.taps import CycleTap, ImuTap, LidarTap, MotorsTap
 
