@@ -40,7 +40,12 @@ def add_parser(sub):
     p.add_argument("--sim-start", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                    help="with simulated drivers and an unknown pose: where the simulated robot really starts "
                         "(default: the mission's initial pose)")
+    p.add_argument("--state-dir", metavar="DIR",
+                   help="where the black box goes by default (DIR/blackbox; default: $STATE_DIRECTORY, else ~/.local/state/robotnav)")
     p.add_argument("--max-cycles", type=int, default=None, help=argparse.SUPPRESS)  # tests
+    from robotnav.telemetry.options import add_arguments
+
+    add_arguments(p, blackbox_default="STATE_DIR/blackbox")
     return p
 
 
@@ -112,16 +117,26 @@ def _run(args, lc) -> int:
         clock, world = realtime_world_clock(cfg, grid, true_start)
     else:
         clock, world = MonotonicClock(), None
-    drivers = build_drivers(cfg, clock, world=world, seed=0)
+    from robotnav.commands.serve import _state_dir
+    from robotnav.telemetry import session as telemetry
+    from robotnav.telemetry.options import options_from_args
+
+    topts = options_from_args(args, blackbox_dir=telemetry.default_blackbox_dir(_state_dir(args.state_dir)))
+    drivers, tap = telemetry.tap_if_active(topts, build_drivers(cfg, clock, world=world, seed=0))
     # the stack first: its planner process is forked before any driver thread exists
-    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=clock.now(),
+    t0 = clock.now()
+    stack = build_stack(cfg, grid, drivers, initial_pose=initial, t0=t0,
                         mission=MissionPlan(goals, loop), deterministic=False)
     lc.closing(stack.navigator.close, "planner")  # closed last
     if unknown:
         start_global_localisation(stack, cfg, grid, clock.now(), threaded=True)
         lc.closing(stack.close_global_localisation, "global localisation")
+    body, tel = telemetry.attach(topts, tap, stack, lc, cfg=cfg, grid=grid, now=clock.now, initial_pose=initial,
+                                 t0=t0, mission=stack.mission, mode=None, command="run")
     drivers.open_under(lc, stack.stop_motors)
-    loop_ = ControlLoop(clock, stack, cfg.loop.rate_hz, stop=lc.stop)
+    loop_ = ControlLoop(clock, body, cfg.loop.rate_hz, stop=lc.stop)
+    if tel is not None:
+        tel.loop = loop_
     if world is not None:
         clock.base.resync()  # real time from the first cycle: no race through the start-up's seconds
     lc.running()
