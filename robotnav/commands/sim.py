@@ -6,6 +6,7 @@ import json
 import sys
 
 MODES = ("hybrid", "astar", "improved", "dwa")
+ANIMATION_FRAMES = 300  # at most: a 150 s run is 3000 cycles, a GIF of them all would not render
 
 
 def add_parser(sub):
@@ -15,7 +16,12 @@ def add_parser(sub):
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
     p.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="OUT.png", help="plot map, obstacle tracks, path, trajectory")
+    p.add_argument("--plot", metavar="OUT.png",
+                   help="plot the map, the first plan and the replans, the driven path coloured by "
+                        "speed, the estimate, the people's tracks and their closest approach")
+    p.add_argument("--animate", metavar="OUT.gif",
+                   help=f"write an animation of the run (robot, scan, plan, DWA candidates, people; "
+                        f"at most {ANIMATION_FRAMES} frames)")
     p.add_argument("--mode", choices=MODES, default=None,
                    help="navigation mode (default: navigation.mode of the config, hybrid)")
     return p
@@ -24,7 +30,7 @@ def add_parser(sub):
 def run(args) -> int:
     from robotnav.config import load_config
     from robotnav.core.errors import UsageError
-    from robotnav.core.outputs import PLOT_SUFFIXES, check_output, write_output, writing
+    from robotnav.core.outputs import PLOT_SUFFIXES, check_output, write_output
     from robotnav.runtime.sim_harness import Mission
     from robotnav.sim.scenario import load_scenario
 
@@ -32,6 +38,7 @@ def run(args) -> int:
         raise UsageError(f"--seed: expected a whole number from 0 to {2**32 - 1}, got {args.seed}")
     json_out = check_output(args.json, "--json")
     plot_out = check_output(args.plot, "--plot", PLOT_SUFFIXES)
+    gif_out = check_output(args.animate, "--animate", (".gif",))
     from robotnav.core import resources
 
     cfg = load_config(resources.resolve("config", args.config, "--config"))
@@ -40,7 +47,8 @@ def run(args) -> int:
     from robotnav.runtime.wiring import build_sim_stack
 
     factory, mode = build_sim_stack, args.mode or cfg.navigation.mode
-    mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime)
+    mission = Mission(cfg, scenario, seed=args.seed, realtime=args.realtime,
+                      frames=ANIMATION_FRAMES if gif_out is not None else 0)
     tty = sys.stdout.isatty()
 
     def progress(m) -> None:
@@ -59,10 +67,19 @@ def run(args) -> int:
     print(summary)
     if json_out is not None:
         print(f"wrote {write_output(json_out, json.dumps(result, indent=2) + chr(10), '--json')}")
-    if plot_out is not None:
-        from robotnav.sim.plot import plot_mission
+    if plot_out is not None or gif_out is not None:
+        from robotnav.report.trace import trace_from_mission
 
-        with writing(plot_out, "--plot"):
-            plot_mission(mission, plot_out)
+        trace = trace_from_mission(mission, result)
+    if plot_out is not None:
+        from robotnav.report.plot import plot_trace
+
+        plot_trace(trace, plot_out, option="--plot")
         print(f"wrote {plot_out}")
+    if gif_out is not None:
+        from robotnav.report.animate import animate_trace
+
+        anim = animate_trace(trace, gif_out, footprint_radius_m=cfg.geometry.footprint_radius_m,
+                             option="--animate")
+        print(f"wrote {gif_out} ({anim.frames} frames)")
     return 0

@@ -57,6 +57,7 @@ class Mode:
         self.limits = limits
         self.holonomic = holonomic
         self.footprint_radius_m = footprint_radius_m
+        self.last_dwa: Any = None  # the latest DWAResult, for animations (only the latest: bounded)
 
     @property
     def plans(self) -> bool:
@@ -94,6 +95,7 @@ class Mode:
                                       scan_points_xy=view.scan_points_xy,
                                       dynamic_obstacles=view.moving_obstacles,
                                       speed_limit_mps=speed_limit_mps)
+        self.last_dwa = res
         lg = (float(local[0]), float(local[1]))
         if not res.ok:
             return ModeCommand(ZERO_TWIST, res.reason, lg, admissible=False)

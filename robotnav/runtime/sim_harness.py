@@ -80,7 +80,8 @@ class Mission:
 
     def __init__(self, config, scenario: Scenario, seed: int | None = None,
                  realtime: bool = False, goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M,
-                 history_cycles: int | None = None) -> None:
+                 history_cycles: int | None = None, frames: int = 0) -> None:
+        """``frames`` > 0: also keep up to that many animation frames (scan, DWA candidates)."""
         self.config = config
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else int(seed)
@@ -102,7 +103,8 @@ class Mission:
         # by default history for the whole time limit: a scenario's figures cover all of it
         if history_cycles is None:
             history_cycles = math.ceil(scenario.time_limit_s * config.loop.rate_hz) + 2
-        self.recorder = Recorder(self.world, scenario.goal_xy, goal_tolerance_m, capacity=history_cycles)
+        self.recorder = Recorder(self.world, scenario.goal_xy, goal_tolerance_m, capacity=history_cycles,
+                                 frames=frames)
         self.dt_s = 1.0 / params.physics_rate_hz
         self.period_s = 1.0 / config.loop.rate_hz
         self.stack = None

@@ -101,6 +101,16 @@ class Stack:
     def planned_path(self):
         return self.navigator.path
 
+    @property
+    def scan_points_map(self) -> np.ndarray | None:
+        """The latest scan's endpoints in the map frame (at the estimate), as perception used them."""
+        return self._points_map
+
+    @property
+    def last_dwa(self):
+        """The DWA's latest decision (a DWAResult with every candidate), or None."""
+        return getattr(self.navigator.mode, "last_dwa", None)
+
     def figures(self) -> dict:
         """Counters of the run, for ``robotnav sim --json``."""
         loc = self.localizer.stats()

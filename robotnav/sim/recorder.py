@@ -10,11 +10,17 @@ tracking scores) keeps the last ``capacity`` cycles, and the figures that a long
 its whole length (path length, localisation errors, cycle count) are running statistics. The
 harness sizes ``capacity`` to the scenario's time limit, so a scenario's figures cover all of it;
 a soak run keeps a window (``history_cycles`` in the result says how many cycles it held).
+
+For the plots it also keeps the plans the stack applied (:class:`PlanHistory`: the first and the
+most recent ones, each with the time it was first seen) and the true speed per cycle; for an
+animation, when asked (``frames`` > 0), a :class:`FrameBuffer` of what the robot saw and weighed
+(scan endpoints, the best DWA candidates) at evenly spaced cycles, never more than ``frames``.
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 import numpy as np
@@ -57,8 +63,103 @@ class _LocStats:
                 "loc_final_error_m": self.last_pos, "loc_max_error_m": self.max_pos}
 
 
+class PlanHistory:
+    """The paths the stack applied, as ``(t_s, (K, 2) xy)`` in the order they came: the first one
+    and the ``keep - 1`` most recent (``count`` says how many there were). A path is new when the
+    stack's ``planned_path`` is another object than at the previous cycle (paths are immutable)."""
+
+    def __init__(self, keep: int = 100) -> None:
+        if keep < 2:
+            raise ValueError(f"keep must be >= 2, got {keep}")
+        self.first: tuple[float, np.ndarray] | None = None
+        self.recent: collections.deque[tuple[float, np.ndarray]] = collections.deque(maxlen=keep - 1)
+        self.count = 0
+        self._last: object | None = None
+
+    def observe(self, t: float, path) -> None:
+        if path is None or path is self._last:
+            self._last = path
+            return
+        self._last = path
+        xy = np.asarray(path.points, dtype=float).reshape(-1, 2)
+        if not len(xy):
+            return
+        self.count += 1
+        if self.first is None:
+            self.first = (float(t), xy)
+        else:
+            self.recent.append((float(t), xy))
+
+    def items(self) -> list[tuple[float, np.ndarray]]:
+        return ([self.first] if self.first is not None else []) + list(self.recent)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Frame:
+    """One animation frame's sensor view: scan endpoints in the map frame (B, 2), and the DWA's
+    best admissible candidates' trajectories (each (T, 2), the chosen one first; empty when the
+    DWA did not run in this or the previous cycle, or found nothing admissible)."""
+
+    t: float
+    scan_xy: np.ndarray
+    dwa: list[np.ndarray]
+
+
+class FrameBuffer:
+    """Frames at every ``stride``-th cycle, at most ``max_frames``: when full, every other frame
+    is dropped and the stride doubles, so a run of any length keeps between half and all of
+    ``max_frames``, evenly spaced in time."""
+
+    def __init__(self, max_frames: int, dwa_candidates: int = 16) -> None:
+        if max_frames < 2:
+            raise ValueError(f"max_frames must be >= 2, got {max_frames}")
+        self.max_frames = int(max_frames)
+        self.dwa_candidates = int(dwa_candidates)
+        self.frames: list[Frame] = []
+        self.stride = 1
+        self._dwa: object | None = None
+        self._dwa_cycle = -10
+
+    def on_cycle(self, cycle: int, t: float, stack) -> None:
+        res = getattr(stack, "last_dwa", None)
+        if res is not None and res is not self._dwa:
+            self._dwa, self._dwa_cycle = res, cycle
+        if cycle % self.stride:
+            return
+        pts = getattr(stack, "scan_points_map", None)
+        scan = np.zeros((0, 2)) if pts is None else np.array(pts, dtype=float).reshape(-1, 2)
+        fresh = self._dwa is not None and cycle - self._dwa_cycle <= 1
+        self.frames.append(Frame(float(t), scan, _best_trajectories(self._dwa, self.dwa_candidates)
+                                 if fresh else []))
+        if len(self.frames) > self.max_frames:
+            self.frames = self.frames[::2]
+            self.stride *= 2
+
+
+def _best_trajectories(res, n: int) -> list[np.ndarray]:
+    """The chosen candidate's rollout (x, y) and those of up to ``n - 1`` other admissible ones,
+    spread evenly over their ranking (the best's neighbours alone would all look alike): rolled
+    out for these only (the DWAResult rolls out all of them on demand)."""
+    from robotnav.control.rollout import rollout_xy
+
+    best = int(getattr(res, "best_index", -1))
+    if best < 0 or n < 1:
+        return []
+    total = np.where(res.admissible, res.scores.total, -np.inf)
+    ranked = [int(i) for i in np.argsort(-total, kind="stable") if np.isfinite(total[i]) and i != best]
+    if len(ranked) > n - 1:
+        ranked = [ranked[int(k)] for k in np.unique(np.round(np.linspace(0, len(ranked) - 1, n - 1)))] \
+            if n > 1 else []
+    idx = np.array([best] + ranked)
+    px, py = rollout_xy(res.start.x, res.start.y, res.start.yaw, res.candidates[idx], res.times)
+    x0 = np.array([[res.start.x, res.start.y]])
+    return [np.vstack([x0, np.column_stack([res.start.x + px[:, k], res.start.y + py[:, k]])])
+            for k in range(len(idx))]
+
+
 class Recorder:
-    def __init__(self, world, goal_xy, goal_tolerance_m: float, capacity: int = 1 << 16) -> None:
+    def __init__(self, world, goal_xy, goal_tolerance_m: float, capacity: int = 1 << 16,
+                 frames: int = 0, plans_kept: int = 100) -> None:
         self.world = world
         self.goal = (float(goal_xy[0]), float(goal_xy[1]))
         self.goal_tolerance_m = float(goal_tolerance_m)
@@ -71,6 +172,9 @@ class Recorder:
         self.obstacles: collections.deque[np.ndarray] = collections.deque(maxlen=keep)
         self.tracks: collections.deque[list] = collections.deque(maxlen=keep)  # the stack's moving tracks
         self.truth_moving: collections.deque[np.ndarray] = collections.deque(maxlen=keep)  # visible true movers
+        self.speed_mps: collections.deque[float] = collections.deque(maxlen=keep)  # true, per cycle
+        self.plans = PlanHistory(plans_kept)
+        self.frames: FrameBuffer | None = FrameBuffer(frames) if frames else None
         self.cycles = 0                    # over the whole run
         self.path_length_m = 0.0
         self._loc = _LocStats()
@@ -87,6 +191,11 @@ class Recorder:
         self._last_xy = (p.x, p.y)
         self.t.append(t)
         self.true_pose.append((p.x, p.y, p.yaw))
+        vx, vy, _ = self.world.body_twist
+        self.speed_mps.append(math.hypot(vx, vy))
+        self.plans.observe(t, getattr(stack, "planned_path", None))
+        if self.frames is not None:
+            self.frames.on_cycle(self.cycles - 1, t, stack)
         est = getattr(stack, "estimated_pose", None)
         e = (est.x, est.y, est.yaw) if isinstance(est, Pose2D) else None
         self.est_pose.append(e)
