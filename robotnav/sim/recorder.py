@@ -172,7 +172,7 @@ class Recorder:
         self.obstacles: collections.deque[np.ndarray] = collections.deque(maxlen=keep)
         self.tracks: collections.deque[list] = collections.deque(maxlen=keep)  # the stack's moving tracks
         self.truth_moving: collections.deque[np.ndarray] = collections.deque(maxlen=keep)  # visible true movers
-        self.speed_mps: collections.deque[float] = collections.deque(maxlen=keep)  # true, per cycle
+        self.speed_mps: collections.deque[float] = collections.deque(maxlen=keep)  # true, over each cycle
         self.plans = PlanHistory(plans_kept)
         self.frames: FrameBuffer | None = FrameBuffer(frames) if frames else None
         self.cycles = 0                    # over the whole run
@@ -186,13 +186,15 @@ class Recorder:
     def on_cycle(self, t: float, stack) -> None:
         p = self.world.pose
         self.cycles += 1
+        step = 0.0
         if self._last_xy is not None:
-            self.path_length_m += math.hypot(p.x - self._last_xy[0], p.y - self._last_xy[1])
+            step = math.hypot(p.x - self._last_xy[0], p.y - self._last_xy[1])
+            self.path_length_m += step
+        dt = t - self.t[-1] if self.t else 0.0
         self._last_xy = (p.x, p.y)
         self.t.append(t)
         self.true_pose.append((p.x, p.y, p.yaw))
-        vx, vy, _ = self.world.body_twist
-        self.speed_mps.append(math.hypot(vx, vy))
+        self.speed_mps.append(step / dt if dt > 0 else 0.0)  # over the last cycle
         self.plans.observe(t, getattr(stack, "planned_path", None))
         if self.frames is not None:
             self.frames.on_cycle(self.cycles - 1, t, stack)
