@@ -195,7 +195,7 @@ def plot_trace(trace: RunTrace, out_png: str | os.PathLike[str], *, colour_by: s
         estimate_drawn = False
         est = np.asarray(trace.estimate, dtype=float).reshape(-1, 4)
         if path_kind == "truth" and len(est) >= 2:
-            ax.plot(est[:, 1], est[:, 2], "--", color="crimson", lw=1.0, zorder=6,
+            ax.plot(est[:, 1], est[:, 2], "--", color="crimson", lw=0.9, zorder=6,
                     dashes=(4, 2), gid="estimate", label="estimate")
             estimate_drawn = True
 
@@ -233,7 +233,7 @@ def plot_trace(trace: RunTrace, out_png: str | os.PathLike[str], *, colour_by: s
         set_limits(ax, trace, extent)
         fit_figure(fig, ax, 8.0, 1.0)
         ax.set_title(trace.title, fontsize=9)
-        leg = ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+        leg = ax.legend(loc="best", fontsize=7, framealpha=0.85)
         fig.tight_layout()
         _save(fig, out_png, dpi, option)
         lines = [ln for ln in ax.lines if ln.get_gid() in ("plan", "plan-first")]
