@@ -79,7 +79,9 @@ def run(args) -> int:
     if gif_out is not None:
         from robotnav.report.animate import animate_trace
 
+        radii = [o.radius_m if o.shape == "circle" else max(o.half_x_m, o.half_y_m)
+                 for o in scenario.obstacles]  # in the order of trace.people
         anim = animate_trace(trace, gif_out, footprint_radius_m=cfg.geometry.footprint_radius_m,
-                             option="--animate")
+                             person_radius_m=radii, option="--animate")
         print(f"wrote {gif_out} ({anim.frames} frames)")
     return 0

@@ -67,9 +67,12 @@ def animate_trace(trace: RunTrace, out_gif: str | os.PathLike[str], *, max_frame
     from matplotlib.patches import Circle
     from PIL import Image
 
+    from robotnav.core.errors import UsageError
     from robotnav.core.outputs import writing
 
     times = frame_times(trace, max_frames)
+    if not len(times):
+        raise UsageError(f"{option}: nothing to animate: the run has no poses and no frames")
     path, path_kind = driven(trace)
     est = np.asarray(trace.estimate, dtype=float).reshape(-1, 4)
     show_est = path_kind == "truth" and len(est) > 0
