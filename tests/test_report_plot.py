@@ -66,13 +66,16 @@ def test_the_trace_holds_the_run(run):
     ob = m.world.obstacles.obstacles[0]
     want = np.array([ob.position(t) for t in person[:, 0]])
     assert np.allclose(person[:, 1:], want)
-    # animation frames: bounded, each DWA fan starting at the robot's estimate then
+    # animation frames: bounded, each DWA fan starting at the robot's estimate of the cycle the
+    # DWA ran in: this one or the one before (a split-scan cycle re-issues the last command)
     assert FRAMES // 2 <= len(tr.scans) <= FRAMES and len(tr.dwa) == len(tr.scans)
     fans = [(t, c) for t, c in tr.dwa if c]
     assert fans
     for t, c in fans:
         k = int(np.searchsorted(tr.estimate[:, 0], t))
-        assert np.allclose(c[0][0], tr.estimate[k, 1:3], atol=1e-9)
+        assert tr.estimate[k, 0] == t
+        d = np.hypot(*(tr.estimate[max(k - 1, 0):k + 1, 1:3] - c[0][0]).T)
+        assert d.min() < 1e-9, (t, d)
 
 
 def test_the_plot_draws_every_plan_and_names_only_what_is_drawn(run, tmp_path):
