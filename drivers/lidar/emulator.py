@@ -10,7 +10,9 @@ produced at a fixed sample rate (2000/s standard, 4000/s express) while the head
 Ranges come from a callable ``ranges(directions_rad) -> ranges_m`` where the directions are CCW
 radians in the sensor's own upright frame (device angle θ clockwise ⇒ direction −θ); NaN means
 "no return" (sent as distance 0, quality 0). The default is :class:`Room`, a fixed rectangular room
-with a pillar and an open doorway. The simulator can pass its own ray caster.
+with a pillar and an open doorway. A simulated world that moves passes ``ranges_at(directions_rad,
+times_s) -> ranges_m`` instead: each sample with the clock time it is measured at (hardware in
+the loop, :mod:`robotnav.hil`).
 
 Faults, injectable while serving: :meth:`inject_garbage` (stray bytes), :meth:`go_silent` (the
 device stops talking and ignores commands), :meth:`set_health` (warning / protection-stop error with
@@ -158,6 +160,7 @@ class RPLidarEmulator:
                  serial_number: bytes = bytes.fromhex("0123456789ABCDEF0123456789ABCDEF"),
                  rotation_hz: float = 10.0, standard_sps: float = 2000.0, express_sps: float = 4000.0,
                  baudrate: int = 115200, ranges: Callable[[np.ndarray], np.ndarray] | None = None,
+                 ranges_at: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
                  reset_time_s: float = 0.3, scanning_at_start: bool = False, seed: int = 0,
                  tick_s: float = 0.002, clock: Clock | None = None) -> None:
         if not rotation_hz > 0 or not standard_sps > 0 or not express_sps > 0:
@@ -172,6 +175,7 @@ class RPLidarEmulator:
         self.rotation_hz, self.standard_sps, self.express_sps = rotation_hz, standard_sps, express_sps
         self.baudrate = baudrate
         self.ranges = ranges or Room()
+        self.ranges_at = ranges_at
         self.reset_time_s = reset_time_s
         self.tick_s = tick_s
         self.clock = clock or MonotonicClock()
@@ -448,19 +452,24 @@ class RPLidarEmulator:
             ang = np.mod(base, 360.0)
             prev = np.mod(base - step, 360.0)
             new_scan = ang < prev  # crossed 0°
-            dist_mm, quality = self._measure(ang)
+            dist_mm, quality = self._measure(ang, self._scan_t0 + k / sps)
             self._out.extend(encode_standard(ang, dist_mm, quality, new_scan))
         else:
             for j in range(0, len(k), EXPRESS_SAMPLES):
                 kb = base[j:j + EXPRESS_SAMPLES]
                 dtheta = np.round(self._rng.uniform(-2.0, 2.0, size=EXPRESS_SAMPLES) * 8.0) / 8.0  # q3
                 true = np.mod(kb - dtheta, 360.0)  # where each beam actually pointed
-                dist_mm, _ = self._measure(true)
+                dist_mm, _ = self._measure(true, self._scan_t0 + k[j:j + EXPRESS_SAMPLES] / sps)
                 self._out.extend(encode_express(float(np.mod(kb[0], 360.0)), self._express_first, dist_mm, dtheta))
                 self._express_first = False
 
-    def _measure(self, device_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r_m = np.asarray(self.ranges(-np.deg2rad(device_deg)), dtype=float)
+    def _measure(self, device_deg: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (mm, 0 = no return) and quality of samples measured at ``times``."""
+        directions = -np.deg2rad(device_deg)
+        if self.ranges_at is not None:
+            r_m = np.asarray(self.ranges_at(directions, times), dtype=float)
+        else:
+            r_m = np.asarray(self.ranges(directions), dtype=float)
         ok = np.isfinite(r_m) & (r_m > 0.15) & (r_m < 12.0)
         dist_mm = np.where(ok, np.nan_to_num(r_m) * 1000.0, 0.0)
         quality = np.where(ok, 47, 0)

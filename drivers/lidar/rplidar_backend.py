@@ -572,6 +572,7 @@ class RPLidarBackend(Lidar):
                     restart = "silence"
                 continue
             last_rx = now
+            self.count("bytes_read", len(data))
             m, bad = self._decoder.feed(data)
             for rev in self._assembler.push(m, now):
                 self._publish(rev)

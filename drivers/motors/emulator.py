@@ -110,6 +110,10 @@ class McuFirmware:
         self._c = {n: self.cat.code(n) for n in self.cat.names()}
         self._version = (b.protocol_version if b.protocol_version is not None else self.cat.protocol_version)
 
+    def rebooted(self, board: BoardConfig | None = None) -> McuFirmware:
+        """The same board after a power cycle (``board``: flashed with another configuration)."""
+        return type(self)(board or self.board)
+
     # host messages ---------------------------------------------------------------------------
     def handle(self, code: int, payload: bytes, now: float) -> None:
         with self._lock:
@@ -401,9 +405,8 @@ class _EmulatorThread:
             self.error = f"{type(e).__name__}: {e}"
             self._stop.set()
 
-    def _reboot(self) -> None:
-        fw = self.firmware
-        self.firmware = McuFirmware(fw.board)
+    def _reboot(self, board: BoardConfig | None = None) -> None:
+        self.firmware = self.firmware.rebooted(board)
 
     def _deliver(self, code: int, payload: bytes, now: float) -> None:
         if self.faults.deaf or (self.faults.drop_rx and self.rng.random() < self.faults.drop_rx):
@@ -446,11 +449,12 @@ class SerialEmulator(_EmulatorThread):
         self._request(lambda: box.append(self._close_pty()))
         return box[0]
 
-    def reconnect(self, reboot: bool = False) -> None:
-        """Plug back in (a new pty behind the same path); ``reboot`` also restarts the firmware."""
+    def reconnect(self, reboot: bool = False, board: BoardConfig | None = None) -> None:
+        """Plug back in (a new pty behind the same path); ``reboot`` also restarts the firmware
+        (as ``board``, e.g. one claiming another protocol version, if given)."""
         def _do():
             if reboot:
-                self._reboot()
+                self._reboot(board)
             self._open_pty()
         self._request(_do)
 
@@ -583,10 +587,10 @@ class CanEmulator(_EmulatorThread):
         self._request(_do)
         return box[0]
 
-    def reconnect(self, reboot: bool = False) -> None:
+    def reconnect(self, reboot: bool = False, board: BoardConfig | None = None) -> None:
         def _do():
             if reboot:
-                self._reboot()
+                self._reboot(board)
             if self._bus is not None:
                 while self._bus.recv(0) is not None:  # what arrived while off the bus is lost
                     pass

@@ -123,6 +123,8 @@ class CanTransport(Transport):
         while msg is not None:
             self._accept(msg, out)
             msg = reader.get_message(0)
+        if out:
+            self._count("frames", len(out))
         return out
 
     def _accept(self, msg: can.Message, out: list) -> None:

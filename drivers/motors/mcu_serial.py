@@ -79,7 +79,10 @@ class SerialTransport(Transport):
             raise LinkDown(f"{self.port}: read failed: {e}") from None
         if not data:
             return []
+        self._count("bytes_read", len(data))
         frames = self._deframer.feed(data)
+        if frames:
+            self._count("frames", len(frames))
         lost = self._deframer.lost_frames - self._lost_seen
         if lost:
             self._lost_seen += lost

@@ -1,0 +1,56 @@
+# config/robot.yaml for hardware-in-the-loop tests on a loaded development machine: the same
+# robot, with staleness and link timeouts that ride out a thread starved for a few hundred ms
+# (two CPU-bound processes beside the suite). Only safety: and the motor link's timeouts differ.
+#
+# The real robot: 4 x 97 mm mecanum wheels, RPLidar A1 on USB serial, MPU9250 on I2C bus 1,
+# motor MCU on USB serial. Units are in the key names; angles in rad.
+drive: mecanum
+
+map:
+  file: lab   # the map `robotnav serve` loads without --map: your map_server YAML (a path relative
+              # to this file, or absolute), or a bundled map's name
+
+geometry:
+  wheel_radius_m: 0.0485
+  lx_m: 0.095                 # half wheelbase (centre to front axle)
+  ly_m: 0.105                 # half track (centre to wheel contact, sideways)
+  footprint_radius_m: 0.18
+  encoder_counts_per_rev: 1320   # 11 PPR x 4 (quadrature) x 30:1 gearbox
+
+limits:
+  max_vx_mps: 0.5
+  max_vy_mps: 0.4
+  max_wz_radps: 1.5
+  max_ax_mps2: 1.0
+  max_ay_mps2: 1.0
+  max_alpha_radps2: 3.0
+  max_wheel_speed_radps: 30.0
+  min_vx_mps: -0.2
+
+drivers:
+  lidar:
+    backend: rplidar
+    port: /dev/rplidar          # config/udev/99-robotnav.rules names it (was /dev/ttyUSB0)
+  imu:
+    backend: mpu9250
+    bus: 1
+    address: 0x68
+  motors:
+    backend: mcu_serial
+    port: /dev/robotnav-mcu     # ditto (was /dev/ttyACM0)
+    link_timeout_s: 0.4         # robot.yaml: 0.1
+    watchdog_s: 0.6             # robot.yaml: 0.2
+
+# The Pi 3B+ is about 10x slower than the development machine, where a 20 Hz cycle of the full
+# stack measures ~3.9 ms p50 / ~8.5 ms p99 (README, Benchmarks): ~39 ms / ~85 ms on the Pi.
+# 10 Hz (100 ms) keeps the median cycle under half the period. (A smaller DWA window, 7x5x7,
+# saved little and collided once on lab_dynamic in the sim at 10 Hz; the default 9x7x9 did not.)
+loop:
+  rate_hz: 10.0
+
+dwa:
+  yaw_mode: face_goal   # drive forward towards the goal: faster than strafing (max_vy < max_vx)
+
+safety:
+  scan_timeout_s: 1.0           # robot.yaml: 0.5
+  wheel_timeout_s: 0.6          # robot.yaml: 0.2
