@@ -23,8 +23,17 @@ from robotnav.core.errors import ConfigError
 from robotnav.core.types import Pose2D
 from robotnav.hil.compare import END_ERROR_TOL_M, LOC_RMSE_TOL_M, agreement
 from robotnav.hil.config import check_real_backends, hil_config, sim_twin_config
-from robotnav.hil.faults import (Devices, Fault, FaultObserver, FaultPlan, FaultRunner, LidarSilence,
-                                 McuUnplug, parse_faults, stopping_ok)
+from robotnav.hil.faults import (
+    Devices,
+    Fault,
+    FaultObserver,
+    FaultPlan,
+    FaultRunner,
+    LidarSilence,
+    McuUnplug,
+    parse_faults,
+    stopping_ok,
+)
 from robotnav.hil.live_world import ImuFeed, LidarFeed, LiveWorld, WorldFirmware
 from robotnav.sim.scene import room
 from robotnav.sim.world import RobotSpec, World
@@ -302,6 +311,12 @@ def test_agreement_checks_each_tolerance():
                    {"loc_rmse_m": 0.01 + LOC_RMSE_TOL_M + 0.01}):
         a = agreement({**sim, **change}, sim)
         assert not a["agrees"], change
+    # a loop the machine starved: localisation is not compared, and the report says why
+    slow = {**sim, "loc_rmse_m": 0.5, "time_s": 10.0, "control_cycles": 40}
+    a = agreement(slow, sim, rate_hz=10.0)
+    assert a["agrees"] and "loc_rmse_within_tol" in a["not_checked"] and a["hil_loop_rate_fraction"] < 0.8
+    kept = {**slow, "control_cycles": 100}
+    assert not agreement(kept, sim, rate_hz=10.0)["agrees"]
 
 
 # --------------------------------------------------------------------------------- per-beam timing

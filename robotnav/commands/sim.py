@@ -140,12 +140,14 @@ def _run_hil(args, cfg, scenario, mode, json_out, plot_out) -> int:
     if not args.hil_no_compare:
         twin = sim_twin_config(cfg, beams=mission.beams_per_revolution, rotation_hz=ROTATION_HZ)
         ref = Mission(twin, scenario, seed=args.seed).run(build_sim_stack, mode=mode)
-        h["agreement"] = agree = agreement(result, ref)
+        h["agreement"] = agree = agreement(result, ref, rate_hz=cfg.loop.rate_hz)
         s = agree["sim"]
         print(f"  sim backends: {'reached' if s['reached'] else 'NOT reached'} in {s['time_s']:.2f} s, "
               f"end error {s['end_error_m']:.3f} m, localisation RMSE {s.get('loc_rmse_m') or float('nan'):.3f} m: "
               f"{'agree' if agree['agrees'] else 'DISAGREE'} (tolerances: end error "
               f"{agree['tolerances']['end_error_m']:g} m, localisation RMSE +{agree['tolerances']['loc_rmse_m']:g} m)")
+        for why in agree["not_checked"].values():
+            print(f"  not compared: localisation ({why})")
     if json_out is not None:
         print(f"wrote {write_output(json_out, json.dumps(result, indent=2) + chr(10), '--json')}")
     if plot_out is not None:

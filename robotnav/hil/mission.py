@@ -232,6 +232,8 @@ class HilMission:
                 "i2c": dict(devices.smbus.transfers),
             },
             "motors_link_events": [[round(t - self.t_start, 4), k, r] for t, k, r in link_events],
+            "driver_status_at_end": {"lidar": self.lidar.health().status, "imu": self.imu.health().status,
+                                     "motors": self.motors.link_health().status},
         }
 
     # progress line -----------------------------------------------------------------------------
