@@ -352,3 +352,37 @@ def test_the_real_lidar_driver_times_each_beam_as_the_emulator_measured_it():
     finally:
         lidar.close()
         emu.stop()
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/fd").exists(), reason="Linux /proc needed")
+def test_a_port_the_planner_child_inherited_can_be_reopened_after_the_parent_closes_it():
+    """Found by HIL: the planner's forked child shared the MCU port's exclusive lock, so after a
+    link timeout the driver's reconnect was refused as "in use by" its own process, forever."""
+    import os
+
+    import serial
+
+    from robotnav.navigation.plan_process import ProcessPlanWorker, fork_available
+
+    if not fork_available():
+        pytest.skip("no fork")
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    port = serial.Serial(path, exclusive=True)
+    worker = ProcessPlanWorker(False, 0.0, lambda grid, start, goal, dyn: "planned")
+    try:
+        assert worker.submit_plan(0.0, room(1.0, 1.0), (0.5, 0.5), (0.6, 0.6), ())
+        answer = None
+        for _ in range(500):  # the child is serving once it answered (bounded: 10 s)
+            answer = worker.poll(0.0)
+            if answer is not None:
+                break
+            threading.Event().wait(0.02)
+        assert answer is not None and answer[0] == "planned"
+        port.close()
+        again = serial.Serial(path, exclusive=True)  # raised "Could not exclusively lock port"
+        again.close()
+    finally:
+        worker.close()
+        os.close(master)
+        os.close(slave)

@@ -188,6 +188,33 @@ def die_with_parent(parent_pid: int) -> bool:
     return ok
 
 
+def close_inherited_devices(keep: tuple[int, ...] = ()) -> int:
+    """Close the character devices (serial ports, ptys, I2C buses) a forked child inherited.
+
+    A fork shares the parent's open file descriptions, flock locks included: a child holding the
+    motor MCU's serial port keeps its exclusive lock after the parent closes the port, and the
+    parent's reconnect is then refused as "in use by" itself, for as long as the child lives
+    (found by hardware in the loop: a link timeout became a robot that never moved again).
+    Returns how many were closed; a no-op where ``/proc/self/fd`` does not exist."""
+    import stat
+
+    try:
+        fds = [int(x) for x in os.listdir("/proc/self/fd")]
+    except OSError:
+        return 0
+    closed = 0
+    for fd in fds:
+        if fd <= 2 or fd in keep:
+            continue
+        try:
+            if stat.S_ISCHR(os.fstat(fd).st_mode):
+                os.close(fd)
+                closed += 1
+        except OSError:  # the listing's own descriptor, already gone
+            pass
+    return closed
+
+
 def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | None = None) -> None:
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
     # Ctrl-C reaches the whole process group: the parent stops the child, so the child ignores the
@@ -196,6 +223,7 @@ def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | 
         signal.signal(s, signal.SIG_IGN)
     if parent_end is not None:
         parent_end.close()  # else the child holds both ends and never sees EOF
+    close_inherited_devices(keep=(conn.fileno(),))
     if parent_pid is not None:
         die_with_parent(parent_pid)
     if niceness:
