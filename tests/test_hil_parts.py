@@ -386,3 +386,66 @@ def test_a_port_the_planner_child_inherited_can_be_reopened_after_the_parent_clo
         worker.close()
         os.close(master)
         os.close(slave)
+
+
+def test_each_fault_kind_acts_on_its_device_and_is_undone():
+    from robotnav.hil.faults import KINDS
+
+    expected = {  # kind: (device, calls on apply, calls on clear)
+        "lidar_silence": ("lidar", ["go_silent"], ["resume"]),
+        "lidar_garbage": ("lidar", ["inject_garbage"], []),
+        "lidar_desync": ("lidar", ["drop_bytes"], []),
+        "mcu_unplug": ("mcu", ["disconnect"], ["reconnect"]),
+        "mcu_version_mismatch": ("mcu", ["disconnect", "reconnect"], ["disconnect", "reconnect"]),
+        "i2c_errors": ("bus", ["unplug"], ["plug"]),
+    }
+    for kind, (dev, on, off) in expected.items():
+        lidar, mcu, bus = _Recorder(), _Recorder(), _Recorder()
+        devices = Devices(lidar, mcu, bus, BoardConfig())
+        spec_cls = KINDS[kind]
+        fields = {"at_s": 1.0, "duration_s": 1.0}
+        f = Fault(kind, spec_cls(**{k: v for k, v in fields.items() if k in spec_cls.__dataclass_fields__}))
+        devices.apply(f)
+        target = {"lidar": lidar, "mcu": mcu, "bus": bus}[dev]
+        assert [c[0] for c in target.calls] == on, kind
+        target.calls.clear()
+        devices.clear(f)
+        assert [c[0] for c in target.calls] == off, kind
+        others = [r for r in (lidar, mcu, bus) if r is not target]
+        assert all(not r.calls for r in others), kind
+    # the mismatch reboots as a board claiming the other version, and back as the right one
+    mcu = _Recorder()
+    devices = Devices(_Recorder(), mcu, _Recorder(), BoardConfig())
+    f = Fault("mcu_version_mismatch", KINDS["mcu_version_mismatch"](at_s=1.0, duration_s=1.0, protocol_version=9))
+    devices.apply(f)
+    devices.clear(f)
+    boards = [c[2]["board"] for c in mcu.calls if c[0] == "reconnect"]
+    assert [b.protocol_version for b in boards] == [9, None]
+
+
+def test_corrupt_bytes_are_flipped_on_the_serial_emulator_for_their_duration():
+    from drivers.motors.emulator import LinkFaults
+    from robotnav.hil.faults import McuCorrupt
+
+    class Emu:
+        faults = LinkFaults()
+
+    emu = Emu()
+    devices = Devices(_Recorder(), emu, _Recorder(), BoardConfig())
+    f = Fault("mcu_corrupt", McuCorrupt(at_s=1.0, duration_s=1.0, fraction=0.02))
+    devices.apply(f)
+    assert emu.faults.flip_tx == emu.faults.flip_rx == 0.02
+    devices.clear(f)
+    assert emu.faults.flip_tx == emu.faults.flip_rx == 0.0
+
+
+def test_a_stop_for_another_device_is_not_counted_for_a_fault():
+    from robotnav.hil.faults import I2cErrors
+
+    plan = FaultPlan((Fault("i2c_errors", I2cErrors(at_s=1.0, duration_s=2.0)),))
+    # the IMU is failed from 1.2 s; the robot stops at 1.5 s for the (unrelated) motors
+    cycles = [(round(1.0 + 0.1 * k, 3), {"imu": 1.2 <= 1.0 + 0.1 * k < 3.0, "motors": 1.5 <= 1.0 + 0.1 * k < 2.0},
+               1.5 <= 1.0 + 0.1 * k < 2.0) for k in range(30)]
+    (d,) = _observe(plan, [1.0], [3.0], cycles)
+    assert d["noticed_at_s"] == 1.2 and d["stopped_at_s"] is None and not d["must_stop"]
+    assert stopping_ok([d])  # nothing that must stop

@@ -316,9 +316,9 @@ class _Watch:
 
 class FaultObserver:
     """Per control cycle, ``on_cycle(t, noticed, stopped)`` (``t`` from the mission's start, as
-    the runner's times): ``noticed`` maps a device (lidar,
-    motors, imu) to whether the stack sees it failed this cycle, ``stopped`` is whether the
-    command sent was zero. ``report()`` gives each fault's figures and checks."""
+    the runner's times): ``noticed`` maps a device (lidar, motors, imu) to whether the stack sees
+    it failed this cycle (for the lidar and the motors: the safety stop's reason names it),
+    ``stopped`` is whether the command sent was zero. ``report()`` gives each fault's figures and checks."""
 
     def __init__(self, plan: FaultPlan, runner: FaultRunner, *, period_s: float,
                  timeouts_s: dict[str, float], slack_s: float) -> None:
@@ -338,7 +338,9 @@ class FaultObserver:
             if w.noticed_at is None and noticed.get(f.device, False) and (
                     t_off is None or now <= t_off + self.timeouts_s.get(f.device, 0.0) + self.slack_s):
                 w.noticed_at = now
-            if w.noticed_at is not None and w.stopped_at is None and stopped:
+            # a stop is this fault's only while the stack's reason names its device (a stop for
+            # another fault's device meanwhile is that fault's)
+            if w.noticed_at is not None and w.stopped_at is None and stopped and noticed.get(f.device, False):
                 w.stopped_at = now
             if w.stopped_at is not None and w.resumed_at is None and t_off is not None and now >= t_off:
                 if not stopped and not noticed.get(f.device, False):

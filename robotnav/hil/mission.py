@@ -126,7 +126,8 @@ class HilMission:
             runner = FaultRunner(self.faults, devices, self.clock, origin_s=t0)
             observer = FaultObserver(self.faults, runner, period_s=1.0 / cfg.loop.rate_hz,
                                      timeouts_s={"lidar": cfg.safety.scan_timeout_s,
-                                                 "motors": cfg.safety.wheel_timeout_s, "imu": 0.0},
+                                                 "motors": cfg.safety.wheel_timeout_s,
+                                                 "imu": self.imu.stale_after_s},
                                      slack_s=NOTICE_SLACK_S)
             runner.start()
             es.callback(runner.stop)
