@@ -259,7 +259,8 @@ def _observe(plan, applied, cleared, cycles, period=0.1):
     runner.applied_at, runner.cleared_at = applied, cleared
     obs = FaultObserver(plan, runner, period_s=period, timeouts_s={"lidar": 0.5, "motors": 0.2}, slack_s=0.1)
     for t, noticed, stopped in cycles:
-        obs.on_cycle(t, noticed, stopped)
+        named = [d for d in ("lidar", "motors") if noticed.get(d)]
+        obs.on_cycle(t, noticed, stopped, named[0] if stopped and named else None)
     return obs.report(True)
 
 

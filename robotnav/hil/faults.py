@@ -318,7 +318,8 @@ class FaultObserver:
     """Per control cycle, ``on_cycle(t, noticed, stopped)`` (``t`` from the mission's start, as
     the runner's times): ``noticed`` maps a device (lidar, motors, imu) to whether the stack sees
     it failed this cycle (for the lidar and the motors: the safety stop's reason names it),
-    ``stopped`` is whether the command sent was zero. ``report()`` gives each fault's figures and checks."""
+    ``stopped`` is whether the command sent was zero, ``stop_device`` the device the stop's reason
+    names (None: none, or the robot is not stopped). ``report()`` gives each fault's figures and checks."""
 
     def __init__(self, plan: FaultPlan, runner: FaultRunner, *, period_s: float,
                  timeouts_s: dict[str, float], slack_s: float) -> None:
@@ -328,7 +329,8 @@ class FaultObserver:
         self.slack_s = float(slack_s)
         self._w = [_Watch() for _ in plan.faults]
 
-    def on_cycle(self, now: float, noticed: dict[str, bool], stopped: bool) -> None:
+    def on_cycle(self, now: float, noticed: dict[str, bool], stopped: bool,
+                 stop_device: str | None = None) -> None:
         for i, f in enumerate(self.plan.faults):
             t_on = self.runner.applied_at[i]
             if t_on is None or now < t_on:
@@ -340,7 +342,7 @@ class FaultObserver:
                 w.noticed_at = now
             # a stop is this fault's only while the stack's reason names its device (a stop for
             # another fault's device meanwhile is that fault's)
-            if w.noticed_at is not None and w.stopped_at is None and stopped and noticed.get(f.device, False):
+            if w.noticed_at is not None and w.stopped_at is None and stopped and stop_device == f.device:
                 w.stopped_at = now
             if w.stopped_at is not None and w.resumed_at is None and t_off is not None and now >= t_off:
                 if not stopped and not noticed.get(f.device, False):

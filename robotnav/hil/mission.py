@@ -294,7 +294,8 @@ class _HilBody:
             noticed = {"lidar": cause.startswith("lidar stale"),
                        "motors": cause.startswith("wheel state stale"),
                        "imu": not stack.imu.health().ok}
-            self.observer.on_cycle(now - self.m.t_start, noticed, stopped)
+            stop_device = "lidar" if noticed["lidar"] else "motors" if noticed["motors"] else None
+            self.observer.on_cycle(now - self.m.t_start, noticed, stopped, stop_device if stopped else None)
         if self.progress is not None and now >= self._next_progress:
             self.progress(self.m)
             self._next_progress = now + self.every_s
