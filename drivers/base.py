@@ -119,6 +119,7 @@ class DriverDeps:
     smbus: SMBusLike | None = None  # I2C: an open bus (tests: FakeMpu9250); None opens /dev/i2c-N
     can_bus_factory: Callable[[], Any] | None = None  # CAN: makes the python-can bus; None: can.Bus
     threaded: bool = True  # False: sample on demand when a getter is called (deterministic tests)
+    imu_calibration: Any = None  # IMU: an ImuCalibration from the config's calibration section; None: the backend's own
 
     def need_world(self, who: str) -> SimWorld:
         """The simulated world, or a ValueError naming the backend that needed it."""

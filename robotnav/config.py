@@ -13,7 +13,9 @@ import math
 import pathlib
 from typing import Any, Literal
 
+from drivers.imu.calibration import ImuCalibration
 from drivers.registry import registry
+from robotnav.calibration.schema import CalibrationSection
 from robotnav.control.params import DWAParams
 from robotnav.core.configschema import Context, Invalid, _show, load_file, load_section, param
 from robotnav.core.errors import ConfigError
@@ -134,6 +136,7 @@ class RobotConfig:
     safety: SafetyParams = dataclasses.field(default_factory=SafetyParams)
     loop: LoopParams = dataclasses.field(default_factory=LoopParams)
     sim: SimParams = dataclasses.field(default_factory=SimParams)  # the simulator's physics only
+    calibration: CalibrationSection = dataclasses.field(default_factory=CalibrationSection)  # robotnav calibrate
     source: str = dataclasses.field(default="", init=False, compare=False)
 
     def check(self) -> None:
@@ -158,7 +161,61 @@ class RobotConfig:
 
 
 def load_config(path: str | pathlib.Path) -> RobotConfig:
-    """Load and validate a robot configuration file."""
-    cfg = load_file(RobotConfig, path)
+    """Load and validate a robot configuration file; its ``calibration`` is applied (see
+    :func:`apply_calibration`)."""
+    cfg = apply_calibration(load_file(RobotConfig, path), str(path))
     object.__setattr__(cfg, "source", str(path))
     return cfg
+
+
+def apply_calibration(cfg: RobotConfig, source: str = "") -> RobotConfig:
+    """The config with its ``calibration`` section's estimates in the places the stack reads:
+    the wheel radius and ``lx_m + ly_m`` (scaled together, their ratio kept) in ``geometry``, the
+    lidar's mount in its driver's Params, and a magnetometer calibration marks the localiser's
+    magnetometer calibrated (the IMU driver applies the IMU terms: :func:`imu_calibration`)."""
+    data = cfg.calibration.data
+    out = cfg
+    if data.odometry is not None:
+        g = out.geometry
+        od = data.odometry
+        k = 1.0 if od.lever_m is None else od.lever_m / (g.lx_m + g.ly_m)
+        geom = dataclasses.replace(g, wheel_radius_m=od.wheel_radius_m, lx_m=g.lx_m * k, ly_m=g.ly_m * k)
+        out = dataclasses.replace(out, geometry=geom)
+    if data.lidar is not None:
+        lp = out.drivers.lidar.params
+        if not all(hasattr(lp, f) for f in ("mount_x_m", "mount_y_m", "mount_yaw_rad")):
+            raise ConfigError(source, "calibration.lidar", f"a lidar backend with a mount (drivers.lidar.backend "
+                              f"{out.drivers.lidar.backend} has none)")
+        lp = dataclasses.replace(lp, mount_x_m=data.lidar.mount_x_m, mount_y_m=data.lidar.mount_y_m,
+                                 mount_yaw_rad=data.lidar.mount_yaw_rad)
+        drivers = dataclasses.replace(out.drivers, lidar=dataclasses.replace(out.drivers.lidar, params=lp))
+        out = dataclasses.replace(out, drivers=drivers)
+    imu = data.imu
+    if imu is not None and any(v is not None for v in imu.mag_hard_iron_uT):
+        mag = out.localization.magnetometer
+        if mag.hard_iron_T is None:  # the driver corrects the samples: the localiser takes them as they come
+            loc = dataclasses.replace(out.localization,
+                                      magnetometer=dataclasses.replace(mag, hard_iron_T=(0.0, 0.0, 0.0)))
+            out = dataclasses.replace(out, localization=loc)
+    if out is not cfg:
+        try:
+            out.check()
+        except Invalid as e:
+            raise ConfigError(source, e.key, e.expected + " (with the calibration applied)",
+                              None if e.got is None else _show(e.got)) from None
+    return out
+
+
+def imu_calibration(cfg: RobotConfig) -> ImuCalibration | None:
+    """The IMU terms of the config's ``calibration`` section for the IMU driver (None: none given;
+    a term that could not be observed is left uncorrected)."""
+    imu = cfg.calibration.data.imu
+    if imu is None:
+        return None
+
+    def vec(v, scale: float = 1.0) -> tuple[float, float, float]:
+        return (0.0 if v[0] is None else v[0] * scale, 0.0 if v[1] is None else v[1] * scale,
+                0.0 if v[2] is None else v[2] * scale)
+
+    return ImuCalibration(gyro_bias_radps=vec(imu.gyro_bias_radps), accel_offset_mps2=vec(imu.accel_bias_mps2),
+                          mag_hard_iron_T=vec(imu.mag_hard_iron_uT, 1e-6), mag_soft_iron=imu.mag_soft_iron)

@@ -81,7 +81,9 @@ class Mpu9250(Imu):
         self._bus: SMBusLike | None = deps.smbus
         self._owns_bus = deps.smbus is None
         self.threaded = deps.threaded
-        self.calibration: ImuCalibration = (load_calibration(params.calibration_file)
+        # the config's calibration section (robotnav calibrate imu) wins over calibration_file
+        self.calibration: ImuCalibration = (deps.imu_calibration if deps.imu_calibration is not None
+                                            else load_calibration(params.calibration_file)
                                             if params.calibration_file else NO_CALIBRATION)
         from scipy.spatial.transform import Rotation  # here: importing the driver stays cheap
 

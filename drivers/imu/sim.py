@@ -10,6 +10,10 @@ Like the real driver's reader thread, sampling happens beside the control loop: 
 physics step (a world step hook) the samples whose time has come are taken from the world's true
 motion (interpolated between the last two physics steps) and published; ``read_samples()`` only
 picks them up. Bias and noise are drawn a block of samples at a time (one generator call).
+
+The biases and the magnetometer's distortion are the world's ``sim.truth`` where it gives them,
+else these Params; a calibration handed in (``DriverDeps.imu_calibration``, from the config's
+``calibration`` section) is applied to the samples as the MPU9250 driver applies its own.
 """
 
 from __future__ import annotations
@@ -53,7 +57,21 @@ class SimImu(Imu):
         self._dt = 1.0 / params.rate_hz
         self._next_k: int | None = None
         self._t0 = 0.0
-        self._soft = np.array(params.mag_soft_iron, dtype=float).reshape(3, 3)
+        # the errors as they really are: the world's sim.truth where it says, else these Params
+        truth = getattr(self.world, "truth", None)
+        soft = np.array(params.mag_soft_iron, dtype=float).reshape(3, 3)
+        self._gyro_bias = np.asarray(params.gyro_bias_radps, dtype=float)
+        self._accel_bias = np.asarray(params.accel_bias_mps2, dtype=float)
+        hard = np.asarray(params.mag_hard_iron_t, dtype=float)
+        if truth is not None:
+            soft = np.asarray(truth.pick("mag_soft_iron", soft), dtype=float).reshape(3, 3)
+            self._gyro_bias = np.asarray(truth.pick("gyro_bias_radps", self._gyro_bias), dtype=float)
+            self._accel_bias = np.asarray(truth.pick("accel_bias_mps2", self._accel_bias), dtype=float)
+            if truth.mag_hard_iron_uT is not None:
+                hard = np.asarray(truth.mag_hard_iron_uT, dtype=float) * 1e-6
+        self._soft = soft
+        # what the stack believes (the config's calibration section), applied as the real driver does
+        self.calibration = deps.imu_calibration
         self._block: list[list[float]] = []  # bias + noise of the coming samples, 9 per sample
         self._block_i = 0
         fx, fy, fz = params.mag_field_t
@@ -62,7 +80,7 @@ class SimImu(Imu):
         soft = self._soft
         self._mag_cos = (soft @ np.array([fx, fy, 0.0])).tolist()
         self._mag_sin = (soft @ np.array([fy, -fx, 0.0])).tolist()
-        self._mag_const = (soft @ np.array([0.0, 0.0, fz]) + np.array(params.mag_hard_iron_t)).tolist()
+        self._mag_const = (soft @ np.array([0.0, 0.0, fz]) + hard).tolist()
 
     def _open(self) -> None:
         self._t0 = self.clock.now()
@@ -78,7 +96,7 @@ class SimImu(Imu):
         if self._block_i >= len(self._block):
             p = self.params
             scale = np.repeat([p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_t], 3)
-            bias = np.concatenate([p.gyro_bias_radps, p.accel_bias_mps2, np.zeros(3)])
+            bias = np.concatenate([self._gyro_bias, self._accel_bias, np.zeros(3)])
             self._block = (bias + scale * self.rng.standard_normal((256, 9))).tolist()
             self._block_i = 0
         row = self._block[self._block_i]
@@ -111,6 +129,9 @@ class SimImu(Imu):
             acc = np.array((ax + o[3], ay + o[4], GRAVITY_MPS2 + o[5]))
             mag = np.array((mc[0] * c + ms[0] * s + m0[0] + o[6], mc[1] * c + ms[1] * s + m0[1] + o[7],
                             mc[2] * c + ms[2] * s + m0[2] + o[8]))
+            cal = self.calibration
+            if cal is not None:
+                gyro, acc, mag = cal.gyro(gyro), cal.accel(acc), cal.mag(mag)
             self._publish_sample(ImuSample(stamp=ts, accel=acc, gyro=gyro, mag=mag))
 
     def _identity(self) -> DeviceInfo:

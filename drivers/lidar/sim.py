@@ -2,7 +2,8 @@
 
 A revolution takes ``1 / rate_hz``; beam ``i`` of ``beams`` is measured ``i / beams`` of the way
 round (counter-clockwise in the laser frame), cast from the robot's true pose *at that moment*,
-so motion skews a scan exactly as on the real sensor. Ranges get Gaussian noise of
+so motion skews a scan exactly as on the real sensor. The beams are cast from the true mount
+(the world's ``sim.truth``, else ``mount_*``); the scan reports the believed mount (``mount_*``). Ranges get Gaussian noise of
 ``range_noise_frac`` of the range (plus ``range_noise_floor_m``); a beam drops out (NaN) with
 probability ``dropout_prob``; nothing within ``range_max_m`` reads ``inf``, closer than
 ``range_min_m`` reads 0 (the sensor reports no distance).
@@ -55,7 +56,12 @@ class SimLidar(Lidar):
         self.period_s = 1.0 / params.rate_hz
         self._angles = -math.pi + (np.arange(n) + 1.0) * (2.0 * math.pi / n)  # in (-pi, pi]
         self._offsets = np.arange(n) * (self.period_s / n)
-        self.mount = Pose2D(params.mount_x_m, params.mount_y_m, params.mount_yaw_rad)
+        self.mount = Pose2D(params.mount_x_m, params.mount_y_m, params.mount_yaw_rad)  # as believed
+        # the beams are cast from where the lidar really sits (the world's sim.truth, if it says)
+        truth = getattr(self.world, "truth", None)
+        self._cast_mount = self.mount if truth is None else Pose2D(
+            truth.pick("lidar_mount_x_m", params.mount_x_m), truth.pick("lidar_mount_y_m", params.mount_y_m),
+            truth.pick("lidar_mount_yaw_rad", params.mount_yaw_rad))
         self._start: float | None = None  # start time of the revolution in progress
         self._next = 0  # its next beam to cast
         self._true = np.empty(n)  # its true ranges so far
@@ -89,13 +95,13 @@ class SimLidar(Lidar):
     def _cast(self, i0: int, i1: int) -> None:
         assert self._start is not None  # called only while a revolution is in progress
         times = self._start + self._offsets[i0:i1]
-        self._true[i0:i1] = self.world.scan(times, self._angles[i0:i1], self.mount,
+        self._true[i0:i1] = self.world.scan(times, self._angles[i0:i1], self._cast_mount,
                                             self.params.range_max_m)
 
     def _measure(self, t0: float) -> LaserScan:
         """A whole revolution starting at ``t0`` at once (within the world's pose history)."""
         times = t0 + self._offsets
-        r = self.world.scan(times, self._angles, self.mount, self.params.range_max_m)
+        r = self.world.scan(times, self._angles, self._cast_mount, self.params.range_max_m)
         return self._finish(t0, r)
 
     def _finish(self, t0: float, r: np.ndarray) -> LaserScan:

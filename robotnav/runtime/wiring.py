@@ -72,6 +72,10 @@ def driver_deps(cfg: RobotConfig, family: str, clock: Clock, *, world: SimWorld 
     backends), its random generator, and the limits the rest of the configuration sets for it
     (the safety layer's staleness limits, the robot's wheel-speed limit and encoder resolution)."""
     common = DriverDeps(clock=clock, rng=rng, world=world)
+    if family == "imu":
+        from robotnav.config import imu_calibration
+
+        return dataclasses.replace(common, imu_calibration=imu_calibration(cfg))
     if family == "lidar":
         return dataclasses.replace(common, stale_after_s=cfg.safety.scan_timeout_s)
     if family == "motors":

@@ -54,8 +54,15 @@ class RobotSpec:
 
     @classmethod
     def from_config(cls, cfg) -> RobotSpec:
+        """The robot as it really is: the config's geometry, where ``sim.truth`` does not say
+        otherwise (the stack keeps believing the config)."""
         g = cfg.geometry
-        return cls(g.footprint_radius_m, cfg.drive, g.wheel_radius_m, g.lx_m, g.ly_m,
+        sim = getattr(cfg, "sim", None)
+        truth = sim.truth if sim is not None else None
+        r, lx, ly = g.wheel_radius_m, g.lx_m, g.ly_m
+        if truth is not None:
+            r, lx, ly = truth.pick("wheel_radius_m", r), truth.pick("lx_m", lx), truth.pick("ly_m", ly)
+        return cls(g.footprint_radius_m, cfg.drive, r, lx, ly,
                    cfg.limits.max_wheel_speed_radps, g.encoder_counts_per_rev)
 
     def kinematics(self):
@@ -86,6 +93,7 @@ class World:
         self.static_map = static_map
         self.robot = robot
         self.params = params
+        self.truth = params.truth  # the sensors' true mounting and errors (the simulated drivers read it)
         self.additions = self.scene.additions
         self.obstacles = self.scene.obstacles
         self.grid = self.scene.grid  # the world's own occupancy (map + additions)
