@@ -17,7 +17,7 @@ from robotnav.core.errors import RobotnavError
 from robotnav.runtime import numba_cache
 
 COMMANDS = ("check_config", "plan", "sim", "run", "map", "serve", "goto", "mission", "cancel", "pose",
-            "status", "estop", "resume", "install_service", "bench", "probe", "warmup")
+            "status", "estop", "resume", "install_service", "bench", "probe", "warmup", "calibrate")
 
 log = logging.getLogger("robotnav")
 
