@@ -38,9 +38,9 @@ class Matched:
 
 
 class Session:
-    # "slowly": a third of the robot's limits at most
+    # "slowly": a third of the robot's speed limit, half its turn rate at most
     SPEED_MPS = 0.15
-    SPIN_RADPS = 0.5
+    SPIN_RADPS = 0.75
 
     def __init__(self, cfg, drivers, clock, *, stop=None, matcher=None) -> None:
         g = cfg.geometry
@@ -60,7 +60,7 @@ class Session:
         self._scans: list = []
         self._last_scan = None
         self.speed_mps = min(self.SPEED_MPS, cfg.limits.max_vx_mps / 3)
-        self.spin_radps = min(self.SPIN_RADPS, cfg.limits.max_wz_radps / 3)
+        self.spin_radps = min(self.SPIN_RADPS, cfg.limits.max_wz_radps / 2)
 
     # the loop ---------------------------------------------------------------------------------
     def _tick(self, twist: Twist2D) -> tuple[bool, str]:
@@ -173,7 +173,7 @@ class Session:
                                     f"within the {need:.2f} m it needs to move and rotate "
                                     f"(footprint + stop margin + --radius-m {travel_m:g}): clear the area")
 
-    def match_still(self, prior: Pose2D, seconds: float = 1.0, searching: bool = False) -> Matched:
+    def match_still(self, prior: Pose2D, seconds: float = 0.8, searching: bool = False) -> Matched:
         """Hold still and match each scan of ``seconds`` against the map: the mean pose."""
         if self.matcher is None:
             raise CalibrationFailed("scan matching needs a map (--map)")

@@ -184,13 +184,27 @@ def calibrate_odometry(s: Session, args, initial: Pose2D) -> Result:
     for _ in range(args.repeats):
         record("straight", 0, d)
         record("straight", 0, -d)
-    if s.kin.holonomic:
-        for _ in range(args.repeats):
-            record("strafe", 1, d)
-            record("strafe", 1, -d)
+    if s.kin.holonomic:  # one pair: the slip while strafing is a by-product, not a config value
+        record("strafe", 1, d)
+        record("strafe", 1, -d)
+    def spin(sign: float) -> None:
+        # a whole turn in quarters, matched at each stop: an error of several percent in the
+        # lever or the radius is then a few degrees per match, well within the matcher's reach
+        nonlocal cur
+        start, enc_turn, true_turn = cur, 0.0, 0.0
+        for _ in range(4):
+            enc, m = _leg(s, cur, 2, sign * math.pi / 2)
+            enc_turn += float(enc[2])
+            true_turn += float(enc[2]) + math.remainder(m.pose.yaw - cur.pose.yaw - float(enc[2]), 2 * math.pi)
+            cur = m
+        p0 = start.pose
+        runs.append(odometry.Run("spin", (0.0, 0.0, enc_turn), (p0.x, p0.y, p0.yaw),
+                                 (cur.pose.x, cur.pose.y, p0.yaw + true_turn), max(start.pos_std_m, cur.pos_std_m),
+                                 2.0 * max(start.yaw_std_rad, cur.yaw_std_rad)))  # four matches' errors add up
+
     for _ in range(args.turns):
-        record("spin", 2, 2 * math.pi)
-        record("spin", 2, -2 * math.pi)
+        spin(1.0)
+        spin(-1.0)
     est = odometry.estimate(runs, g.wheel_radius_m, lever0)
     lines = [f"wheel_radius_m = {_pm(est.wheel_radius_m, est.wheel_radius_m_std, '.6f')}  "
              f"(config {g.wheel_radius_m:g}: {100 * (est.wheel_radius_m / g.wheel_radius_m - 1):+.2f} %)"]
