@@ -75,7 +75,7 @@ def write_yaml(path: str | os.PathLike, previous: dict | None, section: str, con
     data[section] = plain(content)
     text = HEADER + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
     _atomic_write(path, text)
-    load_calibration_file(path)  # what we wrote must load (a programming error otherwise)
+    load_calibration_file(pathlib.Path(path))  # what we wrote must load (a programming error otherwise)
 
 
 def write_json(path: str | os.PathLike, content: dict) -> None:

@@ -19,6 +19,7 @@ written then.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 TOOLS = {
     "imu": "gyro bias, accelerometer offsets (standing still), magnetometer hard/soft iron (rotating in place)",
@@ -129,6 +130,7 @@ def _run(args, lc) -> int:
         matcher = ScanMatcher(grid, cfg.localization.scan_match)
     backends = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend}
     world = None
+    clock: Any
     if "sim" in backends:
         from robotnav.sim.realtime import WorldClock
         from robotnav.sim.world import RobotSpec, World

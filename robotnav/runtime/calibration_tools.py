@@ -256,13 +256,14 @@ def calibrate_lidar(s: Session, args, initial: Pose2D) -> Result:
     pos_std = float(np.median([m.pos_std_m for m in matched]))
     yaw_std = float(np.median([m.yaw_std_rad for m in matched]))
     est = lidar_mount.estimate(legs, np.array(stops), believed, pos_std, yaw_std)
-    m = est.mount
-    lines = [f"mount_x_m     = {_pm(m.x, est.x_std_m, '.4f')}  (config {believed.x:g})",
-             f"mount_y_m     = {_pm(m.y, est.y_std_m, '.4f')}  (config {believed.y:g})",
-             f"mount_yaw_rad = {_pm(m.yaw, est.yaw_std_rad, '.5f')}  ({math.degrees(m.yaw):.2f} degrees; config "
+    mt = est.mount
+    yaw = float(math.remainder(mt.yaw, 2 * math.pi))
+    lines = [f"mount_x_m     = {_pm(mt.x, est.x_std_m, '.4f')}  (config {believed.x:g})",
+             f"mount_y_m     = {_pm(mt.y, est.y_std_m, '.4f')}  (config {believed.y:g})",
+             f"mount_yaw_rad = {_pm(yaw, est.yaw_std_rad, '.5f')}  ({math.degrees(yaw):.2f} degrees; config "
              f"{believed.yaw:g})",
              f"from {len(legs)} straight legs of {d:g} m and {args.stops} stops of a rotation in place"]
-    values = {"mount_x_m": m.x, "mount_y_m": m.y, "mount_yaw_rad": float(math.remainder(m.yaw, 2 * math.pi))}
+    values = {"mount_x_m": mt.x, "mount_y_m": mt.y, "mount_yaw_rad": yaw}
     stds_ = {"mount_x_m": est.x_std_m, "mount_y_m": est.y_std_m, "mount_yaw_rad": est.yaw_std_rad}
     return Result("lidar", values, stds_, lines, {"rotation_centre_xy": list(est.centre_xy)})
 
