@@ -41,3 +41,6 @@ sim:                          # the simulated world's physics (robotnav sim only
   motor_time_constant_s: 0.05
   max_wheel_accel_radps2: 60.0
   wheel_slip_std: 0.02
+  # truth:                      # how the simulated robot really is, where it differs from what the
+  #   wheel_radius_m: 0.0500    # stack believes (the sections above); see README, Calibration
+  #   lidar_mount_yaw_rad: 0.035

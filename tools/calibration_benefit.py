@@ -80,7 +80,9 @@ def main_() -> int:
               f"config {r0:g} m, 0 deg; calibrated {est['odometry']['wheel_radius_m']:.5f} m, "
               f"{math.degrees(est['lidar']['mount_yaw_rad']):.2f} deg")
         right = _config(base, d / "right.yaml", sim=sim, calibration={"file": str(cal)})
-        no_sm = {"scan_matching": False}
+        # dead reckoning: no scan matching, and no health stop for the lack of it
+        no_sm = {"scan_matching": False, "scan_match_timeout_s": 3600.0, "max_position_std_m": 1000.0,
+                 "max_yaw_std_rad": 10.0}
         variants = {
             "without the file": wrong, "with the file": right,
             "odometry only, without": _config(base, d / "w2.yaml", sim=sim, localization=no_sm),

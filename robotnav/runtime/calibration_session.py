@@ -65,7 +65,7 @@ class Session:
     # the loop ---------------------------------------------------------------------------------
     def _tick(self, twist: Twist2D) -> tuple[bool, str]:
         if self.stop is not None and self.stop.is_set():
-            raise CalibrationFailed("stopped on request")
+            raise CalibrationFailed("stopped on request before the measurement was complete: nothing written")
         d = self.drivers
         scan = d.lidar.latest_scan()
         fault = stale_sensors(d.lidar, d.motors, self.cfg.safety.scan_timeout_s, self.cfg.safety.wheel_timeout_s)
