@@ -142,3 +142,22 @@ def test_a_magnetometer_fit_that_does_not_converge_is_exit_1(tmp_path, capsys):
                              "--out", tmp_path / "cal.yaml")
     assert rc == 1 and len(error_lines(err)) == 1 and "magnetometer" in error_lines(err)[0], err
     assert not (tmp_path / "cal.yaml").exists()
+
+
+def test_odometry_without_a_map_uses_the_distance_the_user_measured(tmp_path, capsys, monkeypatch):
+    from robotnav.runtime import calibration_tools
+
+    k = 1.02  # the wheels are 2 % larger: the robot really goes 2 % farther than its encoders say
+    cfg = sim_config(tmp_path, {"wheel_radius_m": 0.0485 * k}, extra={})
+    data = yaml.safe_load(cfg.read_text())
+    data["sim"]["wheel_slip_std"] = 0.0  # the user's tape measure sees exactly the wheels' travel
+    cfg.write_text(yaml.safe_dump(data))
+    asked = []
+    monkeypatch.setattr(calibration_tools, "_ask_distance", lambda enc_m: asked.append(enc_m) or enc_m * k)
+    monkeypatch.setattr("sys.stdin.isatty", lambda: True, raising=False)
+    rc, out, err = calibrate(capsys, "odometry", "--config", cfg, "--radius-m", "0.4", "--json", tmp_path / "od.json")
+    assert rc == 0, err
+    est = json.loads((tmp_path / "od.json").read_text())
+    assert asked and asked[0] == pytest.approx(0.4, abs=0.02)
+    assert est["wheel_radius_m"] == pytest.approx(0.0485 * k, rel=0.001)
+    assert est["lever_m"] is None and est["measured"]["map"] is None
