@@ -131,3 +131,21 @@ def test_a_bad_calibration_file_is_refused_before_the_robot_moves(tmp_path, caps
     err = capsys.readouterr().err
     assert rc == 2 and "wheel_radius_m" in err
     assert bad.read_text() == "odometry: {wheel_radius_m: lots}\n"
+
+
+def test_the_mpu9250_driver_applies_the_configs_calibration():
+    from drivers.imu import registers as R
+    from drivers.imu.fake_smbus import ConstantMotion, FakeMpu9250
+    from drivers.imu.mpu9250 import Mpu9250
+
+    clock = SimClock()
+    bus = FakeMpu9250(ConstantMotion(accel=(0.0, 0.0, R.GRAVITY_MPS2), gyro=(0.01, -0.02, 0.03),
+                                     mag=(12e-6, 0.0, -40e-6)), clock=clock)
+    cal = ImuCalibration(gyro_bias_radps=(0.01, -0.02, 0.03))
+    imu = Mpu9250(Mpu9250.Params(reset_wait_s=0.0), DriverDeps(clock, smbus=bus, threaded=False, imu_calibration=cal))
+    with imu:
+        out = []
+        for _ in range(3):
+            clock.advance(0.01)
+            out += imu.read_samples()
+    assert out and out[-1].gyro == pytest.approx([0.0, 0.0, 0.0], abs=1e-3)
