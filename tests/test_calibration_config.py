@@ -3,8 +3,6 @@ stack believes the config; the config applies a calibration file where the stack
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import yaml
