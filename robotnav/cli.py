@@ -18,7 +18,7 @@ from robotnav.runtime import numba_cache
 
 COMMANDS = ("check_config", "plan", "sim", "run", "map", "serve", "goto", "mission", "cancel", "pose",
             "status", "estop", "resume", "install_service", "bench", "probe", "warmup", "teleop",
-            "replay", "report")
+            "replay", "report", "calibrate")
 
 log = logging.getLogger("robotnav")
 
