@@ -37,11 +37,15 @@ class MappingFailed(RobotnavError):
 
 def add_parser(sub):
     p = sub.add_parser("map", help="build a map from the robot's lidar while it drives a mission")
-    p.add_argument("--config", default="config/sim.yaml", help="robot configuration (default: %(default)s)")
+    p.add_argument("--config", default=None,
+                   help="robot configuration (default: config/sim.yaml; with --from, the recording's own)")
     p.add_argument("--out", required=True, metavar="NAME", help="output map: NAME.yaml + NAME.pgm")
     p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                    help="pose of the start in the map's frame (default: the mission's, else 0 0 0)")
     p.add_argument("--mission", metavar="FILE", help="mission YAML whose waypoints the robot drives")
+    p.add_argument("--from", dest="from_mcap", metavar="FILE.mcap",
+                   help="build the map offline from a recording (robotnav run/serve/teleop --record): its "
+                        "scans, wheel states and IMU samples, on the recorded clock")
     p.add_argument("--world", metavar="MAP", help="simulated world (truth; sim drivers only)")
     p.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     p.add_argument("--seed", type=int, default=0, help="simulator seed (default: %(default)s)")
@@ -94,8 +98,13 @@ def run(args) -> int:
     from robotnav.runtime.mission_file import load_mission
     from robotnav.runtime.stack import MissionPlan, goals_from
 
-    cfg = load_config(args.config)
     out_yaml, partial_yaml = _out_paths(args.out)
+    if args.from_mcap:
+        if args.mission or args.world:
+            raise UsageError("--from: a recording is mapped as it was driven (no --mission, no --world)")
+        _check_writable(out_yaml)
+        return _run_recording(args, out_yaml, partial_yaml)
+    cfg = load_config(args.config or "config/sim.yaml")
     _check_writable(out_yaml)
     if not args.mission:
         raise UsageError("--mission: required (driving by teleop is not available yet)")
@@ -208,6 +217,69 @@ def _run_robot(cfg, args, init, plan, params):
         for s, h in old.items():
             signal.signal(s, h)
     return stack
+
+
+def _run_recording(args, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> int:
+    """``--from FILE.mcap``: the recorded sensor data through the mapper, cycle by cycle at the
+    recorded times (the replay drivers of :mod:`robotnav.telemetry.replay`); the map is complete
+    when the whole recording was read."""
+    import itertools
+    import time
+
+    from robotnav.core.errors import UsageError
+    from robotnav.core.types import Pose2D
+    from robotnav.mapping import MappingParams
+    from robotnav.runtime.loop import Stages
+    from robotnav.runtime.mapping_stack import build_mapping_stack
+    from robotnav.runtime.stack import MissionPlan
+    from robotnav.runtime.wiring import Drivers
+    from robotnav.telemetry.replay import (
+        ReplayFeed,
+        ReplayImu,
+        ReplayLidar,
+        ReplayMotors,
+        load_replay_config,
+        read_recording,
+    )
+
+    src = pathlib.Path(args.from_mcap)
+    if not src.is_file():
+        raise UsageError(f"--from: {src}: no such recording")
+    meta, cycles = read_recording(src)
+    cfg = load_replay_config(meta, args.config)
+    init = Pose2D(*(args.initial_pose or meta.get("initial_pose") or (0.0, 0.0, 0.0)))
+    overrides = {k: v for k, v in (("resolution_m", args.resolution), ("size_m", args.size)) if v is not None}
+    for k, v in overrides.items():
+        if not (v > 0 and math.isfinite(v)):
+            raise UsageError(f"--{k.split('_')[0]}: expected a number > 0, got {v}")
+    feed = ReplayFeed()
+    drivers = Drivers(ReplayLidar(feed), ReplayImu(feed), ReplayMotors(feed))  # type: ignore[arg-type]
+    it = iter(cycles)
+    first = next(it, None)
+    if first is None:
+        raise MappingFailed(f"--from: {src}: no recorded cycles, nothing mapped")
+    t0 = float(first["t"])
+    stack = build_mapping_stack(cfg, drivers, initial_pose=init, t0=t0, mission=MissionPlan(()),
+                                params=MappingParams(**overrides), deterministic=True, passive=True)
+    stages = Stages(time.perf_counter, history=4096)
+    next_t = t0
+    cycles_read = 0
+    try:
+        for rec in itertools.chain([first], it):
+            t = float(rec["t"])
+            feed.load(rec)
+            stack.cycle(t, stages)
+            cycles_read += 1
+            if t >= next_t:
+                print(_progress_line(t - t0, stack), flush=True)
+                next_t = t + PROGRESS_EVERY_S
+            if args.max_cycles is not None and cycles_read >= args.max_cycles:
+                break
+    finally:
+        stack.close()
+    complete = args.max_cycles is None or cycles_read < args.max_cycles
+    stack.outcome = "reached" if complete else "stopped before the end of the recording"
+    return _finish(args, stack, {"recording": str(src), "cycles": cycles_read}, None, out_yaml, partial_yaml)
 
 
 def _finish(args, stack, result, truth, out_yaml, partial_yaml) -> int:

@@ -39,12 +39,13 @@ def _back(pose: Pose2D, twist, dt: float) -> Pose2D:
 class MappingStack:
     def __init__(self, *, drivers, localizer, navigator, safety, kinematics, mission: MissionPlan,
                  mapper: Mapper, scan_timeout_s: float, wheel_timeout_s: float,
-                 free_clear_m: float) -> None:
+                 free_clear_m: float, passive: bool = False) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer, self.navigator, self.safety = localizer, navigator, safety
         self.kinematics, self.mission, self.mapper = kinematics, mission, mapper
         self.scan_timeout_s, self.wheel_timeout_s = scan_timeout_s, wheel_timeout_s
         self.free_clear_m = free_clear_m
+        self.passive = passive  # map only: the robot is driven by someone else (a recording, a person)
         self._goal_index = -1
         self._last_scan_stamp: float | None = None
         self._last_ws_stamp: float | None = None
@@ -143,9 +144,11 @@ class MappingStack:
             cm = self._costmap
             view = WorldView(cm.distance, lambda: cm, lambda: cm.distance, self._points_map, [])
         with stages("navigation"):
-            if self._goal_index < 0 and self.scans_used and not self._next_goal(now):
+            if not self.passive and self._goal_index < 0 and self.scans_used and not self._next_goal(now):
                 self.finished, self.outcome = True, "empty mission"
-            if self._goal_index >= 0 and not self.finished:
+            if self.passive:
+                twist = ZERO_TWIST
+            elif self._goal_index >= 0 and not self.finished:
                 cmd = self.navigator.step(now, self.pose, self.safety.last_command, view)
                 if cmd.status is Status.REACHED:
                     if not self._next_goal(now):
@@ -183,7 +186,8 @@ class MappingStack:
 
 
 def build_mapping_stack(cfg, drivers, *, initial_pose: Pose2D, t0: float, mission: MissionPlan,
-                        params: MappingParams | None = None, deterministic: bool) -> MappingStack:
+                        params: MappingParams | None = None, deterministic: bool,
+                        passive: bool = False) -> MappingStack:
     """The mapping stack from the configuration (the same parts as ``wiring.build_stack``)."""
     from robotnav.control.dwa import DWAController
     from robotnav.control.kinematics import kinematics_for
@@ -215,4 +219,4 @@ def build_mapping_stack(cfg, drivers, *, initial_pose: Pose2D, t0: float, missio
     return MappingStack(drivers=drivers, localizer=localizer, navigator=navigator, safety=safety,
                         kinematics=kin, mission=mission, mapper=mapper,
                         scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s,
-                        free_clear_m=params.free_clear_m)
+                        free_clear_m=params.free_clear_m, passive=passive)
