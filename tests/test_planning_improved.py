@@ -76,7 +76,7 @@ def test_dynamic_obstacle_ahead_shortens_the_steps():
     with_dyn = planner.plan(start, goal, dynamic_obstacles=[(3.0, 1.5, 0.0, 0.0, 0.1)])
     legs = lambda r: np.hypot(*np.diff(r.raw_points, axis=0).T)  # noqa: E731
     mids = lambda r: 0.5 * (r.raw_points[1:] + r.raw_points[:-1])  # noqa: E731
-    near = lambda r: (mids(r)[:, 0] > 2.4) & (mids(r)[:, 0] < 2.8)  # noqa: E731
+    near = lambda r: (mids(r)[:, 0] > 2.5) & (mids(r)[:, 0] < 2.8)  # noqa: E731
     assert legs(free_run)[near(free_run)] == pytest.approx(0.2)  # open space: l_max
     assert legs(with_dyn)[near(with_dyn)] == pytest.approx(0.1)  # heading for it: l_min
     assert with_dyn.metrics.path_nodes > free_run.metrics.path_nodes
@@ -96,8 +96,10 @@ def test_static_obstacles_shorten_the_steps():
     legs = np.hypot(*np.diff(r.raw_points, axis=0).T)
     mids = 0.5 * (r.raw_points[1:] + r.raw_points[:-1])
     assert legs[mids[:, 0] < 2.5] == pytest.approx(0.2)  # open: l_max
-    before_wall = (mids[:, 0] > 3.2) & (mids[:, 0] < 3.5)
-    assert before_wall.sum() >= 2 and np.all(legs[before_wall] <= 0.1 + 1e-9)  # wall ahead: l_min
+    before_wall = (mids[:, 0] > 3.1) & (mids[:, 0] < 3.5)
+    near = legs[before_wall]
+    assert near.size >= 2 and np.all(near < 0.2 - 1e-6)  # wall ahead: shorter steps,
+    assert np.all(np.diff(near) <= 1e-9) and near[-1] == pytest.approx(0.1)  # down to l_min
 
 
 def test_long_steps_never_jump_a_thin_wall():
@@ -234,3 +236,65 @@ def test_a_corner_is_cut_by_the_cubic_bezier_of_eq_5(turn_deg, h):
     gap = np.hypot(*(curve[::50, None, :] - pts[None]).transpose(2, 0, 1)).min(axis=1)
     assert gap.max() <= 1.0 + 1e-9  # 0.05 m = one cell
     assert (on_curve < 2e-3).sum() > 10  # (this test is about the curve, not the legs)
+
+
+# ---------------------------------------------------------------- eq. 4 as written (issue 15)
+def test_steps_follow_eq_4_on_any_heading_not_a_lattice():
+    grid = OccupancyGrid(np.zeros((60, 120), dtype=bool), 0.05)  # 6 m x 3 m, open
+    planner = make_planner("improved", grid, None, 0.1, smooth=False)
+    for goal in ((5.0, 2.2), (2.5, 2.5), (5.5, 0.9)):  # 17.7 deg, 45 deg, -6.3 deg from the start
+        start = np.array([0.5, 0.75])
+        r = planner.plan(start, goal)
+        legs = r.step_lengths_m
+        assert legs[:-1] == pytest.approx(0.2)  # open space: f * l_max clamped to l_max, any heading
+        assert 0 < legs[-1] <= 0.2 + 1e-9  # the last step lands on the goal point
+        u = (np.asarray(goal) - start) / np.hypot(*(np.asarray(goal) - start))
+        off = (r.raw_points - start) @ np.array([-u[1], u[0]])
+        assert np.abs(off).max() < 1e-9  # every node on the straight line: no snapping
+
+
+def test_steps_between_l_min_and_l_max_occur_where_eq_4_says():
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[:, 70:72] = True  # a wall with a gap, as in the test above
+    occ[29:31, 70:72] = False
+    grid = OccupancyGrid(occ, 0.05)
+    r = make_planner("improved", grid, None, 0.02).plan((0.525, 1.475), (5.525, 1.475))
+    legs = r.step_lengths_m[:-1]
+    assert np.all((legs >= 0.1 - 1e-9) & (legs <= 0.2 + 1e-9))
+    # a lattice of 0.1 m gives only 0.1, 0.2 (axis) and 0.141 (diagonal); eq. 4 gives more values
+    inner = legs[(legs > 0.1 + 1e-6) & (legs < 0.2 - 1e-6)]
+    assert inner.size >= 1 and np.all(np.abs(inner - 0.1 * np.sqrt(2)) > 1e-3)
+
+
+@pytest.mark.parametrize("name", ["lab", "paper_grid", "maze"])
+def test_bundled_maps_steps_within_bounds_and_collision_free(name):
+    from robotnav.maps.bundled import TASKS, bundled_map_path
+    from robotnav.maps.io import load_map
+    from robotnav.planning.base import steps_within
+
+    grid = load_map(bundled_map_path(name))
+    radius = 0.23  # footprint 0.18 m + margin 0.05 m
+    p = PlannerParams()
+    r = make_planner("improved", grid, p, radius).plan(*TASKS[name])
+    assert not r.fallback
+    assert steps_within(r.step_lengths_m, p) >= 0.9
+    assert len(r.step_lengths_m) == len(r.raw_points) - 1 == r.metrics.path_nodes - 1
+    assert_collision_free(grid, r.raw_points, radius)  # every search step (densified) is free
+    assert_collision_free(grid, r.path.points, radius)
+
+
+def test_a_free_band_thinner_than_a_cell_uses_the_reported_fallback():
+    """The gap's free band (clearance > radius) is a sliver well under a cell wide: no heading's
+    step fits in it, so the grid A* runs and says so; the path is still collision-free."""
+    res = 0.05
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[30:33, :] = True
+    occ[30:33, 56:64] = False  # 8 cells: the middle is 0.2 m from both sides' cell centres
+    grid = OccupancyGrid(occ, res)
+    radius = 0.199
+    start, goal = (3.0, 0.5), (3.0, 2.5)
+    a = make_planner("astar", grid, None, radius).plan(start, goal)
+    r = make_planner("improved", grid, None, radius).plan(start, goal)
+    assert r.fallback
+    assert_collision_free(grid, r.path.points, radius)
+    assert r.metrics.length_m <= a.metrics.length_m * 1.02

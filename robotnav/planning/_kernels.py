@@ -281,18 +281,33 @@ def _box_sum(integral, x0, x1, y0, y1):
 
 
 @njit(cache=True, nogil=True)
-def zone_boxes(ndir, near_c, far_c):
-    """Cell-index offsets (x0, x1, y0, y1) of the near and far zone of each direction.
+def _zone_count(integral, cx, cy, half):
+    """Blocked cells whose centres lie in the axis-aligned square of half side ``half`` centred
+    at (cx, cy) (cell coordinates)."""
+    return _box_sum(integral, int(math.ceil(cx - half - 0.5)), int(math.floor(cx + half - 0.5)),
+                    int(math.ceil(cy - half - 0.5)), int(math.floor(cy + half - 0.5)))
 
-    The near zone of direction u is the square of side ``near`` centred ``near / 2`` ahead of the
-    node along u; the far zone the square of side ``far - near`` centred ``(near + far) / 2``
-    ahead. Returned as an array (ndir, 2, 4) of offsets from the node's cell.
-    """
-    out = np.zeros((ndir, 2, 4), dtype=np.int64)
-    for k in range(ndir):
-        norm = SQRT2 if k >= 4 else 1.0
-        ux = DIRS_X[k] / norm
-        uy = DIRS_Y[k] / norm
+
+@njit(cache=True, nogil=True)
+def zone_counts(integral, px, py, ux, uy, near_c, far_c):
+    """(blocked cells in the near zone, in the far zone) ahead of (px, py) along the unit vector u.
+
+    The near zone is the square of side ``near`` centred ``near / 2`` ahead of the point along u;
+    the far zone the square of side ``far - near`` centred ``(near + far) / 2`` ahead (squares
+    aligned with the map, so an integral image counts them in O(1))."""
+    dn = near_c / 2.0
+    df = (near_c + far_c) / 2.0
+    a = _zone_count(integral, px + ux * dn, py + uy * dn, near_c / 2.0)
+    b = _zone_count(integral, px + ux * df, py + uy * df, (far_c - near_c) / 2.0)
+    return a, b
+
+
+@njit(cache=True, nogil=True)
+def zone_boxes(hx, hy, nhead, near_c, far_c):
+    """Cell-index ranges (x0, x1, y0, y1) of the near and far zone of each of the first ``nhead``
+    headings (hx, hy), as offsets from the cell of a point at its centre: (nhead, 2, 4)."""
+    out = np.zeros((nhead, 2, 4), dtype=np.int64)
+    for k in range(nhead):
         for z in range(2):
             if z == 0:
                 dist = near_c / 2.0
@@ -300,20 +315,19 @@ def zone_boxes(ndir, near_c, far_c):
             else:
                 dist = (near_c + far_c) / 2.0
                 half = (far_c - near_c) / 2.0
-            # box in float coordinates relative to the node's cell corner (centre at 0.5, 0.5)
-            cxf = 0.5 + ux * dist
-            cyf = 0.5 + uy * dist
-            out[k, z, 0] = int(math.ceil(cxf - half - 0.5))
-            out[k, z, 1] = int(math.floor(cxf + half - 0.5))
-            out[k, z, 2] = int(math.ceil(cyf - half - 0.5))
-            out[k, z, 3] = int(math.floor(cyf + half - 0.5))
+            cx = 0.5 + hx[k] * dist
+            cy = 0.5 + hy[k] * dist
+            out[k, z, 0] = int(math.ceil(cx - half - 0.5))
+            out[k, z, 1] = int(math.floor(cx + half - 0.5))
+            out[k, z, 2] = int(math.ceil(cy - half - 0.5))
+            out[k, z, 3] = int(math.floor(cy + half - 0.5))
     return out
 
 
 @njit(cache=True, nogil=True)
-def _dynamic_in_direction(dyn, px, py, ux, uy, far_c):
-    """d of eq. 3: is a dynamic obstacle (x, y, r in cells) within the far zone along u?"""
-    half_sector = math.pi / 8.0
+def _dynamic_in_direction(dyn, px, py, ux, uy, far_c, half_sector):
+    """d of eq. 3: is a dynamic obstacle (x, y, r in cells) within the far zone along u, inside
+    the sector of half angle ``half_sector`` (widened by the obstacle's angular radius)?"""
     for j in range(dyn.shape[0]):
         vx = dyn[j, 0] - px
         vy = dyn[j, 1] - py
@@ -332,38 +346,80 @@ def _dynamic_in_direction(dyn, px, py, ux, uy, far_c):
 
 
 @njit(cache=True, nogil=True)
-def adaptive_astar(free, integral, padded, sx, sy, tfx, tfy, res, lattice, l_min, l_max, k1, k2, c,
-                   near_c, far_c, unit_cells, dyn, ndir, thr, delta, connect_c, band_c):
-    """Improved A* with the adaptive step of eqs. 3-4 (lengths in cells except l_*, res in m).
+def _square(x, y, w_c, h_c, key_c, kx_n):
+    """Index of the search square holding the point (x, y) (cells), or -1 outside the map."""
+    if not (0.0 <= x < w_c and 0.0 <= y < h_c):
+        return -1
+    return int(y / key_c) * kx_n + int(x / key_c)
 
-    Nodes lie on a lattice of ``lattice`` cells (about l_min) through the start cell. From each
-    node, for each of the ``ndir`` directions: x1, x2 = blocked cells in the near and far zones
-    divided by ``unit_cells`` (obstacles counted in squares of the minimum step), d from ``dyn``;
-    the step l (m) becomes a whole number of lattice units along the direction (at least one).
-    Every cell the step passes (and, for a diagonal, the two cells beside each move) must be
-    free; a step that would enter an obstacle is shortened to the last whole lattice unit before
-    it. Near the inflated boundary (clearance below ``band_c``, a band wider than the lattice)
-    cells are nodes too: there the search also takes one-cell steps (to band cells or lattice
-    nodes), so it threads passages narrower than the lattice and follows walls closely; off the
-    band, only lattice nodes exist. A node within ``connect_c`` of the goal point (tfx, tfy) with a free segment to it links
-    to the goal.
 
-    Returns (node indices from the start, the last being ``nx * ny`` = the goal point, or empty;
+@njit(cache=True, nogil=True)
+def _step_free(padded, px, py, vp, x, y, length, thr, delta):
+    """segment_free from p (clearance ``vp`` there) to (x, y), ``length`` apart, with two cheap
+    exits first: the end point's clearance, and the Lipschitz bound from both ends (every point
+    of the segment is within length / 2 of an end)."""
+    vq = bilinear(padded, x, y)
+    if not vq > thr:
+        return False
+    if min(vp, vq) - SQRT2 * length / 2.0 > thr:
+        return True
+    return segment_free(padded, px, py, x, y, thr, delta)
+
+
+@njit(cache=True, nogil=True)
+def adaptive_astar(integral, padded, sfx, sfy, tfx, tfy, l_min, l_max, k1, k2, c,
+                   near_c, far_c, unit_cells, dyn, nhead, thr, delta, key_c):
+    """Improved A* with the adaptive step of eqs. 3-4, any-angle successors (all lengths in cells).
+
+    The search's nodes are points, not cells: it starts at the start point (sfx, sfy) itself.
+    From a node p it tries ``nhead`` headings evenly spaced from the +x axis, plus the heading
+    straight at the goal point (tfx, tfy). On each heading u: x1, x2 = blocked cells in the near
+    and far zones ahead (:func:`zone_counts`) divided by ``unit_cells`` (obstacles counted in
+    squares of the minimum step); d = 1 when a dynamic obstacle of ``dyn`` lies within the far
+    zone in that heading's sector; l from eqs. 3-4 within [l_min, l_max] (:func:`step_length`).
+    The successor is p + l u when that whole segment is free (clearance > ``thr`` along it, see
+    :func:`segment_free`), else p + l_min u when that one is, else none: every step is in
+    [l_min, l_max]. A node within l_max of the goal point with a free segment to it links to the
+    goal (that last step may be shorter than l_min).
+
+    Duplicate detection is by square: a successor is keyed by the square of side ``key_c`` it
+    lands in (l_min / sqrt(2): a step of l_min always leaves its square); a square holds the
+    best point found for it so far, and once expanded (closed) later arrivals in it are dropped
+    (as in hybrid A*); of two points in one square the one with the lower f = g + h is kept.
+    Cost: path length; heuristic: Euclidean distance (eq. 2).
+
+    Returns (x, y of the path's points from the start point to the goal point, or empty arrays;
     expanded nodes).
     """
-    ny, nx = free.shape
-    n_nodes = nx * ny
+    w_c = float(padded.shape[1] - 2)
+    h_c = float(padded.shape[0] - 2)
+    kx_n = int(math.ceil(w_c / key_c)) + 1
+    ky_n = int(math.ceil(h_c / key_c)) + 1
+    n_nodes = kx_n * ky_n
     goal = n_nodes
     size = n_nodes + 1
     g = np.full(size, np.inf)
     parent = np.full(size, -1, dtype=np.int64)
-    fk = np.empty(size)
+    fk = np.full(size, np.inf)
     hk = np.empty(size)
+    qx = np.empty(size)
+    qy = np.empty(size)
     pos = np.full(size, -1, dtype=np.int64)
     heap = np.empty(size, dtype=np.int64)
-    boxes = zone_boxes(ndir, near_c, far_c)
-    start = sy * nx + sx
-    h0 = math.hypot(sx + 0.5 - tfx, sy + 0.5 - tfy)
+    hx = np.empty(nhead + 1)
+    hy = np.empty(nhead + 1)
+    for k in range(nhead):
+        a = 2.0 * math.pi * k / nhead
+        hx[k] = math.cos(a)
+        hy[k] = math.sin(a)
+    half_sector = math.pi / nhead
+    boxes = zone_boxes(hx, hy, nhead, near_c, far_c)
+    start = _square(sfx, sfy, w_c, h_c, key_c, kx_n)
+    qx[start] = sfx
+    qy[start] = sfy
+    qx[goal] = tfx
+    qy[goal] = tfy
+    h0 = math.hypot(sfx - tfx, sfy - tfy)
     g[start] = 0.0
     fk[start] = h0
     hk[start] = h0
@@ -376,77 +432,86 @@ def adaptive_astar(free, integral, padded, sx, sy, tfx, tfy, res, lattice, l_min
             found = True
             break
         expanded += 1
-        cx = cur % nx
-        cy = cur // nx
-        pxf = cx + 0.5
-        pyf = cy + 0.5
+        px = qx[cur]
+        py = qy[cur]
         gc = g[cur]
-        in_band = padded[cy + 1, cx + 1] < band_c
-        # link to the goal point
-        dg = math.hypot(pxf - tfx, pyf - tfy)
-        if dg <= connect_c and pos[goal] != -2 and gc + dg < g[goal]:
-            if segment_free(padded, pxf, pyf, tfx, tfy, thr, delta):
+        # every segment from p shorter than this is free (the clearance is sqrt(2)-Lipschitz)
+        vp = bilinear(padded, px, py)
+        safe = (vp - thr) / SQRT2
+        # no static obstacle within the far zone of any heading: x1 = x2 = 0 on every heading
+        ix = int(px)
+        iy = int(py)
+        clear_around = _zone_count(integral, ix + 0.5, iy + 0.5, far_c + 1.0) == 0
+        dg = math.hypot(tfx - px, tfy - py)
+        if dg <= l_max and pos[goal] != -2 and gc + dg < fk[goal]:
+            if dg < safe or _step_free(padded, px, py, vp, tfx, tfy, dg, thr, delta):
                 g[goal] = gc + dg
                 parent[goal] = cur
                 fk[goal] = gc + dg
                 hk[goal] = 0.0
                 n = _push_or_decrease(heap, pos, fk, hk, n, goal)
-        on_lattice = (cx - sx) % lattice == 0 and (cy - sy) % lattice == 0
-        for k in range(ndir):
-            dx = DIRS_X[k]
-            dy = DIRS_Y[k]
-            norm = SQRT2 if k >= 4 else 1.0
-            units = 0
-            if on_lattice:
-                x1 = _box_sum(integral, cx + boxes[k, 0, 0], cx + boxes[k, 0, 1],
-                              cy + boxes[k, 0, 2], cy + boxes[k, 0, 3]) / unit_cells
-                x2 = _box_sum(integral, cx + boxes[k, 1, 0], cx + boxes[k, 1, 1],
-                              cy + boxes[k, 1, 2], cy + boxes[k, 1, 3]) / unit_cells
-                d = 0
-                if dyn.shape[0] > 0:
-                    d = _dynamic_in_direction(dyn, pxf, pyf, dx / norm, dy / norm, far_c)
-                ll = step_length(x1, x2, d, l_min, l_max, k1, k2, c)
-                units = int(ll / (res * lattice * norm) + 0.5)
-                if units < 1:
-                    units = 1
-            ok = 0
-            for m in range(1, max(units * lattice, 1) + 1):
-                x = cx + dx * m
-                y = cy + dy * m
-                if x < 0 or y < 0 or x >= nx or y >= ny or free[y, x] == 0:
-                    break
-                if k >= 4 and (free[y - dy, x] == 0 or free[y, x - dx] == 0):
-                    break
-                ok = m
-            # lattice nodes: the adaptive step in whole lattice units; nodes in the boundary band
-            # also take one-cell steps that stay in the band or land on the lattice
-            lat_ok = (ok // lattice) * lattice if on_lattice else 0
-            for trial in range(2):
-                if trial == 0:
-                    mv = lat_ok
+        # the heading at the goal, unless it is (nearly) one of the fixed ones or the goal is near
+        nk = nhead
+        if dg > l_max:
+            hx[nhead] = (tfx - px) / dg
+            hy[nhead] = (tfy - py) / dg
+            a = math.atan2(hy[nhead], hx[nhead]) * nhead / (2.0 * math.pi)
+            if abs(a - round(a)) > 1e-6:
+                nk = nhead + 1
+        for k in range(nk):
+            ux = hx[k]
+            uy = hy[k]
+            cx1 = 0
+            cx2 = 0
+            if not clear_around:
+                if k < nhead:  # the zones' cell ranges are fixed offsets from the node's cell
+                    cx1 = _box_sum(integral, ix + boxes[k, 0, 0], ix + boxes[k, 0, 1],
+                                   iy + boxes[k, 0, 2], iy + boxes[k, 0, 3])
+                    cx2 = _box_sum(integral, ix + boxes[k, 1, 0], ix + boxes[k, 1, 1],
+                                   iy + boxes[k, 1, 2], iy + boxes[k, 1, 3])
                 else:
-                    mv = 1 if (in_band and ok >= 1 and lat_ok != 1) else 0
-                if mv == 0:
-                    continue
-                x = cx + dx * mv
-                y = cy + dy * mv
-                if mv == 1 and not (padded[y + 1, x + 1] < band_c
-                                    or ((x - sx) % lattice == 0 and (y - sy) % lattice == 0)):
-                    continue
-                nb = y * nx + x
-                if pos[nb] == -2:
-                    continue
-                ng = gc + mv * norm
-                if ng < g[nb]:
-                    g[nb] = ng
-                    parent[nb] = cur
-                    hh = math.hypot(x + 0.5 - tfx, y + 0.5 - tfy)
-                    fk[nb] = ng + hh
-                    hk[nb] = hh
-                    n = _push_or_decrease(heap, pos, fk, hk, n, nb)
+                    cx1, cx2 = zone_counts(integral, ix + 0.5, iy + 0.5, ux, uy, near_c, far_c)
+            d = 0
+            if dyn.shape[0] > 0:
+                d = _dynamic_in_direction(dyn, px, py, ux, uy, far_c, half_sector)
+            ll = step_length(cx1 / unit_cells, cx2 / unit_cells, d, l_min, l_max, k1, k2, c)
+            # where the step of l and the fallback step of l_min land; a step into a closed
+            # square, or one that improves nothing, is not worth checking for collisions
+            x = px + ux * ll
+            y = py + uy * ll
+            nb = _square(x, y, w_c, h_c, key_c, kx_n)
+            hh = math.hypot(x - tfx, y - tfy)
+            use_l = nb >= 0 and nb != cur and pos[nb] != -2 and gc + ll + hh < fk[nb]
+            use_m = False
+            xm = px + ux * l_min
+            ym = py + uy * l_min
+            nbm = -1
+            hm = 0.0
+            if ll > l_min:
+                nbm = _square(xm, ym, w_c, h_c, key_c, kx_n)
+                hm = math.hypot(xm - tfx, ym - tfy)
+                use_m = nbm >= 0 and nbm != cur and pos[nbm] != -2 and gc + l_min + hm < fk[nbm]
+            if not (use_l or use_m):
+                continue
+            if ll < safe or _step_free(padded, px, py, vp, x, y, ll, thr, delta):
+                if not use_l:
+                    continue  # l is free: no l_min step on this heading
+            elif use_m and (l_min < safe or _step_free(padded, px, py, vp, xm, ym, l_min, thr, delta)):
+                x, y, nb, ll, hh = xm, ym, nbm, l_min, hm
+            else:
+                continue
+            ng = gc + ll
+            g[nb] = ng
+            parent[nb] = cur
+            qx[nb] = x
+            qy[nb] = y
+            fk[nb] = ng + hh
+            hk[nb] = hh
+            n = _push_or_decrease(heap, pos, fk, hk, n, nb)
     if not found:
-        return np.empty(0, dtype=np.int64), expanded
-    return _trace(parent, goal), expanded
+        return np.empty(0), np.empty(0), expanded
+    nodes = _trace(parent, goal)
+    return qx[nodes].copy(), qy[nodes].copy(), expanded
 
 
 # ------------------------------------------------------------------ key-point corners

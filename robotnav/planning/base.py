@@ -34,7 +34,21 @@ class PlanResult:
     planner: str
     smoothed: bool = False
     kept_corners: int = 0
-    fallback: bool = False  # improved: the adaptive lattice missed a passage; grid search used
+    fallback: bool = False  # improved: the adaptive search found no path; grid A* used
+
+    @property
+    def step_lengths_m(self) -> np.ndarray:
+        """Lengths (m) of the search's steps, before key-point removal: ``raw_points``' legs."""
+        return np.hypot(*np.diff(self.raw_points, axis=0).T) if len(self.raw_points) > 1 else np.zeros(0)
+
+
+def steps_within(steps_m: np.ndarray, params: PlannerParams, tol_m: float = 1e-9) -> float:
+    """Fraction of ``steps_m`` within [l_min_m, l_max_m] (1.0 for no steps)."""
+    steps_m = np.asarray(steps_m, dtype=float)
+    if steps_m.size == 0:
+        return 1.0
+    ok = (steps_m >= params.l_min_m - tol_m) & (steps_m <= params.l_max_m + tol_m)
+    return float(np.count_nonzero(ok)) / steps_m.size
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

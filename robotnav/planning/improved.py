@@ -1,16 +1,27 @@
 """The paper's improved A* (section III-B, C): adaptive step, key points, cubic Bézier smoothing.
 
-1. Search with the adaptive step of eqs. 3-4 (:func:`robotnav.planning._kernels.adaptive_astar`):
-   per node and direction, x1 and x2 are the static obstacles in the near and far zones, counted
-   in squares of the minimum step (blocked area / l_min^2); d is 1 when a dynamic obstacle lies in
-   that direction within the far zone; f and l follow eqs. 3-4, and l is taken in whole units of
-   a node lattice of spacing l_min (so l_min = 0.1, l_max = 0.2 m give steps of 0.1 or 0.2 m along
-   the axes and 0.14 m diagonally). Each step is checked cell by cell along its whole segment
-   against the inflated map (a long step never jumps a thin wall). In a band along the inflated
-   boundary the search also takes one-cell steps: near obstacles the steps are shorter and the
-   search can thread passages narrower than the lattice. Should the search still miss a passage,
-   the plan falls back to the unit-step grid search (``PlanResult.fallback``): the planner is
-   complete.
+1. Search with the adaptive step of eqs. 3-4 (:func:`robotnav.planning._kernels.adaptive_astar`),
+   any-angle: the search's nodes are points (the first is the start point itself), and from each
+   node it tries ``headings`` evenly spaced headings plus the heading straight at the goal. On
+   every heading, x1 and x2 are the static obstacles in the near and far zones ahead, counted in
+   squares of the minimum step (blocked area / l_min^2); d is 1 when a dynamic obstacle lies in
+   that heading's sector within the far zone; then eqs. 3-4: l = f * l_max when d = 0, and
+   l = f * l_min = l_min when d = 1 (f = 1), within [l_min, l_max]. The step goes exactly l along
+   the heading (no lattice) when its whole segment is free on the inflated map (checked
+   continuously: a long step never jumps a thin wall); if not, the step of l_min on that heading
+   is tried; if that is blocked too, the heading has no successor. So every step of the search
+   is within [l_min, l_max], except the last one onto the goal point (a node within l_max of the
+   goal links to it), which can be shorter. Nodes are told apart by the square (of side
+   l_min / sqrt(2)) they land in.
+
+   A passage narrower than l_min: the step is never cut below l_min to squeeze through, and steps
+   along a passage are not limited by its width. A passage is entered only by a step whose whole
+   segment lies in its free band (the points where the clearance exceeds the inflation radius):
+   a band one cell wide is threaded by l_min steps along it once a node lands in line with it,
+   but a band narrower than a cell, or one no heading lines up with, may be missed. When the
+   adaptive search then finds no path at all, the plan falls back to the unit-step grid A*
+   (``PlanResult.fallback``; ``fallback_used`` in ``robotnav plan --json``), whose steps are one
+   cell, below l_min: the planner stays complete, and the fallback is reported, never silent.
 2. Key points: collinear nodes removed, greedy line-of-sight shortcuts on the inflated map, and
    neighbouring key points that turn the same way merged into one corner where that stays free.
 3. Cubic Bézier smoothing between key points (:mod:`robotnav.planning.smoothing`), every sample
@@ -18,6 +29,8 @@
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -32,11 +45,6 @@ def step_length_m(x1: float, x2: float, d: int, params: PlannerParams) -> float:
     """The adaptive step of eqs. 3-4 for obstacle counts x1 (near), x2 (far) and d (dynamic)."""
     p = params
     return float(K.step_length(float(x1), float(x2), int(d), p.l_min_m, p.l_max_m, p.k1, p.k2, p.c))
-
-
-def lattice_cells(params: PlannerParams, resolution: float) -> int:
-    """Spacing (cells) of the improved search's node lattice: l_min in whole cells, at least 1."""
-    return max(1, int(round(params.l_min_m / resolution)))
 
 
 class ImprovedAStarPlanner(GridPlanner):
@@ -54,17 +62,15 @@ class ImprovedAStarPlanner(GridPlanner):
         dyn_c = np.zeros((0, 3))
         if len(dyn):
             dyn_c = np.column_stack([pg.to_cells(dyn[:, :2]), dyn[:, 2] / res])
-        l_max_c = p.l_max_m / res
-        lattice = lattice_cells(p, res)
-        nodes, expanded = K.adaptive_astar(
-            pg.free, pg.integral, pg.padded, int(s_cell[0]), int(s_cell[1]), float(g_f[0]), float(g_f[1]),
-            res, lattice, p.l_min_m, p.l_max_m, p.k1, p.k2, p.c, p.near_zone_m / res, p.far_zone_m / res,
-            (p.l_min_m / res) ** 2, np.ascontiguousarray(dyn_c, dtype=float), int(p.connectivity),
-            pg.thr_c, pg.delta_c, 1.5 * l_max_c + 1.5, pg.radius_c + lattice / 2 + 0.5)
+        xs, ys, expanded = K.adaptive_astar(
+            pg.integral, pg.padded, float(s_f[0]), float(s_f[1]), float(g_f[0]), float(g_f[1]),
+            p.l_min_m / res, p.l_max_m / res, p.k1, p.k2, p.c, p.near_zone_m / res,
+            p.far_zone_m / res, (p.l_min_m / res) ** 2, np.ascontiguousarray(dyn_c, dtype=float),
+            int(p.headings), pg.thr_c, pg.delta_c, p.l_min_m / res / math.sqrt(2.0))
         expanded = int(expanded)
         fallback = False
-        if nodes.size:
-            raw = np.vstack([s_f, pg.centres(nodes[:-1]), g_f])  # the last node is the goal point
+        if xs.size:
+            raw = np.stack([xs, ys], axis=-1)  # the search's points, start point to goal point
         else:
             nodes, more = grid_search(pg, s_cell, g_cell, p.connectivity)
             expanded += more

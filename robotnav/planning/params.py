@@ -17,6 +17,7 @@ class PlannerParams:
     # steps below a centimetre make the adaptive lattice finer than any map cell worth planning on
     l_min_m: float = param(0.1, ge=0.01, le=5.0)
     l_max_m: float = param(0.2, ge=0.01, le=10.0)
+    headings: Literal[8, 16, 32] = 16  # improved A*: evenly spaced step headings (+ the one at the goal)
     k1: float = param(1.5, gt=1, lt=2, doc="threat factor of the near zone")
     k2: float = param(0.75, gt=0.5, lt=1, doc="threat factor of the far zone")
     c: float = param(0.5, gt=0, lt=1, doc="self-adjusting constant")
