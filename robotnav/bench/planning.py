@@ -26,11 +26,13 @@ from robotnav.maps.bundled import TASKS, bundled_map_path
 from robotnav.maps.io import load_map
 from robotnav.maps.resample import resampled
 from robotnav.planning import make_planner, warm_up
+from robotnav.planning.base import steps_within
 from robotnav.planning.params import PlannerParams
 
 INFLATION_RADIUS_M = 0.23  # footprint 0.18 m + margin 0.05 m (config/sim.yaml)
 TARGET_160_MS = 10.0
 TARGET_320_MS = 40.0
+STEPS_WITHIN_TARGET = 0.90  # of the improved search's steps within [l_min, l_max] (eq. 4)
 
 
 def baseline_astar(free_rows: list[list[bool]], start: tuple[int, int], goal: tuple[int, int]) -> float:
@@ -171,6 +173,8 @@ def _quality(quick: bool) -> dict:
             "path_nodes_-30%": row["path_nodes_reduction"] >= 0.30,
             "length_<=+2%": row["length_vs_8conn_optimum"] <= 0.02,
             "min_clearance_>=_inflation": b["min_clearance_m"] >= INFLATION_RADIUS_M,
+            "steps_in_[l_min,l_max]_>=90%": b["steps_within_bounds"] >= STEPS_WITHIN_TARGET,
+            "no_fallback": not b["fallback"],
         }
         out[name] = row
     return out
@@ -183,6 +187,8 @@ def _quality_of(planner: str, grid, params, start, goal, repeat: int) -> dict:
     m["plan_time_ms"] = median_ms(lambda: p.plan(start, goal), repeat)
     m["key_points"] = len(r.path.key_points)
     m["fallback"] = r.fallback
+    m["steps"] = len(r.step_lengths_m)
+    m["steps_within_bounds"] = steps_within(r.step_lengths_m, params)
     return m
 
 
@@ -225,15 +231,19 @@ def _print_quality(q: dict) -> None:
             print(f"| {name} | {planner} | {m['turning_points']} | {m['length_m']:.2f} | {m['total_turn_rad']:.2f} "
                   f"| {m['max_curvature_inv_m']:.1f} | {m['min_clearance_m']:.3f} |")
     print(f"\nTargets (inflation radius {INFLATION_RADIUS_M} m)")
-    print("| map | turning points | path nodes | length vs 8-connected optimum | min clearance >= radius |")
-    print("|---|---|---|---|---|")
+    print("| map | turning points | path nodes | length vs 8-connected optimum | min clearance >= radius "
+          "| steps in [l_min, l_max] | fallback |")
+    print("|---|---|---|---|---|---|---|")
     for name, row in q.items():
         t = row["targets_met"]
+        b = row["improved"]
         flag = {True: "met", False: "MISSED"}
         print(f"| {name} | -{row['turning_points_reduction']:.0%} ({flag[t['turning_points_-40%']]}) "
               f"| -{row['path_nodes_reduction']:.0%} ({flag[t['path_nodes_-30%']]}) "
               f"| {row['length_vs_8conn_optimum']:+.2%} ({flag[t['length_<=+2%']]}) "
-              f"| {row['improved']['min_clearance_m']:.3f} m ({flag[t['min_clearance_>=_inflation']]}) |")
+              f"| {b['min_clearance_m']:.3f} m ({flag[t['min_clearance_>=_inflation']]}) "
+              f"| {b['steps_within_bounds']:.1%} of {b['steps']} ({flag[t['steps_in_[l_min,l_max]_>=90%']]}) "
+              f"| {'USED' if b['fallback'] else 'no'} |")
 
 
 def run(quick: bool) -> dict:

@@ -4,6 +4,10 @@ The inflation radius is the config's footprint radius plus ``map.inflation_margi
 ``--inflate`` gives it; planner parameters come from the config's ``planner`` section.
 Start or goal outside the map or inside an inflated obstacle: exit 2; no path: exit 1; a
 missing or malformed map: exit 2. Each is one line on stderr.
+
+``--json`` also holds ``step_lengths_m`` (the search's steps, before key-point removal: the legs
+of ``raw_path``) and ``fallback_used`` (true when the improved planner's adaptive search found no
+path and the unit-step grid A* ran instead).
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ def run(args) -> int:
     from robotnav.core.outputs import PLOT_SUFFIXES, check_output, write_output, writing
     from robotnav.maps.io import load_map
     from robotnav.planning import inflation_radius_m, make_planner, warm_up
+    from robotnav.planning.base import steps_within
 
     if not 1 <= args.repeat <= MAX_REPEAT:
         raise UsageError(f"--repeat: expected a whole number from 1 to {MAX_REPEAT}, got {args.repeat}")
@@ -71,8 +76,13 @@ def run(args) -> int:
         v = metrics[key]
         print(f"  {key:20s} {v:.3f}" if isinstance(v, float) else f"  {key:20s} {v}")
     print(f"  {'key_points':20s} {len(result.path.key_points)}")
+    steps = result.step_lengths_m
+    if name == "improved":
+        within = steps_within(steps, cfg.planner)
+        print(f"  {'steps_in_bounds':20s} {within:.1%} of {len(steps)} search steps within "
+              f"[{cfg.planner.l_min_m:g}, {cfg.planner.l_max_m:g}] m")
     if result.fallback:
-        print("  (the adaptive-step lattice missed a passage: unit-step grid search used)")
+        print("  (the adaptive search found no path: the unit-step grid A* fallback was used)")
     if args.repeat > 1:
         print(f"  median of {args.repeat} runs")
     if json_out is not None:
@@ -80,6 +90,7 @@ def run(args) -> int:
                 **{k: metrics[k] for k in JSON_KEYS},
                 "raw_path": result.raw_points.tolist(), "planner": name,
                 "smoothed": result.smoothed, "inflation_radius_m": radius,
+                "step_lengths_m": steps.tolist(), "fallback_used": bool(result.fallback),
                 "start": list(args.start), "goal": list(args.goal), "map": str(args.map)}
         print(f"wrote {write_output(json_out, json.dumps(data), '--json')}")
     if plot_out is not None:
