@@ -1,4 +1,10 @@
-"""``robotnav sim SCENARIO.yaml``: run the stack against the simulated world and score the run."""
+"""``robotnav sim SCENARIO.yaml``: run the stack against the simulated world and score the run.
+
+Exit status: 0 when the goal was reached with no collision, 1 when the goal was not reached (the
+scenario's time limit ran out or the stack gave up) or a collision occurred, 2 for bad input
+(one line on stderr). The JSON and the plot are written in every case, so a failed run can be
+looked at.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +12,21 @@ import json
 import sys
 
 MODES = ("hybrid", "astar", "improved", "dwa")
+EXIT_STATUS_HELP = ("exit status: 0 when the goal was reached with no collision; 1 when the goal was "
+                    "not reached (time limit, or the stack gave up) or a collision occurred; 2 for "
+                    "bad input (config, scenario, map or option).")
+
+
+def exit_status(result: dict) -> int:
+    """0 for a run that reached the goal with no collision, else 1."""
+    return 0 if result["reached"] and result["collisions"] == 0 else 1
 
 
 def add_parser(sub):
-    p = sub.add_parser("sim", help="run a scenario in the simulator and report ground-truth metrics")
+    p = sub.add_parser("sim", help="run a scenario in the simulator and report ground-truth metrics",
+                       description="Run a scenario in the simulator with the full stack and report "
+                                   "ground-truth metrics.",
+                       epilog=EXIT_STATUS_HELP)
     p.add_argument("scenario", help="scenario YAML or a bundled scenario's name (e.g. lab_static)")
     p.add_argument("--config", default="sim", help="robot config with sim backends: a file or a bundled name (default: %(default)s)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
@@ -65,4 +82,4 @@ def run(args) -> int:
         with writing(plot_out, "--plot"):
             plot_mission(mission, plot_out)
         print(f"wrote {plot_out}")
-    return 0
+    return exit_status(result)
