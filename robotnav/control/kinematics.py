@@ -1,4 +1,5 @@
-"""Drive kinematics: body twist ↔ wheel speeds. One module for the controller, simulator and driver.
+"""Drive kinematics: body twist ↔ wheel speeds, and a pose moved by a twist. One module for the
+controller, the simulator and the motor driver.
 
 Mecanum (X-configuration rollers, wheels in WHEEL_ORDER = FL, FR, RL, RR), with ``L = lx + ly``:
 
@@ -7,8 +8,21 @@ Mecanum (X-configuration rollers, wheels in WHEEL_ORDER = FL, FR, RL, RR), with 
     w_rl = (vx + vy - L wz) / r        wz = r (-w_fl + w_fr - w_rl + w_rr) / (4 L)
     w_rr = (vx - vy + L wz) / r
 
-Differential (paper eqs. 6-9 with vy = 0): left wheels (FL, RL) at (v - wz b)/r, right wheels at
-(v + wz b)/r, where b = ly is half the track.
+Differential (unicycle, vy = 0): left wheels (FL, RL) at (vx - wz b)/r, right wheels at
+(vx + wz b)/r, where b = ly is half the track.
+
+:func:`integrate_twist` moves a pose by a body twist (vx, vy, wz) held for dt along the exact arc.
+The paper's eq. 6 is the straight-line (Euler) version of that step, for small dt; as printed,
+its y line has the sign of the vy term wrong (it must be ``+ vy dt cos(theta)``, as here).
+
+This module does *not* implement the paper's eqs. 7-9. Those are a car-like (kinematic bicycle)
+model: pose q = [x, y, theta, phi] with a front-wheel steering angle phi and body length L,
+inputs u = [v, omega] (speed and steering rate), theta' = v tan(phi) / L, phi' = omega. Neither
+drive here has a steering angle or a wheelbase in that sense: the mecanum base is holonomic and
+takes (vx, vy, wz) directly, so the DWA samples wz itself. The bicycle's motion for a given
+(v, phi) is the special case vx = v, vy = 0, wz = v tan(phi) / L of the twist used here, which
+either drive can follow; the steering-rate limit of eq. 9 has no counterpart (the yaw
+acceleration limit of the dynamic window plays its part).
 """
 
 from __future__ import annotations
