@@ -130,3 +130,35 @@ def test_planners_do_not_import_matplotlib():
             "from robotnav.planning import make_planner; "
             "assert 'matplotlib' not in sys.modules, 'matplotlib imported'")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_plan_json_reports_the_search_steps_and_the_fallback(capsys, tmp_path):
+    out_json = tmp_path / "p.json"
+    code, out, err = run(capsys, LAB, "--start", "1", "1", "--goal", "7", "9", "--json", str(out_json))
+    assert code == 0, err
+    data = json.loads(out_json.read_text())
+    steps, raw = np.array(data["step_lengths_m"]), np.array(data["raw_path"])
+    assert data["fallback_used"] is False
+    # the search's steps before key-point removal: the legs of raw_path, not of the key points
+    assert len(steps) == len(raw) - 1 > len(data["key_points"])
+    assert steps == pytest.approx(np.hypot(*np.diff(raw, axis=0).T))
+    assert np.mean((steps >= 0.1 - 1e-9) & (steps <= 0.2 + 1e-9)) >= 0.9  # eq. 4's bounds
+    assert "steps_in_bounds" in out
+
+
+def test_plan_json_says_when_the_grid_fallback_ran(capsys, tmp_path):
+    # a gap whose free band is a sliver: the adaptive search misses it, the grid A* does not
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[30:33, :] = True
+    occ[30:33, 56:64] = False
+    pgm = tmp_path / "m.pgm"
+    write_pgm(pgm, np.where(occ, 0, 254).astype(np.uint8))
+    (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n"
+                                     "occupied_thresh: 0.65\nfree_thresh: 0.196\nnegate: 0\n")
+    out_json = tmp_path / "p.json"
+    code, out, err = run(capsys, str(tmp_path / "m.yaml"), "--start", "3", "0.5", "--goal", "3", "2.5",
+                         "--inflate", "0.199", "--json", str(out_json))
+    assert code == 0, err
+    data = json.loads(out_json.read_text())
+    assert data["fallback_used"] is True and "fallback" in out
+    assert np.array(data["step_lengths_m"]).max() < 0.1  # the grid A*'s one-cell steps
