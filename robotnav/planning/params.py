@@ -14,7 +14,7 @@ class PlannerParams:
     connectivity: Literal[4, 8] = 8
     smooth: bool = True
     # improved A*: adaptive step size, paper eqs. 3-4
-    # steps below a centimetre make the adaptive lattice finer than any map cell worth planning on
+    # steps below a centimetre make the search finer than any map cell worth planning on
     l_min_m: float = param(0.1, ge=0.01, le=5.0)
     l_max_m: float = param(0.2, ge=0.01, le=10.0)
     headings: Literal[8, 16, 32] = 16  # improved A*: evenly spaced step headings (+ the one at the goal)
