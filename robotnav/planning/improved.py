@@ -12,7 +12,7 @@
    is tried; if that is blocked too, the heading has no successor. So every step of the search
    is within [l_min, l_max], except the last one onto the goal point (a node within l_max of the
    goal links to it), which can be shorter. Nodes are told apart by the square (of side
-   l_min / sqrt(2)) they land in.
+   l_min / sqrt(2), at least one cell: memory stays one node per cell) they land in.
 
    A passage narrower than l_min: the step is never cut below l_min to squeeze through, and steps
    along a passage are not limited by its width. A passage is entered only by a step whose whole
@@ -66,7 +66,7 @@ class ImprovedAStarPlanner(GridPlanner):
             pg.integral, pg.padded, float(s_f[0]), float(s_f[1]), float(g_f[0]), float(g_f[1]),
             p.l_min_m / res, p.l_max_m / res, p.k1, p.k2, p.c, p.near_zone_m / res,
             p.far_zone_m / res, (p.l_min_m / res) ** 2, np.ascontiguousarray(dyn_c, dtype=float),
-            int(p.headings), pg.thr_c, pg.delta_c, p.l_min_m / res / math.sqrt(2.0))
+            int(p.headings), pg.thr_c, pg.delta_c, max(p.l_min_m / res / math.sqrt(2.0), 1.0))
         expanded = int(expanded)
         fallback = False
         if xs.size:
