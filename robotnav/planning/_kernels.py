@@ -374,7 +374,8 @@ def adaptive_astar(integral, padded, sfx, sfy, tfx, tfy, l_min, l_max, k1, k2, c
     The search's nodes are points, not cells: it starts at the start point (sfx, sfy) itself.
     From a node p it tries ``nhead`` headings evenly spaced from the +x axis, plus the heading
     straight at the goal point (tfx, tfy). On each heading u: x1, x2 = blocked cells in the near
-    and far zones ahead (:func:`zone_counts`) divided by ``unit_cells`` (obstacles counted in
+    and far zones ahead (:func:`zone_counts`, placed from the centre of the node's cell, so that
+    the fixed headings' zones are precomputed offsets) divided by ``unit_cells`` (obstacles counted in
     squares of the minimum step); d = 1 when a dynamic obstacle of ``dyn`` lies within the far
     zone in that heading's sector; l from eqs. 3-4 within [l_min, l_max] (:func:`step_length`).
     The successor is p + l u when that whole segment is free (clearance > ``thr`` along it, see
