@@ -2,7 +2,13 @@
 
 ``--hil``: hardware in the loop (:mod:`robotnav.hil`): the robot's real backends against the
 byte-level emulators the simulated world feeds, on the real clock; then the same scenario on
-the ``sim`` backends, and whether the two agree."""
+the ``sim`` backends, and whether the two agree.
+
+Exit status: 0 when the goal was reached with no collision, 1 when the goal was not reached (the
+scenario's time limit ran out or the stack gave up) or a collision occurred, 2 for bad input
+(one line on stderr). The JSON and the plot are written in every case, so a failed run can be
+looked at.
+"""
 
 from __future__ import annotations
 
@@ -12,10 +18,21 @@ import sys
 
 MODES = ("hybrid", "astar", "improved", "dwa")
 ANIMATION_FRAMES = 300  # at most: a 150 s run is 3000 cycles, a GIF of them all would not render
+EXIT_STATUS_HELP = ("exit status: 0 when the goal was reached with no collision; 1 when the goal was "
+                    "not reached (time limit, or the stack gave up) or a collision occurred; 2 for "
+                    "bad input (config, scenario, map or option).")
+
+
+def exit_status(result: dict) -> int:
+    """0 for a run that reached the goal with no collision, else 1."""
+    return 0 if result["reached"] and result["collisions"] == 0 else 1
 
 
 def add_parser(sub):
-    p = sub.add_parser("sim", help="run a scenario in the simulator and report ground-truth metrics")
+    p = sub.add_parser("sim", help="run a scenario in the simulator and report ground-truth metrics",
+                       description="Run a scenario in the simulator with the full stack and report "
+                                   "ground-truth metrics.",
+                       epilog=EXIT_STATUS_HELP)
     p.add_argument("scenario", help="scenario YAML or a bundled scenario's name (e.g. lab_static)")
     p.add_argument("--config", default=None,
                    help="robot config: a file or a bundled name (default: sim; with --hil: robot, "
@@ -132,7 +149,7 @@ def run(args) -> int:
         anim = animate_trace(trace, gif_out, footprint_radius_m=cfg.geometry.footprint_radius_m,
                              person_radius_m=radii, option="--animate")
         print(f"wrote {gif_out} ({anim.frames} frames)")
-    return 0
+    return exit_status(result)
 
 
 def _run_hil(args, cfg, scenario, mode, json_out, plot_out) -> int:
@@ -199,7 +216,7 @@ def _run_hil(args, cfg, scenario, mode, json_out, plot_out) -> int:
 
         plot_trace(trace_from_mission(mission, result), plot_out, option="--plot")
         print(f"wrote {plot_out}")
-    return 0
+    return exit_status(result)
 
 
 def _t(v) -> str:
