@@ -23,11 +23,11 @@ NUMERIC = {"avx", "avy", "awz", "svx", "svy", "swz", "lin", "ang", "x", "y", "ya
 
 
 class Teleop:
-    def __init__(self, args, env=None):
+    def __init__(self, args, env=None, command=("teleop",)):
         self.pid, self.fd = pty.fork()
         if self.pid == 0:  # the child: the teleop on the pty's slave side
             os.chdir(ROOT)
-            os.execve(sys.executable, [sys.executable, "-m", "robotnav", "teleop", *args],
+            os.execve(sys.executable, [sys.executable, "-m", "robotnav", *command, *args],
                       {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"})
         self.text = ""
         self.blocks = []
@@ -113,6 +113,19 @@ class Teleop:
                 if self.eof:
                     break
         raise AssertionError(f"timed out holding {key!r} for {what}; screen:\n{self.text[-1500:]}")
+
+    def wait_exit(self, timeout_s=60.0):
+        """The process's exit status once it ends by itself (the quit key)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.pid = 0
+                self._thread.join(timeout=5)
+                os.close(self.fd)
+                return os.waitstatus_to_exitcode(status)
+            time.sleep(0.05)
+        raise AssertionError(f"did not exit within {timeout_s} s; screen:\n{self.text[-1500:]}")
 
     def close(self, timeout_s=30.0):
         """Ctrl-C (SIGINT to the process, as the terminal sends it); the exit status."""

@@ -43,6 +43,9 @@ def add_parser(sub):
     p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                    help="pose of the start in the map's frame (default: the mission's, else 0 0 0)")
     p.add_argument("--mission", metavar="FILE", help="mission YAML whose waypoints the robot drives")
+    p.add_argument("--teleop", action="store_true",
+                   help="drive the robot by keyboard while it maps (robotnav teleop's keys, deadman and "
+                        "safety layer); Ctrl-C ends the drive and saves the map")
     p.add_argument("--from", dest="from_mcap", metavar="FILE.mcap",
                    help="build the map offline from a recording (robotnav run/serve/teleop --record): its "
                         "scans, wheel states and IMU samples, on the recorded clock")
@@ -106,17 +109,21 @@ def run(args) -> int:
         return _run_recording(args, out_yaml, partial_yaml)
     cfg = load_config(args.config or "config/sim.yaml")
     _check_writable(out_yaml)
-    if not args.mission:
-        raise UsageError("--mission: required (driving by teleop is not available yet)")
+    if args.teleop and args.mission:
+        raise UsageError("--teleop: the robot is driven by hand or by a mission, not both")
+    if not args.mission and not args.teleop:
+        raise UsageError("--mission: required (or --teleop to drive by hand, or --from FILE.mcap)")
     if args.time_limit <= 0 or not math.isfinite(args.time_limit):
         raise UsageError(f"--time-limit: expected a number > 0, got {args.time_limit}")
-    mf = load_mission(args.mission)
-    init = Pose2D(*(args.initial_pose or mf.initial_pose or (0.0, 0.0, 0.0)))
+    mf = load_mission(args.mission) if args.mission else None
+    init = Pose2D(*(args.initial_pose or (mf.initial_pose if mf is not None else None) or (0.0, 0.0, 0.0)))
     overrides = {k: v for k, v in (("resolution_m", args.resolution), ("size_m", args.size)) if v is not None}
     for k, v in overrides.items():
         if not (v > 0 and math.isfinite(v)):
             raise UsageError(f"--{k.split('_')[0]}: expected a number > 0, got {v}")
     params = MappingParams(**overrides)
+    if mf is None:
+        return _run_teleop(args, cfg, init, params, out_yaml, partial_yaml)
     plan = MissionPlan(goals_from(mf.waypoints), False)
     backends = {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend}
     if backends == {"sim"}:
@@ -217,6 +224,67 @@ def _run_robot(cfg, args, init, plan, params):
         for s, h in old.items():
             signal.signal(s, h)
     return stack
+
+
+def _run_teleop(args, cfg, init, params, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> int:
+    """``--teleop``: the mapping stack, passive, driven by robotnav teleop's keys through its safety
+    layer; the map is complete when the drive ends with the quit key."""
+    import types
+
+    from robotnav.commands.teleop import HARD_EXIT_AFTER_S, _keys_and_screen, _session
+    from robotnav.core.clock import MonotonicClock
+    from robotnav.core.errors import UsageError
+    from robotnav.runtime.lifecycle import Lifecycle
+    from robotnav.runtime.loop import ControlLoop
+    from robotnav.runtime.mapping_stack import build_mapping_stack
+    from robotnav.runtime.stack import MissionPlan
+    from robotnav.runtime.wiring import build_drivers
+    from robotnav.teleop.local import TeleopBody
+
+    simulated = "sim" in {cfg.drivers.lidar.backend, cfg.drivers.imu.backend, cfg.drivers.motors.backend}
+    if simulated and not args.world:
+        raise UsageError("--world: required with simulated drivers (the world to map)")
+    if not simulated and args.world:
+        raise UsageError("--world: only with simulated drivers (config drivers are not all sim)")
+    with Lifecycle("robotnav map --teleop", hard_exit_after_s=HARD_EXIT_AFTER_S) as lc:
+        if simulated:
+            from robotnav.maps.io import load_map
+            from robotnav.sim.realtime import realtime_world_clock
+
+            true_map = load_map(args.world, unknown_is_occupied=cfg.map.unknown_is_occupied)
+            clock, world = realtime_world_clock(cfg, true_map, init)
+        else:
+            clock, world = MonotonicClock(), None
+        drivers = build_drivers(cfg, clock, world=world, seed=args.seed)
+        stack = build_mapping_stack(cfg, drivers, initial_pose=init, t0=clock.now(), mission=MissionPlan(()),
+                                    params=params, deterministic=False, passive=True)
+        closed: list[bool] = []
+
+        def close_stack() -> None:  # once: on the way out, or before saving
+            if not closed:
+                closed.append(True)
+                stack.close()
+        lc.closing(close_stack, "mapper")
+        drivers.open_under(lc, stack.stop_motors)
+        keys, screen = _keys_and_screen(lc)
+        speeds = types.SimpleNamespace(speed=0.2, turn=0.8, deadman=0.5)  # robotnav teleop's defaults
+        body = TeleopBody(stack, _session(speeds, cfg.limits, clock), keys, screen)
+        loop = ControlLoop(clock, body, cfg.loop.rate_hz, stop=lc.stop)
+        lc.running()
+        if world is not None:
+            clock.base.resync()  # real time from the first cycle
+        loop.run(max_cycles=args.max_cycles)
+        stack.manual_twist = None
+        stack.stop_motors()
+        close_stack()  # a loop closure still on the worker is in the map
+        # the drive ends when the driver says so (Ctrl-C, Ctrl-D, a stop signal): that map is whole;
+        # the end of the input (the terminal went away) leaves it partial
+        ended = lc.signal_name or body.quit_reason or "cycle limit"
+        stack.outcome = "stopped: end of input" if body.quit_reason == "end of input" else "reached"
+        log.info("map --teleop: the drive ended (%s)", ended)
+        truth = (true_map, world.pose) if world is not None else None
+        return _finish(args, stack, {}, truth, out_yaml, partial_yaml)
+    return lc.exit_status
 
 
 def _run_recording(args, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> int:

@@ -290,13 +290,16 @@ class FaultRunner:
     def _do(self, what: int, i: int) -> None:
         f = self.plan.faults[i]
         try:
+            # the fault's time is when it starts to be applied: unplugging a pty takes a while, and
+            # the driver may notice before the call returns
+            t = self.clock.now() - self.origin_s
             if what == 0:
                 self.devices.apply(f)
-                self.applied_at[i] = self.clock.now() - self.origin_s
+                self.applied_at[i] = t
                 log.warning("hil: fault %d applied: %s", i, f.as_dict())
             else:
                 self.devices.clear(f)
-                self.cleared_at[i] = self.clock.now() - self.origin_s
+                self.cleared_at[i] = t
                 log.warning("hil: fault %d cleared: %s", i, f.kind)
         except Exception as e:  # an emulator that did not answer: reported, the run goes on
             self.errors.append(f"fault {i} ({f.kind}): {type(e).__name__}: {e}")

@@ -19,11 +19,11 @@ import math
 import numpy as np
 
 from robotnav.control.safety import SafetyDecision
-from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D
+from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.mapping import Mapper, MappingParams
-from robotnav.navigation.navigator import Status, WorldView
+from robotnav.navigation.navigator import NavCommand, Status, WorldView
 from robotnav.perception.scan_points import BeamTrig, arc_deltas, scan_to_points
-from robotnav.runtime.stack import MissionPlan, stale_sensors, starting_up
+from robotnav.runtime.stack import CycleRecord, MissionPlan, stale_sensors, starting_up
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +46,9 @@ class MappingStack:
         self.scan_timeout_s, self.wheel_timeout_s = scan_timeout_s, wheel_timeout_s
         self.free_clear_m = free_clear_m
         self.passive = passive  # map only: the robot is driven by someone else (a recording, a person)
+        # teleop (robotnav map --teleop): while passive, this twist goes through the safety layer
+        self.manual_twist: Twist2D | None = None
+        self.last_record: CycleRecord | None = None
         self._goal_index = -1
         self._last_scan_stamp: float | None = None
         self._last_ws_stamp: float | None = None
@@ -147,7 +150,7 @@ class MappingStack:
             if not self.passive and self._goal_index < 0 and self.scans_used and not self._next_goal(now):
                 self.finished, self.outcome = True, "empty mission"
             if self.passive:
-                twist = ZERO_TWIST
+                twist = self.manual_twist or ZERO_TWIST
             elif self._goal_index >= 0 and not self.finished:
                 cmd = self.navigator.step(now, self.pose, self.safety.last_command, view)
                 if cmd.status is Status.REACHED:
@@ -170,7 +173,13 @@ class MappingStack:
                 decision = self.safety.filter(twist, scan=self._scan if not fault else None, inputs_fault=fault)
         with stages("motors"):
             self.motors.command(self.kinematics.inverse(decision.twist))
+        self.last_record = CycleRecord(now, self.pose, NavCommand(twist, Status.IDLE), decision.cause, None)
         return not self.finished
+
+    @property
+    def scan(self) -> LaserScan | None:
+        """The latest scan mapped (teleop's nearest obstacle)."""
+        return self._scan
 
     def _starting_up(self, now: float) -> bool:
         return self._t_start is not None and starting_up(self.lidar, self.motors, now, self._t_start,

@@ -61,12 +61,13 @@ class TeleopBody:
         st = self.stack
         rec = st.last_record
         est = st.localizer.estimate(now)
+        pose = st.estimated_pose or est.pose  # the mapper's pose when mapping (its localiser is odometry)
         km = self.session.keymap
         return View(asked=st.manual_twist or ZERO_TWIST, sent=st.safety.last_command,
                     safety_cause=rec.safety_cause if rec is not None else "",
                     linear_mps=km.linear_mps, angular_radps=km.angular_radps,
                     deadman_s=self.session.deadman.timeout_s, deadman_expired=self.session.deadman_expired,
-                    last_key=km.last_key, pose=est.pose,
+                    last_key=km.last_key, pose=pose,
                     localisation="localisation ok" if est.healthy else f"localisation: {est.reason}",
                     nearest=nearest_obstacle(st.scan),
                     note="" if self.gamepad is None else (self.gamepad.lost or
