@@ -226,8 +226,9 @@ def test_sim_refuses_an_animation_that_is_not_a_gif_before_simulating(capsys, tm
 
 def test_sim_writes_the_plot_and_the_animation(capsys, tmp_path):
     png, gif, js = tmp_path / "out" / "r.png", tmp_path / "out" / "r.gif", tmp_path / "r.json"
+    # a 2 s run does not reach the goal (exit 1): its plot and animation are written all the same
     assert main(["sim", str(_scenario(tmp_path, limit=2.0)), "--config", str(CFG), "--json", str(js),
-                 "--plot", str(png), "--animate", str(gif)]) == 0
+                 "--plot", str(png), "--animate", str(gif)]) == 1
     import json
 
     cycles = json.loads(js.read_text())["control_cycles"]
