@@ -31,7 +31,7 @@ import numpy as np
 from scipy import ndimage
 
 _EIGHT = np.ones((3, 3), dtype=bool)
-_CLIP_WINDOW_BEAMS = 2.5   # one dropped-out beam between the cluster and its occluder still counts
+_CLIP_WINDOW_BEAMS = 3.5   # one dropped-out beam between the cluster and its occluder still counts
 _CLIP_MARGIN_M = 0.10
 _CLIP_MARGIN_PER_M = 0.02
 

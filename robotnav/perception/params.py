@@ -67,7 +67,11 @@ class PerceptionParams:
     moving_window_s: float = param(1.0, gt=0, le=60.0, doc="... and over its last updates (at most this "
                                    "long ago) it got at least that fast on average away from "
                                    "one of them ...")
-    moving_min_displacement_m: float = param(0.25, ge=0, le=20.0, doc="... and at least this far")
+    moving_min_displacement_m: float = param(0.25, ge=0, le=20.0, doc="... and at least this far ...")
+    moving_min_displacement_per_radius: float = param(1.0, ge=0, le=10.0, doc="... and at least this "
+                                                      "many times its largest radius of the window "
+                                                      "(what the lidar sees of a standing box shifts "
+                                                      "by about that as the robot passes it)")
     radius_smoothing: float = param(0.3, gt=0, le=1, doc="weight of a new radius estimate")
 
     def check(self) -> None:

@@ -158,9 +158,9 @@ class _TrackState:
         self.id, self.kf, self.born_t, self.t, self.t_upd = tid, kf, t, t, t
         self.hits, self.misses, self.confirmed, self.moving = 1, 0, p.confirm_hits <= 1, False
         self.radius = c.radius
-        # (time, filtered position, measured from a clipped cluster) of its updates
+        # (time, filtered position, measured from a clipped cluster, radius) of its updates
         self.history: collections.deque = collections.deque(
-            [(t, np.array(c.centre, dtype=float), c.clipped)])
+            [(t, np.array(c.centre, dtype=float), c.clipped, c.radius)])
         self.recent: collections.deque = collections.deque(maxlen=_WINDOW)  # the last updates
         self.x_upd, self.P_upd = kf.x.copy(), kf.P.copy()  # the state right after it
 
@@ -177,7 +177,8 @@ class Tracker:
         self._log_no_maneuver = float(np.log1p(-params.maneuver_prior))
         self.counters = {"tracks_born": 0, "tracks_confirmed": 0, "tracks_deleted": 0,
                          "assignments": 0, "maneuvers": 0,
-                         "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0}
+                         "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0,
+                         "clusters_fragment": 0}
 
     def _q(self, dt: float) -> np.ndarray:
         key = round(dt, 6)
@@ -213,7 +214,7 @@ class Tracker:
             s.misses = 0
             if not c.clipped:
                 s.radius += p.radius_smoothing * (c.radius - s.radius)
-            s.history.append((t, s.kf.x[:2].copy(), c.clipped))
+            s.history.append((t, s.kf.x[:2].copy(), c.clipped, s.radius if c.clipped else c.radius))
             while len(s.history) > 2 and t - s.history[1][0] >= p.moving_window_s:
                 s.history.popleft()
             done.add(ti)
@@ -233,11 +234,30 @@ class Tracker:
                 self._classify(s)
             survivors.append(s)
         taken = {ci for _, ci in pairs} | merged
-        for ci, c in enumerate(clusters):
-            if ci not in taken:
-                survivors.append(_TrackState(next(self._ids), t, c, p))
-                self.counters["tracks_born"] += 1
+        fresh = [ci for ci in range(len(clusters)) if ci not in taken]
+        for ci in self._fragments(fresh, clusters, survivors):
+            fresh.remove(ci)
+            self.counters["clusters_fragment"] += 1
+        for ci in fresh:
+            survivors.append(_TrackState(next(self._ids), t, clusters[ci], p))
+            self.counters["tracks_born"] += 1
         self._tracks = survivors
+
+    @staticmethod
+    def _fragments(fresh: list[int], clusters: list[Cluster], tracks: list[_TrackState]) -> list[int]:
+        """The clusters of ``fresh`` that overlap the disc of a confirmed track: a piece of that
+        object (it split, part of it hidden or explained), not a new one (two objects' discs do
+        not overlap); they start no track."""
+        conf = [s for s in tracks if s.confirmed]
+        if not fresh or not conf:
+            return []
+        xy = np.array([s.kf.x[:2] for s in conf])                             # (T, 2)
+        rad = np.array([s.radius for s in conf])
+        z = np.array([clusters[ci].centre for ci in fresh])                   # (F, 2)
+        rz = np.array([clusters[ci].radius for ci in fresh])
+        d = np.hypot(z[:, None, 0] - xy[None, :, 0], z[:, None, 1] - xy[None, :, 1])
+        hit = (d < rad[None, :] + rz[:, None]).any(axis=1)
+        return [ci for ci, h in zip(fresh, hit.tolist(), strict=True) if h]
 
     def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
                  outside: bool) -> None:
@@ -370,7 +390,10 @@ class Tracker:
         # how far it got from a position of the window, against what that position's age needs;
         # twice that to become moving from or to a clipped view (its centre drifts as the
         # occluder's edge sweeps across the object)
-        need = np.maximum(p.moving_min_displacement_m, p.moving_speed_mps * ages)
+        # and at least a multiple of its size: the centre of what the lidar sees of a standing
+        # object slides by up to about its radius as the robot walks round it (faces come and go)
+        extent = p.moving_min_displacement_per_radius * max(h[3] for h in hist)
+        need = np.maximum(max(p.moving_min_displacement_m, extent), p.moving_speed_mps * ages)
         if not s.moving:
             need = need * np.where([h[2] or hist[-1][2] for h in hist], _CLIPPED_MOVE_FACTOR, 1.0)
         k = int(np.argmax(dist / need))
