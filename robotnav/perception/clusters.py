@@ -6,7 +6,15 @@ that cells up to two apart each way connect): points closer
 than ``link_m`` always share a cluster, points farther than ``1.5 * sqrt(2) * link_m`` never do.
 Explained points (on mapped walls) take part in the labelling: a component that touches one is a
 continuation of mapped structure (typically a wall seen through a slightly wrong pose estimate,
-whose error grows with range) and is not reported; objects standing free of the walls are.
+whose error grows with range) and is not reported; objects standing free of the walls are. So is an
+object standing close to a wall (0.15-0.2 m off it: its points and the wall's link, and its own
+flank nearest the wall is explained): a displaced wall drifts off the map gently, at the slope of the
+heading error, while an object rises off it steeply. A component whose points' distances from the
+map span at least ``_RELIEF_M`` and at least ``_RELIEF_SLOPE`` times the diagonal of its bounding box
+stands off the map and is kept. Measured on synthetic scans: a person 0.15-0.2 m from a wall, seen
+along it, rises 0.27-0.4 m at slopes of 0.65-0.95 (a box seen obliquely, 0.3 m at 0.55); walls seen
+through a pose estimate drifting by 3 cm and 2 degrees rise at most 0.32 m, at slopes below 0.3
+wherever they rise 0.2 m, and at most 0.19 m where the slope exceeds 0.3.
 
 A lidar sees a round object from one side only, so the mean of its points lies in front of its
 centre: for beams evenly spread across a circle of radius R, by R*pi/4 toward the sensor. Each
@@ -34,6 +42,8 @@ _EIGHT = np.ones((3, 3), dtype=bool)
 _CLIP_WINDOW_BEAMS = 3.5   # one dropped-out beam between the cluster and its occluder still counts
 _CLIP_MARGIN_M = 0.10
 _CLIP_MARGIN_PER_M = 0.02
+_RELIEF_M = 0.2         # a component touching the map but rising this far off it ...
+_RELIEF_SLOPE = 0.4     # ... this steeply is an object beside the map, not a displaced wall
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -63,10 +73,12 @@ class ClusterResult:
 
 def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.ndarray,
                   angle_increment: float, link_m: float, min_points: int,
-                  dt: np.ndarray | None = None) -> ClusterResult:
+                  dt: np.ndarray | None = None, d_map: np.ndarray | None = None) -> ClusterResult:
     """Cluster the ``unexplained`` subset of ``points`` (N, 2); see the module doc.
 
-    ``dt`` (N,) are the points' measurement times relative to the scan reference time.
+    ``dt`` (N,) are the points' measurement times relative to the scan reference time; ``d_map``
+    (N,) their distances from the map's obstacles: with it, a component that stands up off the map
+    is kept although it touches mapped structure (see the module doc).
     """
     if not unexplained.any():
         return ClusterResult([], 0, 0)
@@ -91,6 +103,8 @@ def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.nda
 
     lu, pu = lp[unx], pts[unx]
     count = np.bincount(lu, minlength=nl + 1)
+    if d_map is not None and attached.any():
+        attached &= ~_stands_off(pu, lu, d_map[unexplained], nl)
     present = count > 0
     n_attached = int(np.count_nonzero(present & attached))
     keep = present & ~attached & (count >= min_points)
@@ -120,6 +134,23 @@ def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.nda
                         centroid=mean[j], dt=float(mdt[i]), range_m=float(dist[j]), los=u[j],
                         clipped=bool(clipped[i])) for i, j in enumerate(ids)]
     return ClusterResult(clusters, n_attached, n_small)
+
+
+def _stands_off(pu: np.ndarray, lu: np.ndarray, du: np.ndarray, nl: int) -> np.ndarray:
+    """Per label: do its points rise off the map by at least ``_RELIEF_M`` at a slope of at least
+    ``_RELIEF_SLOPE`` (the spread of their map distances over the diagonal of their bounding box)?"""
+    dmin = np.full(nl + 1, np.inf)
+    dmax = np.full(nl + 1, -np.inf)
+    np.minimum.at(dmin, lu, du)
+    np.maximum.at(dmax, lu, du)
+    lo = np.full((nl + 1, 2), np.inf)
+    hi = np.full((nl + 1, 2), -np.inf)
+    np.minimum.at(lo, lu, pu)
+    np.maximum.at(hi, lu, pu)
+    with np.errstate(invalid="ignore"):  # labels without unexplained points: inf - inf
+        span = dmax - dmin
+        diag = np.hypot(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
+        return (span >= _RELIEF_M) & (span >= _RELIEF_SLOPE * np.maximum(diag, 1e-6))
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

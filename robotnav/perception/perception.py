@@ -79,7 +79,7 @@ class Perception:
             self._static_field, pm, sp.sensor_map, r, np.where(near, d_map, 0.0),
             p.dynamic_threshold_m, p.dynamic_threshold_per_m, math.radians(p.heading_tolerance_deg))
         res = find_clusters(pm[near], unexplained[near], sp.sensor_map, sp.angle_increment,
-                            p.cluster_link_m, p.min_cluster_points, sp.dt[near])
+                            p.cluster_link_m, p.min_cluster_points, sp.dt[near], d_map[near])
         self.tracker.update(sp.t_ref, res.clusters)
         c = self._counters
         c["scans"] += 1

@@ -391,9 +391,12 @@ class Tracker:
         # twice that to become moving from or to a clipped view (its centre drifts as the
         # occluder's edge sweeps across the object)
         # and at least a multiple of its size: the centre of what the lidar sees of a standing
-        # object slides by up to about its radius as the robot walks round it (faces come and go)
-        extent = p.moving_min_displacement_per_radius * max(h[3] for h in hist)
-        need = np.maximum(max(p.moving_min_displacement_m, extent), p.moving_speed_mps * ages)
+        # object slides by up to about its radius as the robot walks round it (faces come and go),
+        # and by as much as its seen radius grew since (coming out from behind something)
+        radii = np.array([h[3] for h in hist])
+        r_max = float(radii.max())
+        extent = p.moving_min_displacement_per_radius * r_max + (r_max - radii)
+        need = np.maximum(np.maximum(p.moving_min_displacement_m, extent), p.moving_speed_mps * ages)
         if not s.moving:
             need = need * np.where([h[2] or hist[-1][2] for h in hist], _CLIPPED_MOVE_FACTOR, 1.0)
         k = int(np.argmax(dist / need))
