@@ -1,9 +1,10 @@
 """``robotnav bench perception``: one full perception step on a 720-beam scan.
 
-Scene: a 10 m x 8 m room, a box the map does not know, two moving circles (0.3 and 1.2 m/s), the
-robot driving and turning, 1 % range noise; scans are cast beforehand (not timed). Timed: the full
+Scene: a 10 m x 8 m room, two boxes the map does not know (one 0.18 m from a wall), two moving
+circles (0.3 and 1.2 m/s), the robot driving and turning, 1 % range noise; scans are cast beforehand (not timed). Timed: the full
 ``Perception.update`` (points, de-skew, layer update, explanation, clustering, tracking), its
-stages, and the costmap rebuild (merge + EDT, which runs only when the layer changed). Baseline,
+stages (clustering also without the test that keeps objects close to a wall apart from it, for
+its cost), and the costmap rebuild (merge + EDT, which runs only when the layer changed). Baseline,
 measured in the same run: the same layer update done the simple way, a Python loop over beams
 walking each beam's cells (Bresenham).
 """
@@ -34,7 +35,7 @@ TARGET_STEP_MS = 1.5
 
 def _scene(n_scans: int):
     static = sim.room()
-    world = sim.Scene(static, [sim.box(6.0, 5.5, 0.5, 0.5)],
+    world = sim.Scene(static, [sim.box(6.0, 5.5, 0.5, 0.5), sim.box(4.0, 0.48, 0.5, 0.4)],
                       [sim.walker(6.0, 1.0, 0.0, 0.3, 0.2), sim.walker(8.5, 4.5, -1.2, 0.0, 0.25)])
     rng = np.random.default_rng(7)
     twist = Twist2D(0.3, 0.0, 0.2)
@@ -129,7 +130,11 @@ def run(quick: bool) -> dict:
     unexpl = d_map > params.dynamic_threshold_m
     cluster_ms = median_ms(lambda: find_clusters(sp.points_map, unexpl, sp.sensor_map,
                                                  sp.angle_increment, params.cluster_link_m,
-                                                 params.min_cluster_points, sp.dt), repeat)
+                                                 params.min_cluster_points, sp.dt, d_map), repeat)
+    # the same without the test that keeps objects standing close to a wall (no d_map)
+    cluster_plain_ms = median_ms(lambda: find_clusters(sp.points_map, unexpl, sp.sensor_map,
+                                                       sp.angle_increment, params.cluster_link_m,
+                                                       params.min_cluster_points, sp.dt), repeat)
     clusters = find_clusters(sp.points_map, unexpl, sp.sensor_map, sp.angle_increment,
                              params.cluster_link_m, params.min_cluster_points, sp.dt).clusters
     tracker = Tracker(params)
@@ -157,6 +162,8 @@ def run(quick: bool) -> dict:
         "baseline_layer_update_ms": baseline_ms,
         "layer_speedup": baseline_ms / layer_ms if layer_ms > 0 else None,
         "clustering_ms": cluster_ms,
+        "clustering_without_wall_relief_ms": cluster_plain_ms,
+        "wall_relief_cost_ratio": cluster_ms / cluster_plain_ms if cluster_plain_ms > 0 else None,
         "tracking_ms": track_ms,
         "tracks": len(tracker),
         "costmap_rebuild_ms": rebuild_ms,
@@ -169,7 +176,8 @@ def run(quick: bool) -> dict:
     print(f"  scan -> points (de-skew)      {points_ms:.3f} ms")
     print(f"  layer update (vectorised)     {layer_ms:.3f} ms   baseline per-beam loop "
           f"{baseline_ms:.3f} ms   ratio x{out['layer_speedup']:.0f}")
-    print(f"  clustering                    {cluster_ms:.3f} ms")
+    print(f"  clustering                    {cluster_ms:.3f} ms   without the near-wall relief test "
+          f"{cluster_plain_ms:.3f} ms   ratio x{out['wall_relief_cost_ratio']:.2f}")
     print(f"  tracking ({len(tracker)} tracks)           {track_ms:.3f} ms")
     print(f"  costmap rebuild (merge + EDT, only when the layer changed, "
           f"{out['costmap_cells']} cells) {rebuild_ms:.3f} ms")
