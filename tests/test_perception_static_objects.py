@@ -131,3 +131,24 @@ def test_a_cluster_next_to_a_closer_return_two_and_a_half_beams_away_is_clipped(
     # and without the corner it is not
     alone = find_clusters(pts[:obj.size], unexplained[:obj.size], np.zeros(2), inc, 0.15, 3)
     assert len(alone.clusters) == 1 and not alone.clusters[0].clipped
+
+
+def test_a_part_seen_of_a_standing_box_does_not_move_its_track():
+    """Some scans see only part of a tracked box (the rest hidden or explained by the map): its
+    centre is 0.16 m off. That is no evidence of motion: the track stays below the moving speed
+    (0.25 m/s without the rule), no moving track."""
+    from robotnav.perception.clusters import Cluster
+    from robotnav.perception.tracking import Tracker
+
+    def seen(x, radius):
+        return Cluster(centre=np.array([x, 2.0]), radius=radius, count=30, centroid=np.array([x, 2.0]),
+                       range_m=3.0, los=np.array([1.0, 0.0]))
+
+    tracker = Tracker(PerceptionParams())
+    rng = np.random.default_rng(0)
+    for k in range(30):
+        part = {10: 2.16, 18: 2.16, 26: 2.16}.get(k)
+        c = seen(part, 0.12) if part else seen(2.0 + rng.normal(0.0, 0.02), 0.25)
+        tracker.update(0.1 * k, [c])
+        (tr,) = tracker.tracks()
+        assert tr.speed_mps < PerceptionParams().moving_speed_mps and not tr.moving, f"scan {k}: {tr}"

@@ -8,7 +8,9 @@ before the scan's reference time; its measurement model is ``z = position + dt *
 sweep of the revolution does not lag the tracks. Its noise grows with range; a cluster partly hidden
 behind something closer (``Cluster.clipped``) gets ``clipped_extra_std_m`` more across the line of
 sight and ``clipped_extra_radial_std_m`` along it (its visible part, hence its centre, changes as
-the occluder's edge sweeps across the object), and its radius is not used. A cluster holding the
+the occluder's edge sweeps across the object), and its radius is not used. A cluster seen smaller
+than its confirmed track gets the difference of the radii as more noise (its centre is off by up to
+that: part of it hidden or explained by the map). A cluster holding the
 predicted centres of two or more confirmed tracks is two objects seen as one: it updates none of
 them (they coast) and starts no track.
 
@@ -208,7 +210,11 @@ class Tracker:
         done = set()
         for ti, ci in pairs:
             s, c = self._tracks[ti], clusters[ci]
-            self._measure(s, t, np.asarray(c.centre, dtype=float), R[ci], _meas_h(c.dt),
+            # seen smaller than it is (part of it hidden or explained by the map): its seen centre
+            # is off by up to the difference
+            short = s.radius - c.radius if s.confirmed and not c.clipped else 0.0
+            Rc = R[ci] + np.eye(2) * short * short if short > 0 else R[ci]
+            self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt),
                           outside=ti in outside)
             s.hits += 1
             s.misses = 0
