@@ -21,6 +21,8 @@ import numpy as np
 
 from robotnav.core.types import Pose2D
 
+DRIVEN_PATH_RATE_HZ = 10.0  # rows of ``driven_path`` in the result: enough to recompute its shape
+
 
 def driven_path_metrics(xy: np.ndarray, distance_field) -> dict:
     """Turning points, total turn and max curvature of a driven path (the planning module's
@@ -148,6 +150,20 @@ class Recorder:
     def driven_xy(self) -> np.ndarray:
         return np.array(self.true_pose).reshape(-1, 3)[:, :2]
 
+    def driven_path(self, rate_hz: float = DRIVEN_PATH_RATE_HZ) -> list[list[float]]:
+        """The true path as ``[t_s, x_m, y_m, yaw_rad]`` rows at ``rate_hz`` (the kept window):
+        the first cycle at or after each multiple of ``1 / rate_hz`` from the first recorded one
+        (every cycle when the loop runs slower than that). JSON-ready, rounded to 0.1 mm / 1 µrad."""
+        if not self.t:
+            return []
+        t = np.array(self.t)
+        pose = np.array(self.true_pose).reshape(-1, 3)
+        tick = np.floor((t - t[0]) * rate_hz + 1e-6)
+        keep = np.ones(len(t), dtype=bool)
+        keep[1:] = tick[1:] != tick[:-1]
+        rows = np.column_stack([t[keep].round(6), pose[keep, :2].round(4), pose[keep, 2].round(6)])
+        return rows.tolist()
+
     def result(self) -> dict:
         xy = self.driven_xy()
         end = self.world.pose
@@ -167,6 +183,7 @@ class Recorder:
             "end_error_m": round(end_err, 6),
             "goal_tolerance_m": self.goal_tolerance_m,
             "end_pose": [round(end.x, 6), round(end.y, 6), round(end.yaw, 6)],
+            "driven_path": self.driven_path(),
         }
         if self.cycles > len(self.t):  # shape and tracking figures cover the kept window only
             out["history_cycles"] = len(self.t)
