@@ -19,7 +19,7 @@ from robotnav.core import resources
 from robotnav.navigation.params import NavMode
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-SCENARIOS = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "unmapped_box")
+SCENARIOS = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "corridor_oncoming", "unmapped_box")
 MODES: tuple[NavMode, ...] = ("astar", "improved", "dwa", "hybrid")
 OUT = ROOT / "out"
 
@@ -38,8 +38,8 @@ def _one(job: tuple[str, NavMode, int]) -> dict:
     sc = load_scenario(resources.resolve("scenario", scenario), cfg.geometry.footprint_radius_m)
     m = Mission(cfg, sc, seed=seed)
     r = m.run(build_sim_stack, mode=mode)
-    keep = ("scenario", "mode", "seed", "reached", "collisions", "turning_points", "max_curvature_inv_m",
-            "path_length_m", "time_s", "min_clearance_m", "end_error_m", "cycle_ms_p50", "cycle_ms_p99",
+    keep = ("scenario", "mode", "seed", "reached", "collisions", "turning_points", "total_turn_rad",
+            "max_curvature_inv_m", "path_length_m", "time_s", "min_clearance_m", "end_error_m", "cycle_ms_p50", "cycle_ms_p99",
             "overruns", "wall_s", "safety_stops", "stack_outcome", "loc_rmse_m")
     out = {k: r.get(k) for k in keep}
     out["xy"] = m.recorder.driven_xy()[::5].round(3).tolist()
@@ -63,6 +63,7 @@ def summarise(runs: list[dict]) -> dict:
                 "runs": len(rs), "reached": len(ok) / len(rs),
                 "collisions": sum(r["collisions"] for r in rs),
                 "turning_points": _mean([r["turning_points"] for r in ok]),
+                "total_turn_rad": _mean([r["total_turn_rad"] for r in ok]),
                 "max_curvature_inv_m": _mean([r["max_curvature_inv_m"] for r in ok]),
                 "path_length_m": _mean([r["path_length_m"] for r in ok]),
                 "time_s": _mean([r["time_s"] for r in ok]),
@@ -91,6 +92,9 @@ def targets(table: dict) -> dict:
     if both:
         tp_h = sum(table[f"{sc}/hybrid"]["turning_points"] for sc in both)
         tp_a = sum(table[f"{sc}/astar"]["turning_points"] for sc in both)
+        turn_h = sum(table[f"{sc}/hybrid"]["total_turn_rad"] for sc in both)
+        turn_a = sum(table[f"{sc}/astar"]["total_turn_rad"] for sc in both)
+        print(f"  summed over {', '.join(both)}: total turn hybrid {turn_h:.2f} rad, astar {turn_a:.2f} rad")
         len_h = sum(table[f"{sc}/hybrid"]["path_length_m"] for sc in both)
         len_a = sum(table[f"{sc}/astar"]["path_length_m"] for sc in both)
         checks[f"all scenarios: hybrid turning points {tp_h:.1f} <= 50% of astar {tp_a:.1f}"] = tp_h <= 0.5 * tp_a
@@ -106,13 +110,13 @@ def _fmt(v, spec=".2f"):
 
 
 def print_table(table: dict) -> None:
-    print("| scenario | mode | reached | collisions | turning points | smooth (max curvature 1/m) "
+    print("| scenario | mode | reached | collisions | turning points | total turn (rad) | smooth (max curvature 1/m) "
           "| path length (m) | time (s) | min clearance (m) | end error (cm) | cycle p50 / p99 (ms) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key, r in table.items():
         sc, mode = key.split("/")
         print(f"| {sc} | {mode} | {r['reached'] * 100:.0f}% | {r['collisions']} | {_fmt(r['turning_points'], '.1f')} "
-              f"| {_fmt(r['max_curvature_inv_m'], '.1f')} | {_fmt(r['path_length_m'])} | {_fmt(r['time_s'], '.1f')} "
+              f"| {_fmt(r['total_turn_rad'], '.2f')} | {_fmt(r['max_curvature_inv_m'], '.1f')} | {_fmt(r['path_length_m'])} | {_fmt(r['time_s'], '.1f')} "
               f"| {_fmt(r['min_clearance_m'], '.3f')} | {_fmt(r['end_error_m'] * 100, '.1f')} "
               f"| {_fmt(r['cycle_ms_p50'])} / {_fmt(r['cycle_ms_p99_max'])} |")
 
