@@ -158,7 +158,7 @@ def test_hybrid_drives_dwa_to_the_local_goal_on_the_path(make):
     nav = make("hybrid", controller=ctl)
     cmds = _run(nav, 3)
     call = ctl.calls[-1]
-    assert np.allclose(call.local_goal, [1.0 + 1.2, 2.0], atol=0.06)  # lookahead_m along the path
+    assert np.allclose(call.local_goal, [5.0, 2.0], atol=0.06)  # the next key point (Fig. 14), however far
     assert cmds[-1].local_goal == pytest.approx(tuple(call.local_goal))
     assert cmds[-1].twist == Twist2D(0.3, 0.05, 0.1)
     far = math.sqrt(2 * 0.5 * 1.0 * (4.0 - 0.05))  # slowing down for the goal: v^2 = 2 (a/2) d

@@ -21,6 +21,11 @@ dyob  the smallest gap (m) between the footprint and any dynamic obstacle's disc
       predicted at its velocity to the same time step, capped at ``dyob_cap_m``.
 velo  progress speed (m/s): how much nearer the goal the rollout ends, per second of horizon,
       floored at 0 (so overshooting a close goal earns nothing and the robot does not orbit it).
+smooth (not in the paper; weight ``epsilon_smooth``, 0 by default) how little a candidate changes
+      the previous command: the largest change among the candidates minus its own, the change
+      being |(vx, vy) - previous| + ``smooth_wz_scale_m`` x |wz - previous wz| (m/s). It keeps
+      the robot on the course it chose instead of re-deciding each cycle between near-equal
+      candidates, whose flicker shows as small lateral wiggles (turning points) of the path.
 
 ``normalise`` divides a term by its sum over the admissible candidates (eqs. 14-17).
 """
@@ -110,6 +115,16 @@ def velo(start_xy, end_x, end_y, goal_xy, horizon_s: float) -> np.ndarray:
     d0 = math.hypot(goal_xy[0] - start_xy[0], goal_xy[1] - start_xy[1])
     d1 = np.hypot(goal_xy[0] - end_x, goal_xy[1] - end_y)
     return np.maximum(d0 - d1, 0.0) / horizon_s
+
+
+def smooth(candidates: np.ndarray, previous, wz_scale_m: float, admissible: np.ndarray) -> np.ndarray:
+    """The smooth term per candidate (see the module docstring); zeros when there is no previous
+    command or no admissible candidate."""
+    if previous is None or not admissible.any():
+        return np.zeros(len(candidates))
+    change = (np.hypot(candidates[:, 0] - previous[0], candidates[:, 1] - previous[1])
+              + wz_scale_m * np.abs(candidates[:, 2] - previous[2]))
+    return np.maximum(float(change[admissible].max()) - change, 0.0)
 
 
 def normalise(term: np.ndarray, admissible: np.ndarray) -> np.ndarray:

@@ -46,6 +46,11 @@ One call of :meth:`DWAController.compute` is one control cycle:
    beta more clearance, a larger delta more room from moving obstacles, a larger gamma faster
    progress.
 
+A term not in the paper, off by default (``epsilon_smooth``): ``+ sigma*epsilon*smooth/sum(smooth)``,
+how little a candidate changes the previous command (:func:`robotnav.control.critics.smooth`).
+The dynamic window is centred on the measured velocity, which lags the command; this term keeps
+the robot on the course it chose rather than re-deciding between near-equal candidates each cycle.
+
 Yaw of a holonomic base: head measures the direction of travel (the rollout's chord), not the
 heading, so the base strafes when that is the shortest way. A share ``yaw_weight`` (0.3) of head
 asks the end heading to stay where it is (``yaw_mode: hold``, the default): the RPLidar sees all
@@ -183,6 +188,8 @@ class DWAController:
         self.fused = bool(fused)
         self._no_obstacles = np.zeros((0, 5), dtype=np.float32)
         self._no_coeffs = np.zeros((1, 4), dtype=np.float32)
+        # the last command chosen (vx, vy, wz): the smooth term's reference; None after a stop
+        self._previous: tuple[float, float, float] | None = None
 
     # -- velocity space (eqs. 10, 11) -------------------------------------------------------
     def candidates(self, velocity: Twist2D, speed_limit_mps: float | None = None) -> np.ndarray:
@@ -329,7 +336,11 @@ class DWAController:
         s_stob = w * p.beta_stob * critics.normalise(stob, admissible)
         s_dyob = w * p.delta_dyob * critics.normalise(dyob, admissible)
         s_velo = w * p.gamma_velo * critics.normalise(velo, admissible)
-        total = np.where(admissible, s_head + s_stob + s_dyob + s_velo, -np.inf)
+        total = s_head + s_stob + s_dyob + s_velo
+        if p.epsilon_smooth > 0:
+            smooth = critics.smooth(v, self._previous, p.smooth_wz_scale_m, admissible)
+            total = total + w * p.epsilon_smooth * critics.normalise(smooth, admissible)
+        total = np.where(admissible, total, -np.inf)
         scores = DWAScores(s_head, s_stob, s_dyob, s_velo, total)
         terms = DWATerms(head_dev_rad=dev, stob_m=stob, dyob_m=dyob, velo_mps=velo, clearance_m=min_clear,
                          free_dist_m=free_dist, brake_dist_m=brake_dist)
@@ -350,8 +361,13 @@ class DWAController:
             best = int(np.argmax(total))
             twist, ok = Twist2D(*v[best]), True
             reason = "ok (backing out of an obstacle)" if escaping else "ok"
+        self._previous = (twist.vx, twist.vy, twist.wz) if ok else None
         return DWAResult(twist=twist, ok=ok, reason=reason, candidates=v, scores=scores, terms=terms,
                          admissible=admissible, best_index=best, stats=stats, start=pose, times=self.times)
+
+    def reset(self) -> None:
+        """Forget the previous command (the smooth term's reference): a new goal, a recovery."""
+        self._previous = None
 
     # -- the compiled kernels (robotnav.control.fused) ---------------------------------------
     def _fused_clearance(self, window, px, py, sx, sy, threshold: float):
@@ -385,6 +401,7 @@ class DWAController:
         return gap.astype(float)
 
     def _stop(self, reason: str, stats: dict, pose: Pose2D) -> DWAResult:
+        self._previous = None
         z = np.zeros(0)
         return DWAResult(twist=Twist2D(), ok=False, reason=reason, candidates=np.zeros((0, 3)),
                          scores=DWAScores(z, z, z, z, z), terms=DWATerms(z, z, z, z, z, z, z),

@@ -1,9 +1,17 @@
 """Local goals from the key points of the global path (paper Fig. 14).
 
-The local goal is the next key point ahead of the robot; when that key point is farther than the
-lookahead distance, it is the point of the path at the lookahead distance ahead of the robot
-instead, so that DWA follows the (smoothed) path rather than cutting across. Key points advance as
-the robot passes them; the last local goal is the goal itself.
+The local goal is the next key point ahead of the robot, however far (the hybrid's default,
+``lookahead_m`` = inf: DWA heads straight for it, so the driven path is the key points' polyline
+and turns only where the plan turns). With a finite ``lookahead_m``, a key point farther than that
+is replaced by the point of the path at the lookahead distance ahead of the robot, so that DWA
+follows the (smoothed) path rather than cutting across; every bend of the smoothed path then
+becomes a turn of the driven one. Key points advance as the robot passes them; the last local goal
+is the goal itself.
+
+A smoother goal sequence (``blend_m`` > ``reached_m``): inside ``blend_m`` of the current key
+point the local goal slides along the next segment, reaching the next key point as the robot comes
+within ``reached_m``, so the direction to the local goal turns gradually (one rounded turn) instead
+of jumping when the key point is passed.
 """
 
 from __future__ import annotations
@@ -14,7 +22,8 @@ from robotnav.core.types import Path
 
 
 class LocalGoalSelector:
-    def __init__(self, path: Path, lookahead_m: float, reached_m: float, lookbehind_m: float = 0.5) -> None:
+    def __init__(self, path: Path, lookahead_m: float, reached_m: float, lookbehind_m: float = 0.5,
+                 blend_m: float = 0.0) -> None:
         pts = np.asarray(path.points, dtype=float)
         if len(pts) == 0:
             raise ValueError("empty path")
@@ -24,6 +33,7 @@ class LocalGoalSelector:
         self.lookahead_m = lookahead_m
         self.reached_m = reached_m
         self.lookbehind_m = lookbehind_m
+        self.blend_m = blend_m
         seg = np.diff(pts, axis=0)
         self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
@@ -87,6 +97,10 @@ class LocalGoalSelector:
                                    or self._kp_s[self._k] <= self._s):
             self._k += 1
         kp = self.key_points[self._k]
-        if np.hypot(*(kp - xy)) <= self.lookahead_m:
+        d = float(np.hypot(*(kp - xy)))
+        if d <= self.lookahead_m:
+            if self._k < n - 1 and d < self.blend_m and self.blend_m > self.reached_m:
+                f = min(max((self.blend_m - d) / (self.blend_m - self.reached_m), 0.0), 1.0)
+                return kp + f * (self.key_points[self._k + 1] - kp)
             return kp.copy()
         return self.point_at(self._s + self.lookahead_m)

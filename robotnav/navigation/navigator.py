@@ -247,7 +247,9 @@ class Navigator:
         self.path = outcome.path
         self.paths.add(outcome.path)
         p = self.p
-        self.selector = LocalGoalSelector(outcome.path, p.lookahead_m, p.key_point_reached_m, p.path_lookbehind_m)
+        lookahead = math.inf if p.local_goal == "key_point" else p.lookahead_m
+        self.selector = LocalGoalSelector(outcome.path, lookahead, p.key_point_reached_m, p.path_lookbehind_m,
+                                          blend_m=p.key_point_blend_m)
         self.selector.update((pose.x, pose.y))
         self.mode.on_path(outcome.path)
         self._progress_mark = self.selector.progress_m()

@@ -17,6 +17,23 @@ RecoveryName = Literal["clear", "spin", "backup", "replan"]
 
 
 @dataclasses.dataclass(frozen=True)
+class PassingParams:
+    """Section ``navigation.passing``: how the hybrid passes people head-on (:mod:`robotnav.navigation.passing`)."""
+
+    enabled: bool = True
+    lookahead_m: float = param(4.0, gt=0, le=50.0, doc="oncoming obstacles this far ahead along the path are considered")
+    min_speed_mps: float = param(0.15, ge=0, le=5.0, doc="an obstacle coming towards the robot at least this fast is oncoming")
+    gap_m: float = param(0.2, ge=0, le=5.0, doc="gap to leave between the footprint and a passing obstacle")
+    wall_clearance_m: float = param(0.06, ge=0, le=2.0, doc="clearance beyond the footprint kept from the static map while "
+                                    "keeping to one side (the field's distance to the nearest wall cell centre)")
+    goal_ahead_m: float = param(1.0, gt=0, le=10.0, doc="the shifted local goal lies this far ahead along the path")
+    speed_mps: float = param(0.3, gt=0, le=5.0, doc="speed cap while passing")
+    wait_speed_mps: float = param(0.05, ge=0, le=5.0, doc="speed cap when the room leaves less than gap_m")
+    probe_step_m: float = param(0.02, gt=0, le=1.0, doc="lateral spacing of the room probe")
+    max_offset_m: float = param(1.5, gt=0, le=10.0, doc="the largest lateral offset considered")
+
+
+@dataclasses.dataclass(frozen=True)
 class NavigationParams:
     mode: NavMode = "hybrid"
     # replanning
@@ -33,10 +50,16 @@ class NavigationParams:
                                           doc="the costmap check for blockage runs this often, not every cycle")
     history_paths: int = param(8, ge=1, le=1000, doc="recent plans kept for plots (bounded memory)")
     # local goal (paper Fig. 14)
-    lookahead_m: float = param(1.2, gt=0, le=20.0)
+    local_goal: Literal["key_point", "lookahead"] = param(
+        "key_point", doc="hybrid: the next key point of the path, however far (Fig. 14); lookahead: "
+        "a key point beyond lookahead_m is replaced by the path point lookahead_m ahead")
+    lookahead_m: float = param(1.2, gt=0, le=20.0, doc="local_goal lookahead (and the trackers' selector)")
     key_point_reached_m: float = param(0.35, gt=0, le=10.0)
+    key_point_blend_m: float = param(0.8, ge=0, le=10.0, doc="inside this of a key point the local goal "
+                                     "slides towards the next one (a rounded turn); <= key_point_reached_m: off")
     path_lookbehind_m: float = param(0.5, ge=0, le=20.0, doc="projection onto the path looks back at most this far "
                                      "behind the progress (never jump back along a looping path)")
+    passing: PassingParams = dataclasses.field(default_factory=PassingParams)
     # path tracker of the astar/improved modes
     tracker_lookahead_m: float = param(0.4, gt=0, le=20.0)
     tracker_preview_m: float = param(0.6, gt=0, le=20.0, doc="corners this far ahead slow the tracker down")
