@@ -26,6 +26,7 @@ import numpy as np
 from robotnav.core.types import ZERO_TWIST, Path, Pose2D, Twist2D
 from robotnav.navigation.local_goal import LocalGoalSelector
 from robotnav.navigation.params import NavigationParams, NavMode
+from robotnav.navigation.passing import PassingPolicy
 from robotnav.navigation.tracker import PurePursuit
 from robotnav.navigation.types import Goal, MotionLimits, WorldView
 
@@ -109,6 +110,12 @@ class HybridMode(Mode):
         super().__init__(params, controller=controller, limits=limits, holonomic=holonomic,
                          footprint_radius_m=footprint_radius_m)
         self._last_blocked_check_t = -math.inf
+        self.passing = PassingPolicy(params.passing, footprint_radius_m)
+
+    def new_goal(self) -> None:
+        reset = getattr(self.controller, "reset", None)
+        if reset is not None:
+            reset()  # the previous goal's last command is no reference for DWA's smooth term
 
     def planning_grid(self, static_grid: Any, view: WorldView) -> Any:
         return view.costmap
@@ -145,7 +152,14 @@ class HybridMode(Mode):
               selector: LocalGoalSelector | None, speed_limit_mps: float) -> ModeCommand:
         if selector is None:
             raise RuntimeError("hybrid mode drives along a path")
-        return self._dwa(pose, velocity, view, selector.update((pose.x, pose.y)), speed_limit_mps)
+        xy = np.array([pose.x, pose.y])
+        local = selector.update(xy)
+        d = self.passing.adjust(xy, selector, local, speed_limit_mps, view.moving_obstacles, view.static_field)
+        cmd = self._dwa(pose, velocity, view, d.local_goal, d.speed_limit_mps)
+        if d.passing and cmd.admissible:
+            why = "keeping to one side for an oncoming obstacle" if d.room_ok else "pulled over for an oncoming obstacle"
+            return dataclasses.replace(cmd, reason=why)
+        return cmd
 
 
 class PathTrackingMode(Mode):

@@ -1,0 +1,114 @@
+"""Passing people head-on: keep to one side of the path, slow down, pull over if need be.
+
+In a narrow corridor DWA alone treats an oncoming walker as something to get away from: every
+candidate that keeps to the path meets the walker's prediction, and the ones left are those that
+back off, so the robot retreats for metres in front of someone who would simply have walked past.
+People keep to one side and slow down; so does this.
+
+Each cycle, :meth:`PassingPolicy.adjust` looks at the tracked moving obstacles ``(x, y, vx, vy,
+radius)`` in the path's frame at the robot (``u`` along the path, ``n`` to its left):
+
+- **Oncoming**: ahead along the path (0 < along <= ``lookahead_m``) and coming towards the robot
+  (its speed along the path <= ``-min_speed_mps``) more than it moves across.
+- **In conflict**: its lateral offset from the path line is less than the sum of the two radii
+  and ``gap_m``: driving the path would pass it closer than ``gap_m``.
+
+For the nearest oncoming obstacle in conflict, the robot takes the side away from it (the right,
+``n`` negative, when it walks on the path line or to its left: keep right), at the lateral offset
+that leaves ``gap_m`` to it, but no farther out than the static map allows: every point of that
+line over the stretch ahead must keep ``wall_clearance_m`` beyond the footprint (the map's
+clearance field). The local goal moves to that offset ``goal_ahead_m`` along the path, so DWA
+strafes over while it drives on, and the speed is capped at ``speed_mps`` until the obstacle is
+past. When the room to that side is too small to leave ``gap_m``, the robot pulls over as far as
+the room goes and waits there (speed cap ``wait_speed_mps``) for the obstacle to pass: a robot
+out of the walker's lane is not run into, a robot backing away down the corridor is in it the
+whole time.
+
+It returns the local goal and speed cap unchanged when nothing is oncoming.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from robotnav.navigation.params import PassingParams
+
+
+@dataclasses.dataclass(frozen=True)
+class PassingDecision:
+    local_goal: np.ndarray
+    speed_limit_mps: float
+    passing: bool = False
+    offset_m: float = 0.0   # lateral offset of the local goal from the path (left positive)
+    room_ok: bool = True     # the side has room to leave gap_m
+
+
+class PassingPolicy:
+    def __init__(self, params: PassingParams, footprint_radius_m: float) -> None:
+        self.p = params
+        self.footprint_radius_m = float(footprint_radius_m)
+
+    def adjust(self, xy: np.ndarray, selector: Any, local_goal: np.ndarray, speed_limit_mps: float,
+               moving_obstacles: Sequence[tuple], static_field: Any) -> PassingDecision:
+        """The local goal and speed cap, kept or shifted to one side for an oncoming obstacle.
+
+        ``selector``: the path's :class:`~robotnav.navigation.local_goal.LocalGoalSelector`
+        (already updated this cycle); ``static_field``: clearance field with ``distance_at``."""
+        p = self.p
+        keep = PassingDecision(local_goal, speed_limit_mps)
+        if not p.enabled or not len(moving_obstacles):
+            return keep
+        s0 = selector.progress_m()
+        a, b = selector.point_at(s0), selector.point_at(s0 + 0.5)
+        u = b - a
+        norm = math.hypot(u[0], u[1])
+        if norm < 1e-6:
+            return keep
+        u = u / norm
+        n = np.array([-u[1], u[0]])
+        obs = np.asarray(moving_obstacles, dtype=float).reshape(-1, 5)
+        rel = obs[:, :2] - xy
+        along = rel @ u
+        lat = (obs[:, :2] - a) @ n
+        v_along = obs[:, 2:4] @ u
+        v_lat = obs[:, 2:4] @ n
+        reach = obs[:, 4] + self.footprint_radius_m + p.gap_m
+        oncoming = ((along > 0) & (along <= p.lookahead_m) & (v_along <= -p.min_speed_mps)
+                    & (np.abs(v_lat) < np.abs(v_along)))
+        conflict = oncoming & (np.abs(lat) < reach)
+        if not conflict.any():
+            return keep
+        i = int(np.flatnonzero(conflict)[np.argmin(along[conflict])])
+        side = 1.0 if lat[i] < -0.05 else -1.0  # away from it; keep right when it is central or left
+        want = lat[i] + side * reach[i]          # signed lateral offset that leaves gap_m
+        room = self._room(selector, s0, min(float(along[i]), p.lookahead_m), n, side, static_field)
+        offset = side * min(abs(want), room)  # |lat| < reach: want lies on `side`
+        room_ok = abs(want) <= room + 1e-9
+        goal = selector.point_at(s0 + p.goal_ahead_m) + n * offset
+        cap = min(speed_limit_mps, p.speed_mps if room_ok else p.wait_speed_mps)
+        return PassingDecision(goal, cap, passing=True, offset_m=float(offset), room_ok=room_ok)
+
+    def _room(self, selector: Any, s0: float, ahead_m: float, n: np.ndarray, side: float,
+              static_field: Any) -> float:
+        """How far (m) to ``side`` of the path the footprint keeps ``wall_clearance_m`` from the
+        static map over the next ``ahead_m`` of path (the smallest over the stretch)."""
+        p = self.p
+        if static_field is None:
+            return p.max_offset_m
+        s = s0 + np.arange(0.0, max(ahead_m, 0.0) + 1e-9, 0.25)
+        base = selector.points_at(s)                                   # (S, 2)
+        offs = np.arange(0.0, p.max_offset_m + 1e-9, p.probe_step_m)    # (L,)
+        pts = base[:, None, :] + side * offs[None, :, None] * n         # (S, L, 2)
+        free = (static_field.distance_at(pts.reshape(-1, 2)).reshape(len(s), len(offs))
+                >= self.footprint_radius_m + p.wall_clearance_m)
+        # contiguous from the path outwards: the first blocked offset ends the room on that probe
+        blocked = ~free
+        first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(offs))
+        last_free = first - 1
+        if (last_free < 0).any():
+            return 0.0
+        return float(offs[int(last_free.min())])
