@@ -21,11 +21,12 @@ dyob  the smallest gap (m) between the footprint and any dynamic obstacle's disc
       predicted at its velocity to the same time step, capped at ``dyob_cap_m``.
 velo  progress speed (m/s): how much nearer the goal the rollout ends, per second of horizon,
       floored at 0 (so overshooting a close goal earns nothing and the robot does not orbit it).
-smooth (not in the paper; weight ``epsilon_smooth``, 0 by default) how little a candidate changes
-      the previous command: the largest change among the candidates minus its own, the change
-      being |(vx, vy) - previous| + ``smooth_wz_scale_m`` x |wz - previous wz| (m/s). It keeps
-      the robot on the course it chose instead of re-deciding each cycle between near-equal
-      candidates, whose flicker shows as small lateral wiggles (turning points) of the path.
+smooth (not in the paper; weight ``epsilon_smooth``, 0 by default) pi minus the change (rad) of
+      the direction of travel (the rollout's chord, map frame) from the previous command's. Speed
+      changes cost nothing (the robot may brake or accelerate freely); a candidate that does not
+      translate, or no previous moving command, is neutral (pi/2). It keeps the robot on the course
+      it chose instead of re-deciding each cycle between near-equal candidates, whose flicker
+      shows as small lateral wiggles (turning points) of the driven path.
 
 ``normalise`` divides a term by its sum over the admissible candidates (eqs. 14-17).
 """
@@ -117,14 +118,14 @@ def velo(start_xy, end_x, end_y, goal_xy, horizon_s: float) -> np.ndarray:
     return np.maximum(d0 - d1, 0.0) / horizon_s
 
 
-def smooth(candidates: np.ndarray, previous, wz_scale_m: float, admissible: np.ndarray) -> np.ndarray:
-    """The smooth term per candidate (see the module docstring); zeros when there is no previous
-    command or no admissible candidate."""
-    if previous is None or not admissible.any():
-        return np.zeros(len(candidates))
-    change = (np.hypot(candidates[:, 0] - previous[0], candidates[:, 1] - previous[1])
-              + wz_scale_m * np.abs(candidates[:, 2] - previous[2]))
-    return np.maximum(float(change[admissible].max()) - change, 0.0)
+def smooth(chord_x: np.ndarray, chord_y: np.ndarray, previous_dir_rad: float | None) -> np.ndarray:
+    """The smooth term per candidate from the rollouts' chords (end minus start, map frame) and
+    the previous command's direction of travel (None: it did not translate)."""
+    moving = np.hypot(chord_x, chord_y) > 1e-6
+    if previous_dir_rad is None:
+        return np.full(len(chord_x), 0.5 * math.pi)
+    dev = np.abs(wrap_angle(np.arctan2(chord_y, chord_x) - previous_dir_rad))
+    return math.pi - np.where(moving, dev, 0.5 * math.pi)
 
 
 def normalise(term: np.ndarray, admissible: np.ndarray) -> np.ndarray:

@@ -47,9 +47,9 @@ One call of :meth:`DWAController.compute` is one control cycle:
    progress.
 
 A term not in the paper, off by default (``epsilon_smooth``): ``+ sigma*epsilon*smooth/sum(smooth)``,
-how little a candidate changes the previous command (:func:`robotnav.control.critics.smooth`).
-The dynamic window is centred on the measured velocity, which lags the command; this term keeps
-the robot on the course it chose rather than re-deciding between near-equal candidates each cycle.
+how little a candidate changes the direction of travel of the previous command
+(:func:`robotnav.control.critics.smooth`): it keeps the robot on the course it chose rather than
+re-deciding between near-equal candidates each cycle; speed changes cost nothing.
 
 Yaw of a holonomic base: head measures the direction of travel (the rollout's chord), not the
 heading, so the base strafes when that is the shortest way. A share ``yaw_weight`` (0.3) of head
@@ -188,8 +188,9 @@ class DWAController:
         self.fused = bool(fused)
         self._no_obstacles = np.zeros((0, 5), dtype=np.float32)
         self._no_coeffs = np.zeros((1, 4), dtype=np.float32)
-        # the last command chosen (vx, vy, wz): the smooth term's reference; None after a stop
-        self._previous: tuple[float, float, float] | None = None
+        # the direction of travel (map frame) of the last command: the smooth term's reference;
+        # None after a stop or a command that did not translate
+        self._previous: float | None = None
 
     # -- velocity space (eqs. 10, 11) -------------------------------------------------------
     def candidates(self, velocity: Twist2D, speed_limit_mps: float | None = None) -> np.ndarray:
@@ -338,7 +339,7 @@ class DWAController:
         s_velo = w * p.gamma_velo * critics.normalise(velo, admissible)
         total = s_head + s_stob + s_dyob + s_velo
         if p.epsilon_smooth > 0:
-            smooth = critics.smooth(v, self._previous, p.smooth_wz_scale_m, admissible)
+            smooth = critics.smooth(end_x - pose.x, end_y - pose.y, self._previous)
             total = total + w * p.epsilon_smooth * critics.normalise(smooth, admissible)
         total = np.where(admissible, total, -np.inf)
         scores = DWAScores(s_head, s_stob, s_dyob, s_velo, total)
@@ -361,7 +362,8 @@ class DWAController:
             best = int(np.argmax(total))
             twist, ok = Twist2D(*v[best]), True
             reason = "ok (backing out of an obstacle)" if escaping else "ok"
-        self._previous = (twist.vx, twist.vy, twist.wz) if ok else None
+        moved = ok and best >= 0 and math.hypot(twist.vx, twist.vy) > 0.02
+        self._previous = math.atan2(float(py[-1, best]), float(px[-1, best])) if moved else None
         return DWAResult(twist=twist, ok=ok, reason=reason, candidates=v, scores=scores, terms=terms,
                          admissible=admissible, best_index=best, stats=stats, start=pose, times=self.times)
 

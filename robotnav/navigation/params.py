@@ -24,13 +24,18 @@ class PassingParams:
     lookahead_m: float = param(4.0, gt=0, le=50.0, doc="oncoming obstacles this far ahead along the path are considered")
     min_speed_mps: float = param(0.15, ge=0, le=5.0, doc="an obstacle coming towards the robot at least this fast is oncoming")
     gap_m: float = param(0.2, ge=0, le=5.0, doc="gap to leave between the footprint and a passing obstacle")
-    wall_clearance_m: float = param(0.06, ge=0, le=2.0, doc="clearance beyond the footprint kept from the static map while "
+    wall_clearance_m: float = param(0.04, ge=0, le=2.0, doc="clearance beyond the footprint kept from the static map while "
                                     "keeping to one side (the field's distance to the nearest wall cell centre)")
     goal_ahead_m: float = param(1.0, gt=0, le=10.0, doc="the shifted local goal lies this far ahead along the path")
     speed_mps: float = param(0.3, gt=0, le=5.0, doc="speed cap while passing")
     wait_speed_mps: float = param(0.05, ge=0, le=5.0, doc="speed cap when the room leaves less than gap_m")
     probe_step_m: float = param(0.02, gt=0, le=1.0, doc="lateral spacing of the room probe")
     max_offset_m: float = param(1.5, gt=0, le=10.0, doc="the largest lateral offset considered")
+    narrow_width_m: float = param(1.2, ge=0, le=20.0, doc="a passage narrower than this: keep to the right "
+                                  "of the path (0: never)")
+    narrow_probe_m: float = param(3.0, gt=0, le=20.0, doc="the passage's width is its narrowest over this much path ahead")
+    narrow_goal_ahead_m: float = param(0.6, gt=0, le=20.0, doc="keeping right, the local goal lies this far ahead")
+    keep_right_max_m: float = param(0.4, ge=0, le=5.0, doc="keeping right, at most this far right of the path")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,10 @@ the room goes and waits there (speed cap ``wait_speed_mps``) for the obstacle to
 out of the walker's lane is not run into, a robot backing away down the corridor is in it the
 whole time.
 
-It returns the local goal and speed cap unchanged when nothing is oncoming.
+People are not always tracked (one walking close along a wall may look like part of it), so in
+a passage narrower than ``narrow_width_m`` the robot keeps to the right of its path anyway, as
+far as the room allows (at most ``keep_right_max_m``): whoever comes the other way finds their
+half of the corridor free. Otherwise the local goal and speed cap are returned unchanged.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class PassingPolicy:
     def __init__(self, params: PassingParams, footprint_radius_m: float) -> None:
         self.p = params
         self.footprint_radius_m = float(footprint_radius_m)
+        self._field: Any = None
 
     def adjust(self, xy: np.ndarray, selector: Any, local_goal: np.ndarray, speed_limit_mps: float,
                moving_obstacles: Sequence[tuple], static_field: Any) -> PassingDecision:
@@ -58,9 +62,10 @@ class PassingPolicy:
 
         ``selector``: the path's :class:`~robotnav.navigation.local_goal.LocalGoalSelector`
         (already updated this cycle); ``static_field``: clearance field with ``distance_at``."""
+        self._field = static_field
         p = self.p
         keep = PassingDecision(local_goal, speed_limit_mps)
-        if not p.enabled or not len(moving_obstacles):
+        if not p.enabled:
             return keep
         s0 = selector.progress_m()
         a, b = selector.point_at(s0), selector.point_at(s0 + 0.5)
@@ -70,6 +75,8 @@ class PassingPolicy:
             return keep
         u = u / norm
         n = np.array([-u[1], u[0]])
+        if not len(moving_obstacles):
+            return self._keep_right(selector, s0, n, keep)
         obs = np.asarray(moving_obstacles, dtype=float).reshape(-1, 5)
         rel = obs[:, :2] - xy
         along = rel @ u
@@ -81,7 +88,7 @@ class PassingPolicy:
                     & (np.abs(v_lat) < np.abs(v_along)))
         conflict = oncoming & (np.abs(lat) < reach)
         if not conflict.any():
-            return keep
+            return self._keep_right(selector, s0, n, keep)
         i = int(np.flatnonzero(conflict)[np.argmin(along[conflict])])
         side = 1.0 if lat[i] < -0.05 else -1.0  # away from it; keep right when it is central or left
         want = lat[i] + side * reach[i]          # signed lateral offset that leaves gap_m
@@ -91,6 +98,22 @@ class PassingPolicy:
         goal = selector.point_at(s0 + p.goal_ahead_m) + n * offset
         cap = min(speed_limit_mps, p.speed_mps if room_ok else p.wait_speed_mps)
         return PassingDecision(goal, cap, passing=True, offset_m=float(offset), room_ok=room_ok)
+
+    def _keep_right(self, selector: Any, s0: float, n: np.ndarray, keep: PassingDecision) -> PassingDecision:
+        """In a passage narrower than ``narrow_width_m`` over the next ``narrow_probe_m`` of
+        path, the local goal keeps to the right of the path by as much as the room allows (at most
+        ``keep_right_max_m``): whoever comes the other way (tracked or not) finds its half free."""
+        p = self.p
+        if p.narrow_width_m <= 0 or self._field is None:
+            return keep
+        right = self._room(selector, s0, p.narrow_probe_m, n, -1.0, self._field)
+        left = self._room(selector, s0, p.narrow_probe_m, n, 1.0, self._field)
+        width = left + right + 2.0 * (self.footprint_radius_m + p.wall_clearance_m)
+        if width >= p.narrow_width_m or right <= 0.0:
+            return keep
+        offset = -min(right, p.keep_right_max_m)
+        goal = selector.point_at(s0 + p.narrow_goal_ahead_m) + n * offset
+        return PassingDecision(goal, keep.speed_limit_mps, passing=False, offset_m=float(offset))
 
     def _room(self, selector: Any, s0: float, ahead_m: float, n: np.ndarray, side: float,
               static_field: Any) -> float:
