@@ -100,3 +100,14 @@ def test_cli_sim_writes_json_and_plot(tmp_path, capsys):
     assert KEYS <= set(data)
     assert data["seed"] == 2 and data["mode"] == "hybrid" and png.stat().st_size > 1000
     assert "reached" in capsys.readouterr().out
+    # the driven path at 10 Hz from the truth: enough to recompute the path figures
+    path = np.array(data["driven_path"])
+    assert path.shape[1] == 4 and len(path) == pytest.approx(data["time_s"] * 10, abs=2)
+    assert np.allclose(np.diff(path[:, 0]), 0.1, atol=0.026)  # every 0.1 s (on the 20 Hz cycle grid)
+    assert np.allclose(path[0, 1:], [1.0, 1.0, 0.0], atol=0.01) and np.allclose(path[-1, 1:], data["end_pose"], atol=0.03)
+    from robotnav.planning.metrics import path_length, trajectory_metrics
+
+    assert path_length(path[:, 1:3]) == pytest.approx(data["path_length_m"], rel=0.02)
+    m = trajectory_metrics(path[:, 1:3])
+    assert m.turning_points == data["turning_points"]
+    assert m.total_turn_rad == pytest.approx(data["total_turn_rad"], abs=0.05)
