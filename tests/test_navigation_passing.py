@@ -28,7 +28,8 @@ def straight_selector():
                              np.inf, 0.35)
 
 
-def _adjust(grid, walkers, params=PassingParams(), xy=(4.0, 2.0)):
+def _adjust(grid, walkers, params=None, xy=(4.0, 2.0)):
+    params = params or PassingParams()
     sel = straight_selector()
     xy = np.array(xy)
     local = sel.update(xy)
