@@ -35,6 +35,9 @@ loop:
 dwa:
   yaw_mode: face_goal           # drive facing the goal: forward is the fast axis (0.5 vs 0.4 m/s),
                                 # so a moving obstacle's lane is crossed sooner
+  beta_stob: 0.3                # issue 15: the paper's 0.7 and a 0.3 m cap pulled the robot off the
+  stob_cap_m: 0.05              # key-point lines at every corner (turning points); the collision test
+  epsilon_smooth: 0.3           # and eq. 12 keep it safe. A light term against changing direction.
 
 sim:                          # the simulated world's physics (robotnav sim only)
   physics_rate_hz: 100.0

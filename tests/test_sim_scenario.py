@@ -10,7 +10,7 @@ from robotnav.sim.scenario import load_scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCEN = ROOT / "config" / "scenarios"
-BUNDLED = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "unmapped_box")
+BUNDLED = ("lab_static", "lab_dynamic", "paper_trap", "corridor_crossing", "corridor_oncoming", "unmapped_box")
 
 
 @pytest.mark.parametrize("name", BUNDLED)

@@ -35,14 +35,14 @@ class DWAParams:
     samples_wz: int = param(9, ge=1, le=101)
     # evaluation weights, paper eq. 13 (alpha, beta, delta, gamma) and smoothing coefficient sigma
     alpha_head: float = param(0.7, ge=0, le=1000)
-    beta_stob: float = param(0.3, ge=0, le=1000)
+    beta_stob: float = param(0.7, ge=0, le=1000)
     delta_dyob: float = param(0.1, ge=0, le=1000)
     gamma_velo: float = param(0.1, ge=0, le=1000)
     sigma: float = param(1.0, gt=0, le=1000)
-    epsilon_smooth: float = param(0.3, ge=0, le=1000, doc="weight of the term that penalises the change of "
+    epsilon_smooth: float = param(0.0, ge=0, le=1000, doc="weight of the term that penalises the change of "
                                   "direction from the previous command (0: the paper's eq. 13 as written)")
     # shaping of the terms
-    stob_cap_m: float = param(0.05, gt=0, le=5.0, doc="static clearance beyond this (past the footprint) scores the same")
+    stob_cap_m: float = param(0.3, gt=0, le=5.0, doc="static clearance beyond this (past the footprint) scores the same")
     dyob_cap_m: float = param(1.5, gt=0, le=20.0, doc="dynamic clearance beyond this scores the same")
     yaw_weight: float = param(0.3, ge=0, le=1,
                               doc="holonomic: share of head given to the heading (see yaw_mode)")
