@@ -20,7 +20,7 @@ def test_bare_names_resolve_to_bundled_files_and_paths_are_kept(tmp_path):
     assert resources.resolve("scenario", "lab_static") == ROOT / "config/scenarios/lab_static.yaml"
     assert resources.resolve("mission", "lab_patrol") == ROOT / "config/missions/lab_patrol.yaml"
     assert str(resources.resolve("map", "some/dir/lab.yaml")) == "some/dir/lab.yaml"
-    with pytest.raises(UsageError, match=r"--map: no bundled map named 'labb' \(known: corridor, lab, maze"):
+    with pytest.raises(UsageError, match=r"--map: no bundled map named 'labb' \(known: corridor, corridor_1m, lab, maze"):
         resources.resolve("map", "labb", "--map")
 
 
