@@ -46,4 +46,5 @@ dwa:
   yaw_mode: face_goal   # drive forward towards the goal: faster than strafing (max_vy < max_vx)
   beta_stob: 0.3                # issue 15: the paper's 0.7 and a 0.3 m cap pulled the robot off the
   stob_cap_m: 0.05              # key-point lines at every corner (turning points); the collision test
-  epsilon_smooth: 0.3           # and eq. 12 keep it safe. A light term against changing direction.
+                                # and eq. 12 keep it safe. The direction-change term (epsilon_smooth)
+                                # stays off: at 0.3 it drove lab_dynamic seed 13 into a walker's turn.
