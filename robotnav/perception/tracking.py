@@ -8,7 +8,9 @@ before the scan's reference time; its measurement model is ``z = position + dt *
 sweep of the revolution does not lag the tracks. Its noise grows with range; a cluster partly hidden
 behind something closer (``Cluster.clipped``) gets ``clipped_extra_std_m`` more across the line of
 sight and ``clipped_extra_radial_std_m`` along it (its visible part, hence its centre, changes as
-the occluder's edge sweeps across the object), and its radius is not used. A cluster holding the
+the occluder's edge sweeps across the object), and its radius is not used. A cluster seen smaller
+than its confirmed track gets the difference of the radii as more noise (its centre is off by up to
+that: part of it hidden or explained by the map). A cluster holding the
 predicted centres of two or more confirmed tracks is two objects seen as one: it updates none of
 them (they coast) and starts no track.
 
@@ -158,9 +160,9 @@ class _TrackState:
         self.id, self.kf, self.born_t, self.t, self.t_upd = tid, kf, t, t, t
         self.hits, self.misses, self.confirmed, self.moving = 1, 0, p.confirm_hits <= 1, False
         self.radius = c.radius
-        # (time, filtered position, measured from a clipped cluster) of its updates
+        # (time, filtered position, measured from a clipped cluster, radius) of its updates
         self.history: collections.deque = collections.deque(
-            [(t, np.array(c.centre, dtype=float), c.clipped)])
+            [(t, np.array(c.centre, dtype=float), c.clipped, c.radius)])
         self.recent: collections.deque = collections.deque(maxlen=_WINDOW)  # the last updates
         self.x_upd, self.P_upd = kf.x.copy(), kf.P.copy()  # the state right after it
 
@@ -177,7 +179,8 @@ class Tracker:
         self._log_no_maneuver = float(np.log1p(-params.maneuver_prior))
         self.counters = {"tracks_born": 0, "tracks_confirmed": 0, "tracks_deleted": 0,
                          "assignments": 0, "maneuvers": 0,
-                         "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0}
+                         "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0,
+                         "clusters_fragment": 0}
 
     def _q(self, dt: float) -> np.ndarray:
         key = round(dt, 6)
@@ -207,13 +210,17 @@ class Tracker:
         done = set()
         for ti, ci in pairs:
             s, c = self._tracks[ti], clusters[ci]
-            self._measure(s, t, np.asarray(c.centre, dtype=float), R[ci], _meas_h(c.dt),
+            # seen smaller than it is (part of it hidden or explained by the map): its seen centre
+            # is off by up to the difference
+            short = s.radius - c.radius if s.confirmed and not c.clipped else 0.0
+            Rc = R[ci] + np.eye(2) * short * short if short > 0 else R[ci]
+            self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt),
                           outside=ti in outside)
             s.hits += 1
             s.misses = 0
             if not c.clipped:
                 s.radius += p.radius_smoothing * (c.radius - s.radius)
-            s.history.append((t, s.kf.x[:2].copy(), c.clipped))
+            s.history.append((t, s.kf.x[:2].copy(), c.clipped, s.radius if c.clipped else c.radius))
             while len(s.history) > 2 and t - s.history[1][0] >= p.moving_window_s:
                 s.history.popleft()
             done.add(ti)
@@ -233,11 +240,30 @@ class Tracker:
                 self._classify(s)
             survivors.append(s)
         taken = {ci for _, ci in pairs} | merged
-        for ci, c in enumerate(clusters):
-            if ci not in taken:
-                survivors.append(_TrackState(next(self._ids), t, c, p))
-                self.counters["tracks_born"] += 1
+        fresh = [ci for ci in range(len(clusters)) if ci not in taken]
+        for ci in self._fragments(fresh, clusters, survivors):
+            fresh.remove(ci)
+            self.counters["clusters_fragment"] += 1
+        for ci in fresh:
+            survivors.append(_TrackState(next(self._ids), t, clusters[ci], p))
+            self.counters["tracks_born"] += 1
         self._tracks = survivors
+
+    @staticmethod
+    def _fragments(fresh: list[int], clusters: list[Cluster], tracks: list[_TrackState]) -> list[int]:
+        """The clusters of ``fresh`` that overlap the disc of a confirmed track: a piece of that
+        object (it split, part of it hidden or explained), not a new one (two objects' discs do
+        not overlap); they start no track."""
+        conf = [s for s in tracks if s.confirmed]
+        if not fresh or not conf:
+            return []
+        xy = np.array([s.kf.x[:2] for s in conf])                             # (T, 2)
+        rad = np.array([s.radius for s in conf])
+        z = np.array([clusters[ci].centre for ci in fresh])                   # (F, 2)
+        rz = np.array([clusters[ci].radius for ci in fresh])
+        d = np.hypot(z[:, None, 0] - xy[None, :, 0], z[:, None, 1] - xy[None, :, 1])
+        hit = (d < rad[None, :] + rz[:, None]).any(axis=1)
+        return [ci for ci, h in zip(fresh, hit.tolist(), strict=True) if h]
 
     def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
                  outside: bool) -> None:
@@ -370,7 +396,13 @@ class Tracker:
         # how far it got from a position of the window, against what that position's age needs;
         # twice that to become moving from or to a clipped view (its centre drifts as the
         # occluder's edge sweeps across the object)
-        need = np.maximum(p.moving_min_displacement_m, p.moving_speed_mps * ages)
+        # and at least a multiple of its size: the centre of what the lidar sees of a standing
+        # object slides by up to about its radius as the robot walks round it (faces come and go),
+        # and by as much as its seen radius grew since (coming out from behind something)
+        radii = np.array([h[3] for h in hist])
+        r_max = float(radii.max())
+        extent = p.moving_min_displacement_per_radius * r_max + (r_max - radii)
+        need = np.maximum(np.maximum(p.moving_min_displacement_m, extent), p.moving_speed_mps * ages)
         if not s.moving:
             need = need * np.where([h[2] or hist[-1][2] for h in hist], _CLIPPED_MOVE_FACTOR, 1.0)
         k = int(np.argmax(dist / need))
