@@ -114,8 +114,8 @@ class Teleop:
                     break
         raise AssertionError(f"timed out holding {key!r} for {what}; screen:\n{self.text[-1500:]}")
 
-    def wait_exit(self, timeout_s=60.0):
-        """The process's exit status once it ends by itself (the quit key)."""
+    def _reap(self, timeout_s):
+        """The exit status once the process has ended within ``timeout_s``, else None."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             pid, status = os.waitpid(self.pid, os.WNOHANG)
@@ -125,7 +125,7 @@ class Teleop:
                 os.close(self.fd)
                 return os.waitstatus_to_exitcode(status)
             time.sleep(0.05)
-        raise AssertionError(f"did not exit within {timeout_s} s; screen:\n{self.text[-1500:]}")
+        return None
 
     def close(self, timeout_s=30.0):
         """Ctrl-C (SIGINT to the process, as the terminal sends it); the exit status."""
@@ -134,15 +134,9 @@ class Teleop:
                 os.kill(self.pid, signal.SIGINT)
             except ProcessLookupError:
                 pass
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                pid, status = os.waitpid(self.pid, os.WNOHANG)
-                if pid:
-                    self.pid = 0
-                    self._thread.join(timeout=5)
-                    os.close(self.fd)
-                    return os.waitstatus_to_exitcode(status)
-                time.sleep(0.05)
+            code = self._reap(timeout_s)
+            if code is not None:
+                return code
             os.kill(self.pid, signal.SIGKILL)
             os.waitpid(self.pid, 0)
             self.pid = 0
