@@ -97,7 +97,6 @@ def run(args) -> int:
     from robotnav.config import load_config
     from robotnav.core.errors import UsageError
     from robotnav.core.types import Pose2D
-    from robotnav.mapping import MappingParams
     from robotnav.runtime.mission_file import load_mission
     from robotnav.runtime.stack import MissionPlan, goals_from
 
@@ -117,11 +116,7 @@ def run(args) -> int:
         raise UsageError(f"--time-limit: expected a number > 0, got {args.time_limit}")
     mf = load_mission(args.mission) if args.mission else None
     init = Pose2D(*(args.initial_pose or (mf.initial_pose if mf is not None else None) or (0.0, 0.0, 0.0)))
-    overrides = {k: v for k, v in (("resolution_m", args.resolution), ("size_m", args.size)) if v is not None}
-    for k, v in overrides.items():
-        if not (v > 0 and math.isfinite(v)):
-            raise UsageError(f"--{k.split('_')[0]}: expected a number > 0, got {v}")
-    params = MappingParams(**overrides)
+    params = _mapping_params(args)
     if mf is None:
         return _run_teleop(args, cfg, init, params, out_yaml, partial_yaml)
     plan = MissionPlan(goals_from(mf.waypoints), False)
@@ -226,6 +221,18 @@ def _run_robot(cfg, args, init, plan, params):
     return stack
 
 
+def _mapping_params(args):
+    """The mapper's parameters with ``--resolution`` / ``--size`` applied (each a number > 0)."""
+    from robotnav.core.errors import UsageError
+    from robotnav.mapping import MappingParams
+
+    overrides = {k: v for k, v in (("resolution_m", args.resolution), ("size_m", args.size)) if v is not None}
+    for k, v in overrides.items():
+        if not (v > 0 and math.isfinite(v)):
+            raise UsageError(f"--{k.split('_')[0]}: expected a number > 0, got {v}")
+    return MappingParams(**overrides)
+
+
 def _run_teleop(args, cfg, init, params, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> int:
     """``--teleop``: the mapping stack, passive, driven by robotnav teleop's keys through its safety
     layer; the map is complete when the drive ends with the quit key."""
@@ -296,7 +303,6 @@ def _run_recording(args, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> 
 
     from robotnav.core.errors import UsageError
     from robotnav.core.types import Pose2D
-    from robotnav.mapping import MappingParams
     from robotnav.runtime.loop import Stages
     from robotnav.runtime.mapping_stack import build_mapping_stack
     from robotnav.runtime.stack import MissionPlan
@@ -316,10 +322,7 @@ def _run_recording(args, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> 
     meta, cycles = read_recording(src)
     cfg = load_replay_config(meta, args.config)
     init = Pose2D(*(args.initial_pose or meta.get("initial_pose") or (0.0, 0.0, 0.0)))
-    overrides = {k: v for k, v in (("resolution_m", args.resolution), ("size_m", args.size)) if v is not None}
-    for k, v in overrides.items():
-        if not (v > 0 and math.isfinite(v)):
-            raise UsageError(f"--{k.split('_')[0]}: expected a number > 0, got {v}")
+    params = _mapping_params(args)
     feed = ReplayFeed()
     drivers = Drivers(ReplayLidar(feed), ReplayImu(feed), ReplayMotors(feed))  # type: ignore[arg-type]
     it = iter(cycles)
@@ -328,7 +331,7 @@ def _run_recording(args, out_yaml: pathlib.Path, partial_yaml: pathlib.Path) -> 
         raise MappingFailed(f"--from: {src}: no recorded cycles, nothing mapped")
     t0 = float(first["t"])
     stack = build_mapping_stack(cfg, drivers, initial_pose=init, t0=t0, mission=MissionPlan(()),
-                                params=MappingParams(**overrides), deterministic=True, passive=True)
+                                params=params, deterministic=True, passive=True)
     stages = Stages(time.perf_counter, history=4096)
     next_t = t0
     cycles_read = 0
