@@ -3,6 +3,8 @@ stack believes the config; the config applies a calibration file where the stack
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import yaml
@@ -147,3 +149,31 @@ def test_the_mpu9250_driver_applies_the_configs_calibration():
             clock.advance(0.01)
             out += imu.read_samples()
     assert out and out[-1].gyro == pytest.approx([0.0, 0.0, 0.0], abs=1e-3)
+
+
+def test_the_mpu9250_applies_a_base_link_calibration_after_a_tilted_mount():
+    # `robotnav calibrate imu` measures in base_link; a chip mounted upside down and turned must
+    # have those terms applied after its mount rotation, not in the chip's frame.
+    from scipy.spatial.transform import Rotation
+
+    from drivers.imu import registers as R
+    from drivers.imu.fake_smbus import ConstantMotion, FakeMpu9250
+    from drivers.imu.mpu9250 import Mpu9250
+
+    mount = (math.pi, 0.0, math.pi / 2)
+    rot = Rotation.from_euler("xyz", mount).as_matrix()  # chip -> base_link
+    bias_b, offset_b = np.array([0.01, -0.02, 0.03]), np.array([0.2, -0.1, 0.05])
+    true_gyro_b, true_accel_b = np.array([0.0, 0.0, 0.3]), np.array([0.0, 0.0, R.GRAVITY_MPS2])
+    clock = SimClock()
+    bus = FakeMpu9250(ConstantMotion(accel=rot.T @ (true_accel_b + offset_b), gyro=rot.T @ (true_gyro_b + bias_b),
+                                     mag=None), clock=clock)
+    cal = ImuCalibration(gyro_bias_radps=tuple(bias_b), accel_offset_mps2=tuple(offset_b))
+    imu = Mpu9250(Mpu9250.Params(reset_wait_s=0.0, mount_rpy_rad=mount),
+                  DriverDeps(clock, smbus=bus, threaded=False, imu_calibration=cal))
+    with imu:
+        out = []
+        for _ in range(3):
+            clock.advance(0.01)
+            out += imu.read_samples()
+    assert out and out[-1].gyro == pytest.approx(true_gyro_b, abs=2e-3)
+    assert out[-1].accel == pytest.approx(true_accel_b, abs=0.02)

@@ -12,8 +12,10 @@ The SMBus object is injected (``Mpu9250(params, DriverDeps(clock, smbus=fake))``
   ST1 through ST2, and samples with HOFL (overflow) are dropped. Its axes are turned into the
   accel/gyro frame (x↔y swapped, z negated). A sample carries ``mag`` only when a fresh
   measurement was read (None otherwise), so no reading is counted twice.
-* **Output**: SI units (m/s², rad/s, T), calibrated (:mod:`drivers.imu.calibration`), then rotated
-  into base_link by ``mount_rpy_rad``.
+* **Output**: SI units (m/s², rad/s, T), rotated into base_link by ``mount_rpy_rad`` and
+  calibrated (:mod:`drivers.imu.calibration`): a ``calibration_file``'s terms are in the chip's
+  frame and applied before the rotation; the config's calibration section (``robotnav calibrate
+  imu``, measured on the robot) is in base_link and applied after it.
 * **Sampling**: a thread at ``rate_hz`` (timestamps from the injected clock). With
   ``DriverDeps(threaded=False)`` the driver samples on demand instead (one sample per period of the clock,
   when a getter is called): deterministic tests and single-threaded simulation.
@@ -81,10 +83,14 @@ class Mpu9250(Imu):
         self._bus: SMBusLike | None = deps.smbus
         self._owns_bus = deps.smbus is None
         self.threaded = deps.threaded
-        # the config's calibration section (robotnav calibrate imu) wins over calibration_file
+        # Two frames of calibration. The config's calibration section (robotnav calibrate imu) is
+        # measured in base_link and applied after the mount rotation; it wins over
+        # ``calibration_file``, whose terms are in the chip's frame and applied before it.
         self.calibration: ImuCalibration = (deps.imu_calibration if deps.imu_calibration is not None
                                             else load_calibration(params.calibration_file)
                                             if params.calibration_file else NO_CALIBRATION)
+        self.calibration_frame: Literal["chip", "base_link"] = (
+            "base_link" if deps.imu_calibration is not None else "chip")
         from scipy.spatial.transform import Rotation  # here: importing the driver stays cheap
 
         self._rot = Rotation.from_euler("xyz", params.mount_rpy_rad).as_matrix()  # chip → base_link
@@ -333,15 +339,19 @@ class Mpu9250(Imu):
                 raise _Reinitialised()
         raw = self._i2c().read_i2c_block_data(self.params.address, R.ACCEL_XOUT_H, R.DATA_LEN)
         v = np.frombuffer(bytes(raw), dtype=">i2").astype(float)
-        accel = self.calibration.accel(v[0:3] * self._a_scale)
-        gyro = self.calibration.gyro(v[4:7] * self._g_scale)
+        accel, gyro = v[0:3] * self._a_scale, v[4:7] * self._g_scale
         self.temperature_c = v[3] / R.TEMP_LSB_PER_C + R.TEMP_OFFSET_C
         mag = self._read_mag() if self.has_magnetometer else None
         if self._reinitialised:
             raise _Reinitialised()
-        if mag is not None:
-            mag = self._rot @ self.calibration.mag(mag)
-        return ImuSample(stamp=now, accel=self._rot @ accel, gyro=self._rot @ gyro, mag=mag)
+        cal, rot = self.calibration, self._rot
+        if self.calibration_frame == "chip":
+            accel, gyro = rot @ cal.accel(accel), rot @ cal.gyro(gyro)
+            mag = None if mag is None else rot @ cal.mag(mag)
+        else:
+            accel, gyro = cal.accel(rot @ accel), cal.gyro(rot @ gyro)
+            mag = None if mag is None else cal.mag(rot @ mag)
+        return ImuSample(stamp=now, accel=accel, gyro=gyro, mag=mag)
 
     def _read_mag(self) -> np.ndarray | None:
         """A fresh magnetometer reading in the accel/gyro frame (T), or None."""
