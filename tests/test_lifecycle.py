@@ -139,6 +139,46 @@ def test_a_closer_that_hangs_cannot_keep_the_process_alive():
     assert "still closing (a stuck driver)" in err and "exiting now" in err
 
 
+def test_a_stop_signal_that_lands_where_python_drops_the_exception_still_unwinds_start_up():
+    # an import's module-lock weakref callback is where a Ctrl-C during loading was lost: the
+    # handler's StopRequested is raised inside the callback, which Python drops ("Exception
+    # ignored ... Traceback"), and start-up went on until the hard exit
+    code = """
+    import logging, os, signal, sys, time, weakref
+    from robotnav.runtime.lifecycle import Lifecycle
+    logging.basicConfig(level=logging.INFO)
+
+    class Obj:
+        pass
+
+    def callback(_ref):
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(200000):  # the Python handler runs here, inside the callback
+            pass
+
+    def run():
+        with Lifecycle("child", hard_exit_after_s=60.0) as lc:
+            lc.on_stop(lambda: print("motors stopped", flush=True))
+            o = Obj()
+            ref = weakref.ref(o, callback)
+            del o
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 30:  # start-up work
+                time.sleep(0.01)
+            print("start-up went on", flush=True)
+            return 5
+        return lc.exit_status
+
+    sys.exit(run())
+    """
+    p = _spawn(code)
+    out, err = p.communicate(timeout=BOUND_S + 40)
+    assert p.returncode == 0, err
+    assert "motors stopped" in out and "start-up went on" not in out, out
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert "stopped (SIGTERM during start-up)" in err and "also received" not in err, err
+
+
 def test_the_stop_flag_wakes_a_waiter_in_another_thread_and_stays_set():
     flag = StopFlag()
     woke = threading.Event()

@@ -19,7 +19,11 @@ What it guarantees:
 * **Signals**: SIGINT, SIGTERM, SIGHUP and SIGQUIT (:data:`STOP_SIGNALS`) all take the same path.
   During start-up (config, imports, numba, forking the planner, opening drivers) the handler
   raises :class:`StopRequested` in the main thread, which unwinds start-up like a Ctrl-C would and
-  is swallowed by the ``with`` (exit status 0). Once :meth:`Lifecycle.running` was called, the
+  is swallowed by the ``with`` (exit status 0). Python drops an exception raised where it cannot
+  propagate (a weakref callback of the import machinery, a ``__del__``) and reports it as
+  "Exception ignored": the lifecycle catches that report for its own exception, says nothing, and
+  has the guard thread deliver the signal to the main thread once more, so start-up still unwinds
+  at once. Once :meth:`Lifecycle.running` was called, the
   handler only sets :attr:`Lifecycle.stop`, a :class:`StopFlag` the control loop sleeps on, so the
   loop ends after the current cycle however slow its rate.
 * **Motors first**: the callbacks given to :meth:`Lifecycle.on_stop` run once, as soon as a stop
@@ -155,6 +159,10 @@ class Lifecycle:
         os.set_blocking(self._wake_w, False)
         self._old_wakeup_fd = -1
         self._seen: list[str] = []  # stop signals, in the order the Python handler saw them
+        self._lost = threading.Event()  # a StopRequested was raised where Python drops it
+        self._redeliver = False         # the next handler call is the guard's re-delivery
+        self._in_exit = False
+        self._old_unraisablehook = sys.unraisablehook
 
     # setup -----------------------------------------------------------------------------------
     def __enter__(self) -> Lifecycle:
@@ -164,6 +172,8 @@ class Lifecycle:
         for s in self.signals:
             self._old_handlers[s] = signal.signal(s, self._on_signal)
         self._old_wakeup_fd = signal.set_wakeup_fd(self._wake_w, warn_on_full_buffer=False)
+        self._old_unraisablehook = sys.unraisablehook
+        sys.unraisablehook = self._unraisable
         self._guard = threading.Thread(target=self._guard_run, name="lifecycle-guard", daemon=True)
         self._guard.start()
         return self
@@ -205,6 +215,11 @@ class Lifecycle:
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         name = signal.Signals(signum).name
+        if self._redeliver:  # the guard's second delivery of a signal whose raise was dropped
+            self._redeliver = False
+            if not self._in_exit:
+                raise StopRequested(name)
+            return
         self._seen.append(name)
         if len(self._seen) > 1 or self._phase == "stopping":
             return  # already on the way out
@@ -212,6 +227,31 @@ class Lifecycle:
         if self._phase == "starting":
             self._phase = "stopping"
             raise StopRequested(name)
+
+    def _unraisable(self, unraisable: "sys.UnraisableHookArgs") -> None:
+        """Python dropped an exception it could not propagate: ours means start-up goes on
+        unaware of the stop, so the guard delivers the signal again; others are reported as usual."""
+        if isinstance(unraisable.exc_value, StopRequested):
+            self._lost.set()
+            return
+        self._old_unraisablehook(unraisable)
+
+    def _redeliver_lost(self, deadline: float | None) -> bool:
+        """Until closing is done (True) or ``deadline`` (False): whenever the handler's
+        StopRequested was dropped before start-up unwound, deliver the signal to the main thread
+        again (the handler raises once more, now in ordinary code)."""
+        while True:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return self._done.is_set()
+            if self._done.wait(0.02 if left is None else min(0.02, left)):
+                return True
+            if self._lost.is_set() and not self._in_exit and self.signal_name is not None:
+                self._lost.clear()
+                self._redeliver = True
+                ident = threading.main_thread().ident
+                if ident is not None:
+                    signal.pthread_kill(ident, signal.Signals[self.signal_name])
 
     # the guard thread ------------------------------------------------------------------------
     def _wait_for_stop(self) -> None:
@@ -239,10 +279,8 @@ class Lifecycle:
         if self._stop_requested_at is None:
             self._stop_requested_at = time.monotonic()
         self._run_stoppers()
-        if self.hard_exit_after_s is None:
-            return
-        left = self._stop_requested_at + self.hard_exit_after_s - time.monotonic()
-        if self._done.wait(max(0.0, left)):
+        deadline = None if self.hard_exit_after_s is None else self._stop_requested_at + self.hard_exit_after_s
+        if self._redeliver_lost(deadline) or deadline is None:
             return
         status = 1 if self.failed else 0
         self.log.error("%s: still closing (%s) %.1f s after the stop was asked for: exiting now (status %d)",
@@ -275,6 +313,7 @@ class Lifecycle:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> bool:
         stopped_in_startup = exc_type is not None and issubclass(exc_type, StopRequested)
+        self._in_exit = True
         self._phase = "stopping"
         if exc_type is None or stopped_in_startup:
             self.why = self.stop.reason or self.signal_name or "finished"
@@ -312,6 +351,8 @@ class Lifecycle:
             _flush_logs()
             os._exit(0)
         signal.set_wakeup_fd(self._old_wakeup_fd)
+        if sys.unraisablehook == self._unraisable:
+            sys.unraisablehook = self._old_unraisablehook
         for s, h in self._old_handlers.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)  # type: ignore[arg-type]
         self._old_handlers.clear()
