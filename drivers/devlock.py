@@ -5,7 +5,9 @@ exits, however it exits: no stale lock files to clean up after a crash.
 
 * A **serial port** is locked on the port itself, as pyserial's ``exclusive=True`` does
   (:func:`open_serial`), so a second robotnav, a second probe or any other program that opens
-  the port exclusively is refused.
+  the port exclusively is refused. A driver that closes and reopens its port to recover (a link
+  timeout, a garbled reply) also holds a lock file for the port (:func:`claim_serial`) for its
+  whole session, so another robotnav cannot take the port in the gap.
 * An **I2C device** shares its bus with others, so it is claimed per bus and address with a lock
   file (:func:`claim_i2c`) in a lock directory (``/run/lock`` when writable, else the system's
   temporary directory).
@@ -153,6 +155,15 @@ def lock_dir(configured: str | os.PathLike[str] | None = None) -> pathlib.Path:
     if os.path.isdir(DEFAULT_LOCK_DIR) and os.access(DEFAULT_LOCK_DIR, os.W_OK | os.X_OK):
         return pathlib.Path(DEFAULT_LOCK_DIR)
     return pathlib.Path(tempfile.gettempdir())
+
+
+def claim_serial(what: str, port: str, directory: str | os.PathLike[str] | None = None) -> FileLock:
+    """Claim serial ``port`` for this process across reopenings (DeviceBusy if another has it).
+
+    The lock file is named after the port's real path, so a by-id symlink and the tty it points
+    at are one claim."""
+    name = os.path.realpath(port).strip("/").replace("/", "_") or "root"
+    return FileLock(lock_dir(directory) / f"robotnav-serial-{name}.lock", what, port).acquire()
 
 
 def claim_i2c(what: str, bus: int, address: int, directory: str | os.PathLike[str] | None = None) -> FileLock:

@@ -60,7 +60,12 @@ class Transport(ABC):
 
     @abstractmethod
     def disconnect(self) -> None:
-        """Close (idempotent; never raises)."""
+        """Close (idempotent; never raises). The link reconnects after this."""
+
+    def release(self) -> None:
+        """Close for good: the end of the session (idempotent; never raises). A transport that
+        holds the device across reconnects gives it up here."""
+        self.disconnect()
 
     @abstractmethod
     def send(self, messages: Sequence[tuple[int, bytes]]) -> None:
@@ -206,7 +211,7 @@ class HostLink:
             self.transport.connect()
             self._handshake()
         except BaseException:
-            self.transport.disconnect()
+            self.transport.release()
             raise
         self._thread = threading.Thread(target=self._run, name=f"mcu-link {self.transport.name}", daemon=True)
         self._thread.start()
@@ -222,7 +227,7 @@ class HostLink:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        self.transport.disconnect()
+        self.transport.release()
         self._up = False
 
     @property

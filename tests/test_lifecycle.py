@@ -291,6 +291,60 @@ def test_a_second_opener_of_a_serial_port_is_refused_naming_the_holder():
         os.close(slave)
 
 
+def test_a_motor_port_stays_claimed_while_its_link_reconnects():
+    # a link timeout closes the port and reopens it after a backoff: a probe in that gap took the
+    # running robot's motor port (found on a loaded machine by test_lifecycle_run)
+    from drivers.devlock import claim_serial
+    from drivers.motors.mcu_serial import SerialTransport
+
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    t = SerialTransport(path, 115200)
+    try:
+        t.connect()
+        t.disconnect()  # what the link does when it goes down, before reconnecting
+        probe = subprocess.run([sys.executable, "-m", "robotnav", "probe", "motors", "--port", path],
+                               cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=BOUND_S)
+        assert probe.returncode == 2, probe.stderr
+        assert f"motors: {path} is in use by process {os.getpid()}" in probe.stderr, probe.stderr
+        t.connect()  # our own reconnect is not refused
+        t.release()  # the end of the session gives the port up
+        claim_serial("probe", path).release()
+    finally:
+        t.release()
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_forked_child_gives_up_the_device_claims_it_inherited(tmp_path):
+    # a fork shares the claim's open file description: a planner child keeping it would hold the
+    # port after the robot released it
+    code = f"""
+    import os, time
+    from drivers.devlock import DeviceBusy, claim_serial
+    from robotnav.navigation.plan_process import close_inherited_devices
+    claim = claim_serial("motors", "/dev/null", {str(tmp_path)!r})
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        close_inherited_devices(keep=(w,))
+        os.write(w, b"!")
+        time.sleep(30)
+        os._exit(0)
+    os.read(r, 1)
+    claim.release()
+    try:
+        claim_serial("probe", "/dev/null", {str(tmp_path)!r}).release()
+        print("free", flush=True)
+    except DeviceBusy as e:
+        print("held:", e, flush=True)
+    os.kill(pid, 9)
+    """
+    p = _spawn(code)
+    out, err = p.communicate(timeout=BOUND_S)
+    assert out.strip() == "free", (out, err)
+
+
 def test_the_imu_claims_its_bus_address(tmp_path, monkeypatch):
     import smbus2
 

@@ -189,7 +189,8 @@ def die_with_parent(parent_pid: int) -> bool:
 
 
 def close_inherited_devices(keep: tuple[int, ...] = ()) -> int:
-    """Close the character devices (serial ports, ptys, I2C buses) a forked child inherited.
+    """Close the character devices (serial ports, ptys, I2C buses) and the device claims
+    (``robotnav-*.lock`` files, :mod:`drivers.devlock`) a forked child inherited.
 
     A fork shares the parent's open file descriptions, flock locks included: a child holding the
     motor MCU's serial port keeps its exclusive lock after the parent closes the port, and the
@@ -207,12 +208,20 @@ def close_inherited_devices(keep: tuple[int, ...] = ()) -> int:
         if fd <= 2 or fd in keep:
             continue
         try:
-            if stat.S_ISCHR(os.fstat(fd).st_mode):
+            if stat.S_ISCHR(os.fstat(fd).st_mode) or _is_device_claim(fd):
                 os.close(fd)
                 closed += 1
         except OSError:  # the listing's own descriptor, already gone
             pass
     return closed
+
+
+def _is_device_claim(fd: int) -> bool:
+    try:
+        name = os.path.basename(os.readlink(f"/proc/self/fd/{fd}"))
+    except OSError:
+        return False
+    return name.startswith("robotnav-") and name.endswith(".lock")
 
 
 def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | None = None) -> None:
