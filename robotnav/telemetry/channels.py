@@ -4,7 +4,7 @@ Foxglove schemas (protobuf, from ``foxglove-sdk``) where Foxglove has one, JSON 
 all in ROS frames: ``map`` (the static map's frame), ``odom`` (identity to ``map``: the EKF
 estimates the pose in the map frame directly), ``base_link`` and ``laser``. ``/robotnav/cycle``
 and ``/robotnav/meta`` carry the exact inputs and the run's set-up for ``robotnav replay``.
-Encoding happens on the telemetry writer thread, never on the control thread.
+Encoding happens in the telemetry writer process, never on the control thread.
 """
 
 from __future__ import annotations
@@ -118,7 +118,8 @@ def twist_dict(tw: Any) -> dict[str, float]:
 # ------------------------------------------------------------------------------------------------
 @dataclasses.dataclass
 class Snapshot:
-    """One cycle, as references taken on the control thread (nothing encoded yet)."""
+    """One cycle, as references and raw values taken on the control thread (nothing encoded yet;
+    pickled to the writer process)."""
 
     t: float
     inputs: Any                      # taps.RawInputs
@@ -133,8 +134,9 @@ class Snapshot:
     safety_cause: str
     stops: dict[str, int]
     local_goal: tuple[float, float] | None
-    path: Any                        # Path | None (encoded when it changes)
-    tracks: list
+    path: np.ndarray | None          # the plan's (N, 2) points when it changed, else None
+    tracks: np.ndarray               # (K, 5) x, y, vx, vy, radius of the tracked obstacles
+    track_ids: list[int]
     dwa: Any                         # taps.DwaSnapshot | None
     costmap: tuple[np.ndarray, float, Pose2D] | None
     truth_pose: Pose2D | None
@@ -201,7 +203,7 @@ def encode_cycle(s: Snapshot, *, new_path: bool, dwa_top: int = 5) -> Iterator[t
             "yaw_std_rad": float(math.sqrt(max(0.0, c[2, 2]))), "healthy": s.healthy,
             "reason": s.health_reason}).encode()
     if new_path and s.path is not None:
-        pts = np.asarray(s.path.points)
+        pts = np.asarray(s.path)
         yield "/plan", fm.PosesInFrame(timestamp=stamp, frame_id=MAP,
                                        poses=[fpose(x, y, 0.0) for x, y in pts]).encode()
     if s.local_goal is not None:
@@ -209,7 +211,7 @@ def encode_cycle(s: Snapshot, *, new_path: bool, dwa_top: int = 5) -> Iterator[t
         yield "/local_goal", fm.PoseInFrame(timestamp=stamp, frame_id=MAP, pose=fpose(gx, gy, 0.0)).encode()
     if s.dwa is not None:
         yield "/dwa", _dwa_scene(s.dwa, stamp, dwa_top).encode()
-    yield "/tracks", _tracks_scene(s.tracks, stamp).encode()
+    yield "/tracks", _obstacles_scene(s.tracks, stamp, "track", color(0.9, 0.1, 0.1, 0.6), s.track_ids).encode()
     if s.costmap is not None:
         occ, res, origin = s.costmap
         yield "/costmap", grid_msg(t, occ, res, origin).encode()
@@ -253,12 +255,6 @@ def _dwa_scene(d: Any, stamp: fm.Timestamp, top: int) -> fm.SceneUpdate:
                     color=color(0.1, 0.8, 0.2) if best else color(0.3, 0.5, 1.0, 0.5)))
     ent = fm.SceneEntity(timestamp=stamp, frame_id=MAP, id="dwa", lines=lines)
     return fm.SceneUpdate(entities=[ent])
-
-
-def _tracks_scene(tracks: list, stamp: fm.Timestamp) -> fm.SceneUpdate:
-    rows = np.array([[tr.position[0], tr.position[1], tr.velocity[0], tr.velocity[1], tr.radius]
-                     for tr in tracks], dtype=float).reshape(-1, 5)
-    return _obstacles_scene(rows, stamp, "track", color(0.9, 0.1, 0.1, 0.6), [int(tr.id) for tr in tracks])
 
 
 _LIFETIME = fm.Duration.from_secs(0.5)  # an obstacle no longer reported fades from the 3-D view

@@ -58,19 +58,16 @@ class TappedStack:
         tel = self._tel
         if tel.loop is None and self._loop_getter is not None:
             tel.loop = self._loop_getter()
-        tel.cycle_begin()
         try:
             keep = self._stack.cycle(now, stages)
         except Exception as e:
             tel.trigger(f"crash: {e!r}", now, force=True)
-            tel.cycle_end()
             raise
         with stages("telemetry"):
             dwa = None
             if self._dwa is not None:
                 dwa, self._dwa.last = self._dwa.last, None
             tel.on_cycle(now, self._stack, self._tap.take(), dwa, self._localizer.last_estimate)
-        tel.cycle_end()
         return keep
 
     def set_mission(self, mission: Any) -> None:
@@ -147,8 +144,8 @@ def attach(opts: TelemetryOptions, tap: CycleTap | None, stack: Any, lc: Any, *,
            now: Callable[[], float], initial_pose: Pose2D, t0: float, mission: Any, mode: str | None,
            command: str) -> tuple[Any, Telemetry | None]:
     """(what the loop runs: the stack or a :class:`TappedStack`, the telemetry or None). The
-    telemetry is started, and registered with the Lifecycle ``lc`` to be closed (its writer thread
-    joined, a pending black box written) when the run ends, after the drivers."""
+    telemetry is started, and registered with the Lifecycle ``lc`` to be closed (its writer process
+    finished, a pending black box written) when the run ends, after the drivers."""
     if tap is None:
         return stack, None
     meta = run_meta(cfg=cfg, grid=grid, initial_pose=initial_pose, t0=t0, goals=mission.goals,

@@ -14,10 +14,14 @@ from robotnav.telemetry.session import TappedStack, run_meta
 from robotnav.telemetry.taps import CycleTap, ImuTap, LidarTap, MotorsTap
 
 
-def world_truth(world: Any) -> Callable[[], tuple[Pose2D, np.ndarray]]:
+def world_truth(world: Any) -> Callable[[bool], tuple[Pose2D, np.ndarray | None]]:
+    """``truth(obstacles)``: the true pose, and the (M, 5) obstacles when asked for (working them
+    out is most of the cost, and they are recorded at a lower rate than the pose)."""
     radii = np.array([o.extent_m for o in world.obstacles.obstacles], dtype=float)
 
-    def truth() -> tuple[Pose2D, np.ndarray]:
+    def truth(obstacles: bool) -> tuple[Pose2D, np.ndarray | None]:
+        if not obstacles:
+            return world.pose, None
         st = np.asarray(world.obstacle_states(), dtype=float).reshape(-1, 4)
         return world.pose, np.column_stack([st, radii[:len(st)]])
 

@@ -2,7 +2,7 @@
 
 The drivers, the stack and the DWA controller are wrapped in thin proxies that keep a reference
 to what passes through (scans, IMU samples and wheel states are immutable, so a reference is a
-snapshot) and delegate everything else. Nothing is encoded here: the telemetry writer thread
+snapshot) and delegate everything else. Nothing is encoded here: the telemetry writer process
 does that (:mod:`robotnav.telemetry.recorder`).
 """
 
