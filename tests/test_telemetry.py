@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
+import signal
+import subprocess
+import sys
 import threading
+import time
 
 import pytest
 
@@ -199,7 +204,7 @@ def test_black_box_is_written_on_a_crash_and_nothing_without_a_cause(tmp_path):
 
 
 def test_black_box_ring_is_bounded_in_time_and_bytes(tmp_path):
-    from robotnav.telemetry.recorder import BlackBox
+    from robotnav.telemetry.sinks import BlackBox
 
     box = BlackBox(tmp_path, seconds=30.0, max_bytes=10_000, keep=3)
     for k in range(10_000):  # 100 s at 100 Hz
@@ -276,7 +281,7 @@ def test_record_dir_rotates_files_and_deletes_the_oldest(tmp_path):
 
     from mcap.reader import make_reader
 
-    from robotnav.telemetry.recorder import RecordSink
+    from robotnav.telemetry.sinks import RecordSink
 
     sink = RecordSink(None, tmp_path, 0.4, on_open=lambda s: None)  # 400 kB budget: 100 kB files
     payload = os.urandom(4000)  # incompressible
@@ -319,3 +324,141 @@ def test_foxglove_layout_shows_recorded_channels():
     assert {"ThreeDee", "Plot", "Log"} <= set(panels)
     assert {"/map", "/scan", "/plan", "/tracks", "/dwa", "/cmd_vel", "/diagnostics"} <= topics
     assert topics <= set(SPECS)  # every topic the layout names is one we record
+
+
+# the writer process --------------------------------------------------------------------------
+linux_only = pytest.mark.skipif(not pathlib.Path("/proc/self/stat").exists(), reason="reads /proc")
+
+
+def _proc_state(pid: int) -> tuple[str, int] | None:
+    """(state, parent pid) of a live process, None when it is gone (a zombie counts as gone)."""
+    try:
+        fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return None if fields[0] in ("Z", "X") else (fields[0], int(fields[1]))
+
+
+def _writer_children() -> list[int]:
+    """This process's telemetry writer children that are still running."""
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        st = _proc_state(int(d.name))
+        try:
+            cmd = (d / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if st is not None and st[1] == os.getpid() and b"robotnav.telemetry.writer" in cmd:
+            out.append(int(d.name))
+    return out
+
+
+@linux_only
+def test_the_writer_process_ends_with_close(tmp_path):
+    from robotnav.telemetry.options import TelemetryOptions
+    from robotnav.telemetry.recorder import Telemetry
+
+    tel = Telemetry(TelemetryOptions(blackbox_dir=tmp_path), meta={}, now=lambda: 0.0).start()
+    pid = tel.writer_pid
+    assert pid is not None and pid in _writer_children()
+    tel.close()
+    assert _proc_state(pid) is None and _writer_children() == []
+    assert tel.stats()["writer_failures"] == 0
+
+
+_KILLED_PARENT = """
+import logging, os, pathlib, signal, sys, time
+from robotnav.telemetry.options import TelemetryOptions
+from robotnav.telemetry.recorder import Telemetry
+d = pathlib.Path(sys.argv[1])
+tel = Telemetry(TelemetryOptions(record=d / "run.mcap", blackbox_dir=d / "bb"), meta={}, now=time.monotonic)
+tel.start()
+logging.getLogger("robotnav.test").warning("the last words")
+print(tel.writer_pid, flush=True)
+time.sleep(0.2)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@linux_only
+def test_a_killed_robot_process_leaves_a_black_box_a_closed_recording_and_no_writer(tmp_path):
+    from mcap.reader import make_reader
+
+    from robotnav.telemetry.writer import PARENT_GONE
+
+    p = subprocess.run([sys.executable, "-c", _KILLED_PARENT, str(tmp_path)], capture_output=True, text=True,
+                       timeout=120, cwd=ROOT)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    pid = int(p.stdout.split()[0])
+    deadline = time.monotonic() + 30.0
+    while _proc_state(pid) is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _proc_state(pid) is None  # the writer did not outlive its work
+    files = _blackbox_files(tmp_path / "bb")
+    assert len(files) == 1 and _meta(files[0])["blackbox_reason"] == PARENT_GONE
+    with open(files[0], "rb") as f:
+        logs = [m.data for _s, _c, m in make_reader(f).iter_messages(topics=["/log"])]
+    assert any(b"the last words" in d for d in logs)
+    counts, _ = _summary(tmp_path / "run.mcap")  # closed: its summary was written
+    assert counts["/log"] >= 2
+
+
+class _WriterKiller:
+    """The simulated lidar, which kills this process's telemetry writer once, at ``t_kill``."""
+
+    def __init__(self, inner, clock, t_kill: float) -> None:
+        self.inner, self.clock, self.t_kill, self.killed = inner, clock, t_kill, []
+
+    def latest_scan(self):
+        if not self.killed and self.clock.now() >= self.t_kill:
+            self.killed = _writer_children()
+            for pid in self.killed:
+                os.kill(pid, signal.SIGKILL)
+        return self.inner.latest_scan()
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+@linux_only
+def test_a_writer_that_dies_is_replaced_and_the_run_goes_on(tmp_path):
+    killers = []
+
+    def wrap(lidar, clock):
+        killers.append(_WriterKiller(lidar, clock, 1.0))
+        return killers[-1]
+
+    _out, _res, tel, m = _record(tmp_path, wrap_lidar=wrap)
+    assert len(killers[0].killed) == 1
+    st = tel.stats()
+    assert st["writer_failures"] == 1 and st["errors"] >= 1
+    assert m.loop.cycle_s.total >= SIM_S * 20 - 2  # the loop went on
+    counts, _ = _summary(tmp_path / "run-restart1.mcap")  # the new writer's file, closed
+    assert counts["/robotnav/cycle"] >= (SIM_S - 1.0) * 20 - 10
+    assert _writer_children() == []
+
+
+def test_costmap_channel_is_the_local_layer_where_it_lies():
+    import numpy as np
+
+    from robotnav.core.types import Pose2D
+    from robotnav.perception.local_layer import LocalLayer
+    from robotnav.perception.params import PerceptionParams
+    from robotnav.telemetry.recorder import _local_layer
+
+    layer = LocalLayer(PerceptionParams(), Pose2D(1.0, -2.0, 0.3))
+    pt = np.array([[4.32, 1.17]])
+    layer.update(0.0, pt, np.array([True]), np.array([3.0, 1.0]), 0.01)
+
+    class _Perception:
+        pass
+
+    per = _Perception()
+    per.layer = layer
+    occ, res, origin = _local_layer(per)
+    assert occ.shape == (layer.n, layer.n) and res == layer.resolution
+    iy, ix = np.nonzero(occ)
+    centres = origin.transform_points(np.column_stack([(ix + 0.5) * res, (iy + 0.5) * res]))
+    assert len(centres) == 1 and np.hypot(*(centres[0] - pt[0])) <= res * 0.75

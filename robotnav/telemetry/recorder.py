@@ -36,7 +36,6 @@ import numpy as np
 from robotnav.core.types import Pose2D
 from robotnav.telemetry.channels import Snapshot, grid_msg
 from robotnav.telemetry.options import TelemetryOptions
-from robotnav.telemetry.sinks import BlackBox, LiveSink, RecordSink  # noqa: F401  (their home was here)
 from robotnav.telemetry.wire import pack
 from robotnav.telemetry.writer import WriterGone, WriterProcess, writer_init
 
