@@ -181,8 +181,8 @@ def run(quick: bool = False) -> dict:
                  "load_average_1min_before": round(load, 2), "load_average_1min_after": round(os.getloadavg()[0], 2)}
     for name in ("alternate", "interleaved", "alternate_pooled", "interleaved_pooled"):
         m = out[name]
-        for k in ("on_ms_p50", "on_ms_p99", "off_ms_p50", "off_ms_p99"):
-            m[k + "_norm"] = round(normalised(m[k], ref), 3)
+        for key in ("on_ms_p50", "on_ms_p99", "off_ms_p50", "off_ms_p99"):
+            m[key + "_norm"] = round(normalised(m[key], ref), 3)
     # the old keys (pooled figures were printed before): the alternate runs' medians
     out.update({k: out["alternate"][k] for k in ("on_ms_p50", "on_ms_p99", "off_ms_p50", "off_ms_p99",
                                                  "ratio_p50", "ratio_p99")})
@@ -195,8 +195,8 @@ def run(quick: bool = False) -> dict:
           f"after {ref_after:.1f}); load average {load:.1f} -> {out['load_average_1min_after']:.1f}")
     for name, key, rows in (("alternate runs", "alternate", alternate),
                             ("telemetry on/off by turns of 1 s, both phases", "interleaved", interleaved)):
-        for k, r in enumerate(rows):
-            print(f"    {name}, repeat {k + 1}: {line(name, r)}")
+        for i, r in enumerate(rows):
+            print(f"    {name}, repeat {i + 1}: {line(name, r)}")
         for tag, m in (("median of repeats", out[key]), ("all repeats pooled", out[key + "_pooled"])):
             print(f"  {name}, {tag}: {line(name, m)} (target p99 <= 1.10)")
             print(f"    normalised: with p50 {m['on_ms_p50_norm']:.2f} / p99 {m['on_ms_p99_norm']:.2f} ms, without "
