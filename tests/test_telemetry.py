@@ -356,16 +356,21 @@ def _writer_children() -> list[int]:
 
 
 @linux_only
-def test_the_writer_process_ends_with_close(tmp_path):
+def test_the_writer_process_ignores_a_group_stop_and_ends_with_close(tmp_path):
     from robotnav.telemetry.options import TelemetryOptions
     from robotnav.telemetry.recorder import Telemetry
 
     tel = Telemetry(TelemetryOptions(blackbox_dir=tmp_path), meta={}, now=lambda: 0.0).start()
     pid = tel.writer_pid
     assert pid is not None and pid in _writer_children()
+    for sig in (signal.SIGTERM, signal.SIGINT):  # a stop sent to the process group: the parent decides
+        os.kill(pid, sig)
+    time.sleep(0.3)
+    assert _proc_state(pid) is not None
     tel.close()
     assert _proc_state(pid) is None and _writer_children() == []
-    assert tel.stats()["writer_failures"] == 0
+    st = tel.stats()
+    assert st["writer_failures"] == 0 and st["messages"] >= 1  # it finished in order, with its stats
 
 
 _KILLED_PARENT = """

@@ -4,22 +4,24 @@ Encoding a cycle into Foxglove messages is Python (protobuf builders, JSON) and 
 the cycle's own bookkeeping; on a thread of the robot's process it held the interpreter lock (GIL)
 while the control loop needed it, which showed as late cycles (a p99 effect: a thread that wants
 the GIL waits up to the 5 ms switch interval). In a child process it has its own interpreter, and
-it runs niced (:data:`NICENESS`), so on a busy core the kernel lets the loop go first.
+it runs niced with the ``SCHED_BATCH`` policy (:func:`deprioritise`), so on a busy core the
+kernel lets the loop go first.
 
-The control thread pickles each cycle's raw snapshot (arrays, floats, the drivers' immutable
-readings: ~30 kB, some tens of µs) and sends it as one message on a socketpair without waiting
+The control thread pickles each cycle's snapshot as plain values (:mod:`robotnav.telemetry.wire`:
+~30 kB, some tens of µs) and sends it as one message on a socketpair without waiting
 (``SOCK_SEQPACKET``: a message goes whole or not at all; when the socket is full the snapshot is
-dropped and counted). In the child a reader thread moves the messages to a bounded queue at once,
-so a slow disk or a black box being written does not back up the socket; the main thread decodes,
+dropped and counted). In the child a reader thread drains the socket every :data:`POLL_S` into a
+bounded queue (it never blocks in ``recv``, so a send wakes no process: see :func:`_reader`), so a
+slow disk or a black box being written does not back up the socket; the main thread decodes,
 encodes and writes (:class:`Writer`: the recording, the live view, the black box ring).
 
 The child is started with ``subprocess`` (a fresh interpreter that inherits no descriptor but its
 end of the socket: no serial port, no I2C bus, unlike a fork) and ignores the stop signals (the
 parent, which handles Ctrl-C and SIGTERM, closes it in order). It outlives a crashed parent on
-purpose: when the socket reads end-of-file without a ``stop`` (the robot's process died, however),
-it writes the black box, closes the recording and exits. Where ``SOCK_SEQPACKET`` does not exist
-(not Linux), the messages are framed on a stream socket and the parent waits for room instead of
-dropping.
+purpose, briefly: when the socket reads end-of-file without a ``stop`` (the robot's process died,
+however), it writes the black box, closes the recording and exits. Where ``SOCK_SEQPACKET`` does
+not exist (not Linux), the messages are framed on a stream socket, the reader blocks on it and
+the parent waits for room instead of dropping.
 """
 
 from __future__ import annotations
