@@ -467,3 +467,26 @@ def test_costmap_channel_is_the_local_layer_where_it_lies():
     iy, ix = np.nonzero(occ)
     centres = origin.transform_points(np.column_stack([(ix + 0.5) * res, (iy + 0.5) * res]))
     assert len(centres) == 1 and np.hypot(*(centres[0] - pt[0])) <= res * 0.75
+
+
+@linux_only
+def test_a_start_up_cut_short_leaves_no_writer_and_no_traceback(tmp_path, monkeypatch):
+    import socket
+
+    from robotnav.telemetry.options import TelemetryOptions
+    from robotnav.telemetry.writer import WriterProcess, writer_init
+
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    with a, b:  # the parent stopped before the whole set-up reached the child
+        p = subprocess.run([sys.executable, "-m", "robotnav.telemetry.writer", str(b.fileno()), "1"],
+                           input=b"\x80\x05trunc", pass_fds=(b.fileno(),), capture_output=True, timeout=60, cwd=ROOT)
+    assert p.returncode == 1 and b"Traceback" not in p.stderr, p.stderr
+
+    def stopped(self, timeout):  # a stop signal arrives while the parent waits for "ready"
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(WriterProcess, "receive", stopped)
+    w = WriterProcess(writer_init(TelemetryOptions(blackbox_dir=tmp_path), {}, None, False))
+    with pytest.raises(KeyboardInterrupt):
+        w.start()
+    assert _writer_children() == [] and w.link is None

@@ -206,11 +206,23 @@ class WriterProcess:
         cmd = [sys.executable, "-m", "robotnav.telemetry.writer", str(theirs.fileno()), "1" if kind else "0"]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, pass_fds=(theirs.fileno(),), env=env,
                                      close_fds=True)
+        try:
+            self._hand_over(mine, theirs, kind is not None, wait_ready)
+        except BaseException:  # a stop asked for during start-up (or a failed start): no child left
+            if self.link is None:
+                mine.close()
+            self.kill()
+            raise
+        return self
+
+    def _hand_over(self, mine: socket.socket, theirs: socket.socket, packet: bool,
+                   wait_ready: float | None) -> None:
+        """Give the child its set-up; with ``wait_ready``, wait for its answer."""
         theirs.close()  # its end lives in the child only: the child's death is EOF here
-        self.link = Link(mine, kind is not None)
+        self.link = Link(mine, packet)
         blob = pickle.dumps(self.init, protocol=pickle.HIGHEST_PROTOCOL)
+        assert self.proc is not None and self.proc.stdin is not None
         stdin = self.proc.stdin
-        assert stdin is not None
 
         def feed() -> None:  # the set-up (the map, the configuration) may exceed a pipe's buffer
             try:
@@ -224,12 +236,10 @@ class WriterProcess:
             reply = self.receive(wait_ready)
             if reply is None or reply[0] != "ready":
                 code = self.proc.poll()
-                self.kill()
                 why = reply[1] if reply is not None and reply[0] == "failed" else (
                     f"exit code {code}" if code is not None else f"no answer in {wait_ready:g} s")
                 raise RuntimeError(f"telemetry writer did not start: {why}")
             self.port = reply[1]
-        return self
 
     def send(self, data: bytes, timeout: float | None) -> bool:
         if self.link is None:
@@ -410,7 +420,10 @@ def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)-7s %(name)s: %(message)s",
                         datefmt="%H:%M:%S")
     link = Link(socket.socket(fileno=int(argv[0])), argv[1] == "1")
-    init = pickle.loads(sys.stdin.buffer.read())
+    try:
+        init = pickle.loads(sys.stdin.buffer.read())
+    except (EOFError, OSError, pickle.UnpicklingError):  # the parent gave up before it was set up
+        return 1
     deprioritise(int(init.get("niceness", NICENESS)))
     opts = init["opts"]
     try:
