@@ -52,6 +52,7 @@ from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 from scipy.optimize import linear_sum_assignment
 
+from robotnav.perception import imm
 from robotnav.perception.clusters import Cluster
 from robotnav.perception.params import PerceptionParams
 
@@ -123,6 +124,23 @@ def _maneuver_q(dt, std: float) -> np.ndarray:
     return Q
 
 
+_REVERSAL_TAUS = (0.125, 0.375, 0.625, 0.875)  # moments of a reversal tried, fractions of the interval
+
+
+def _reversed(x: np.ndarray, P: np.ndarray, dt: float, frac: float, q: np.ndarray,
+              speed_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """``x``, ``P`` predicted over ``dt`` with the velocity turned round (to ``-v``, give or take
+    ``speed_std`` per axis) at ``frac * dt``: the position is ``p + (2 frac - 1) dt v``."""
+    a = (2.0 * frac - 1.0) * dt
+    J = np.eye(4)
+    J[0, 2] = J[1, 3] = a
+    J[2, 2] = J[3, 3] = -1.0
+    Pn = J @ P @ J.T + q
+    Pn[2, 2] += speed_std * speed_std
+    Pn[3, 3] += speed_std * speed_std
+    return J @ x, Pn
+
+
 class _Measurement:
     """One update of a track: what was measured, its log-likelihood and whitened innovation under
     the model it was filtered with, and the state before its prediction (to filter it again)."""
@@ -147,9 +165,10 @@ def _loglik(y: np.ndarray, S: np.ndarray) -> tuple[float, np.ndarray]:
 
 class _TrackState:
     __slots__ = ("id", "kf", "born_t", "t", "t_upd", "hits", "misses", "confirmed", "moving",
-                 "radius", "history", "recent", "x_upd", "P_upd")
+                 "radius", "history", "recent", "x_upd", "P_upd", "xm", "Pm", "mu")
 
-    def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams) -> None:
+    def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams,
+                 models: imm.ImmModels | None = None) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.H = _H.copy()
         kf.R = _meas_cov(c, p)
@@ -165,6 +184,12 @@ class _TrackState:
             [(t, np.array(c.centre, dtype=float), c.clipped, c.radius)])
         self.recent: collections.deque = collections.deque(maxlen=_WINDOW)  # the last updates
         self.x_upd, self.P_upd = kf.x.copy(), kf.P.copy()  # the state right after it
+        # the IMM's models (motion_model "imm"): their estimates and probabilities
+        self.xm = self.Pm = self.mu = None
+        if models is not None:
+            self.xm = np.repeat(kf.x[None, :], imm.N_MODELS, axis=0)
+            self.Pm = np.repeat(kf.P[None, :, :], imm.N_MODELS, axis=0)
+            self.mu = models.initial_mu
 
 
 class Tracker:
@@ -176,9 +201,15 @@ class Tracker:
         self._ids = itertools.count(1)
         self._q_cache: dict[float, np.ndarray] = {}
         self._log_maneuver = float(np.log(params.maneuver_prior))
-        self._log_no_maneuver = float(np.log1p(-params.maneuver_prior))
+        self._log_no_maneuver = float(np.log1p(-params.maneuver_prior - params.reversal_prior))
+        self._log_reversal = float(np.log(params.reversal_prior)) if params.reversal_prior > 0 else -np.inf
+        self._models = (imm.ImmModels.make(
+            params.imm_cv_accel_std_mps2, params.imm_maneuver_accel_std_mps2,
+            params.maneuver_speed_change_std_mps, params.imm_reversal_speed_std_mps,
+            params.imm_maneuver_prob, params.imm_reversal_prob, params.imm_maneuver_stay)
+            if params.motion_model == "imm" else None)
         self.counters = {"tracks_born": 0, "tracks_confirmed": 0, "tracks_deleted": 0,
-                         "assignments": 0, "maneuvers": 0,
+                         "assignments": 0, "maneuvers": 0, "reversals": 0,
                          "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0,
                          "clusters_fragment": 0}
 
@@ -199,23 +230,33 @@ class Tracker:
         self.counters["clusters_too_big"] += len(big)
         clusters = [c for c in clusters if c.radius <= p.max_cluster_radius_m]
         self.counters["clusters_clipped"] += sum(1 for c in clusters if c.clipped)
-        for s in self._tracks:
-            dt = t - s.t
-            if dt > 0:
-                s.kf.predict(F=_transition(dt), Q=self._q(dt))
-                s.t = t
+        if self._models is not None:
+            self._imm_predict(t)
+        else:
+            for s in self._tracks:
+                dt = t - s.t
+                if dt > 0:
+                    s.kf.predict(F=_transition(dt), Q=self._q(dt))
+                    s.t = t
         R = [_meas_cov(c, p) for c in clusters]
         pairs, outside, merged = self._associate(t, clusters, R)
         self.counters["clusters_merged"] += len(merged)
         done = set()
+        meas = []
         for ti, ci in pairs:
             s, c = self._tracks[ti], clusters[ci]
             # seen smaller than it is (part of it hidden or explained by the map): its seen centre
             # is off by up to the difference
             short = s.radius - c.radius if s.confirmed and not c.clipped else 0.0
             Rc = R[ci] + np.eye(2) * short * short if short > 0 else R[ci]
-            self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt),
-                          outside=ti in outside)
+            meas.append((s, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt)))
+        if self._models is not None:
+            self._imm_update(t, meas)
+        else:
+            for (s, z, Rc, H), (ti, _) in zip(meas, pairs, strict=True):
+                self._measure(s, t, z, Rc, H, outside=ti in outside)
+        for ti, ci in pairs:
+            s, c = self._tracks[ti], clusters[ci]
             s.hits += 1
             s.misses = 0
             if not c.clipped:
@@ -245,7 +286,7 @@ class Tracker:
             fresh.remove(ci)
             self.counters["clusters_fragment"] += 1
         for ci in fresh:
-            survivors.append(_TrackState(next(self._ids), t, clusters[ci], p))
+            survivors.append(_TrackState(next(self._ids), t, clusters[ci], p, self._models))
             self.counters["tracks_born"] += 1
         self._tracks = survivors
 
@@ -264,6 +305,43 @@ class Tracker:
         d = np.hypot(z[:, None, 0] - xy[None, :, 0], z[:, None, 1] - xy[None, :, 1])
         hit = (d < rad[None, :] + rz[:, None]).any(axis=1)
         return [ci for ci, h in zip(fresh, hit.tolist(), strict=True) if h]
+
+    def _imm_predict(self, t: float) -> None:
+        """Every track's IMM to ``t`` at once (mixing, the models' predictions); its combined
+        estimate in ``kf`` (what association, classification and the queries read)."""
+        due = [s for s in self._tracks if t - s.t > 0]
+        if not due:
+            return
+        assert self._models is not None
+        x = np.stack([s.xm for s in due])
+        P = np.stack([s.Pm for s in due])
+        mu = np.stack([s.mu for s in due])
+        dt = np.array([t - s.t for s in due])
+        xp, Pp, cbar = imm.predict(self._models, x, P, mu, dt)
+        xc, Pc = imm.combine(xp, Pp, cbar)
+        for i, s in enumerate(due):
+            s.xm, s.Pm, s.mu = xp[i], Pp[i], cbar[i]
+            s.kf.x, s.kf.P = xc[i], Pc[i]
+            s.t = t
+
+    def _imm_update(self, t: float, meas: list) -> None:
+        """Update the IMMs of the measured tracks, all at once: ``meas`` holds (track, z, R, H)."""
+        if not meas:
+            return
+        x = np.stack([m[0].xm for m in meas])
+        P = np.stack([m[0].Pm for m in meas])
+        cbar = np.stack([m[0].mu for m in meas])
+        z = np.stack([m[1] for m in meas])
+        R = np.stack([m[2] for m in meas])
+        H = np.stack([m[3] for m in meas])
+        xu, Pu, mu, _ = imm.update(x, P, cbar, z, H, R)
+        xc, Pc = imm.combine(xu, Pu, mu)
+        self.counters["maneuvers"] += int(np.count_nonzero(mu[:, imm.CV] < 0.5))
+        best = np.argmax(mu, axis=1)
+        for i, (s, *_rest) in enumerate(meas):
+            s.xm, s.Pm, s.mu = xu[i], Pu[i], mu[i]
+            s.kf.x, s.kf.P = xu[i, best[i]].copy(), Pc[i]
+            s.x_upd, s.P_upd, s.t_upd = xc[i], Pc[i], t
 
     def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
                  outside: bool) -> None:
@@ -317,17 +395,71 @@ class Tracker:
                 total = ll_new - ll_old + llz + self._log_maneuver
                 if total > best_ll:
                     best_ll, best = total, ("before", x, P, llz)
+        if unusual and self._log_reversal > -np.inf:
+            rev = self._reversal(s, t, z, R, H)
+            if rev[3] > best_ll:
+                best_ll, best = rev[3], ("reversal", rev[0], rev[1], rev[2])
         if best == "none":
             ll = ll0
         else:
             assert isinstance(best, tuple)  # outside: "since last" beats -inf
-            _, kf.x, kf.P, ll = best
+            kind, kf.x, kf.P, ll = best
             self.counters["maneuvers"] += 1
+            self.counters["reversals"] += kind == "reversal"
             recent.clear()  # filtered again: the old records no longer describe this state
         kf.update(z, R=R, H=H)
         recent.append(_Measurement(t, z, R, H, ll, w0 if best == "none" else None, s.x_upd,
                                    s.P_upd, t_prev))
         s.x_upd, s.P_upd, s.t_upd = kf.x.copy(), kf.P.copy(), t
+
+    def _reversal(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The reversal hypotheses: the velocity turned round (``v`` to about ``-v``) at one of
+        ``_REVERSAL_TAUS`` of the interval before this update or before one of the last
+        ``_WINDOW`` (those measurements filtered again). A maneuver of unknown size needs several
+        scans to re-estimate the velocity; a reversal knows it from the first. Returns the state
+        predicted to ``t`` of the likeliest (``x``, ``P``), its log-likelihood of ``z`` and the
+        hypothesis' score: the log-likelihood of the measurements (the moment marginalised, the
+        re-filtered ones against their old likelihood) plus the prior's log."""
+        p = self.params
+        recent = list(s.recent)
+        best: tuple[np.ndarray, np.ndarray, float, float] = (s.kf.x, s.kf.P, -np.inf, -np.inf)
+        for j in range(len(recent) + 1):
+            recs = recent[len(recent) - j:]
+            if recs:
+                x0, P0, t0 = recs[0].x0, recs[0].P0, recs[0].t0
+            else:
+                x0, P0, t0 = s.x_upd, s.P_upd, s.t_upd
+            steps = [(rec.t, rec.z, rec.R, rec.H) for rec in recs] + [(t, z, R, H)]
+            ll_old = sum(rec.ll for rec in recs)
+            lls = [self._refilter_reversed(x0, P0, t0, steps, frac)[2] for frac in _REVERSAL_TAUS]
+            score = float(np.logaddexp.reduce(lls)) - math.log(len(_REVERSAL_TAUS)) - ll_old \
+                + self._log_reversal
+            if score > best[3]:
+                k = int(np.argmax(lls))
+                x, P, _, llz = self._refilter_reversed(x0, P0, t0, steps, _REVERSAL_TAUS[k])
+                best = (x, P, llz, score)
+        return best
+
+    def _refilter_reversed(self, x: np.ndarray, P: np.ndarray, t_at: float, steps: list,
+                           frac: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """``steps`` (time, z, R, H) filtered again from ``x``, ``P`` at ``t_at`` under a reversal
+        at ``frac`` of the first interval: the state predicted to the last step (not updated with
+        it), the log-likelihood of all the steps' measurements, and of the last one alone."""
+        p = self.params
+        ll_all = ll = 0.0
+        for i, (ti, zi, Ri, Hi) in enumerate(steps):
+            dt = ti - t_at
+            if i == 0:
+                x, P = _reversed(x, P, dt, frac, self._q(dt), p.reversal_speed_std_mps)
+            else:
+                x, P = kf_predict(x, P, _transition(dt), self._q(dt))
+            ll, _ = _loglik(zi - Hi @ x, Hi @ P @ Hi.T + Ri)
+            ll_all += ll
+            if i < len(steps) - 1:
+                x, P = kf_update(x, P, zi, Ri, Hi)
+            t_at = ti
+        return x, P, ll_all, ll
 
     def _gate(self, X: np.ndarray, P: np.ndarray, Z: np.ndarray, dt: np.ndarray,
               R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
