@@ -22,3 +22,6 @@ def test_cross_field_rules():
     with pytest.raises(ConfigError, match=r"perception.local_resolution_m"):
         load_section(PerceptionParams, {"local_size_m": 0.5, "local_resolution_m": 0.2}, Context("x.yaml"),
                      "perception")
+    with pytest.raises(ConfigError, match=r"perception.reversal_prior: expected a number < 1 - maneuver_prior"):
+        load_section(PerceptionParams, {"maneuver_prior": 0.5, "reversal_prior": 0.5}, Context("x.yaml"),
+                     "perception")

@@ -175,6 +175,25 @@ def test_a_walker_who_turns_round_keeps_one_track_that_follows_the_turn(speed):
     assert math.sqrt(np.mean(np.square(late))) < 0.1
 
 
+@pytest.mark.parametrize("speed,seed", [(1.2, 4), (1.2, 5), (0.6, 4), (0.6, 5)])
+def test_a_walker_who_turns_round_has_the_new_velocity_two_scans_later(speed, seed):
+    """A reversal is its own hypothesis (v to -v): the scans that show the turn give the new
+    velocity at once, where a jump of unknown size must be measured over several more scans (that
+    left 0.28 m/s RMS at 1.2 m/s and 0.76 at 0.6 m/s 0.2-0.3 s after the turn). The first 0.2 s
+    are left out: until a scan has seen the walker after its turn nothing can know of it."""
+    static = sim.room()
+    walker = sim.pacer((5.0, 2.0), (5.0, 6.0), speed, 0.25)
+    perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    rng = np.random.default_rng(seed)
+    early = []
+    for t, _, _ in _drive(perc, sim.Scene(static, obstacles=[walker]), 160, Pose2D(2.0, 4.0, 0.0), Twist2D(), rng):
+        tracks = perc.moving_tracks(t)
+        if t >= 2.0 and len(tracks) == 1 and 0.2 <= _since_turn_s(walker, t) < 0.45:
+            early.append(np.linalg.norm(tracks[0].velocity - _velocity_before(walker, t)))
+    assert len(early) >= 4                              # two turns or more seen
+    assert math.sqrt(np.mean(np.square(early))) < 0.15
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_box_going_behind_a_closer_obstacle_stays_static(seed):
     """Driving toward a mapped bench, a trolley 7 m away slips behind it: its visible part shrinks,

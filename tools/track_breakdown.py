@@ -16,9 +16,11 @@ and each matched velocity sample put down to one cause:
 * ``steady``: the rest.
 
 It also gives the floor: the RMSE with the ``no_info`` samples at the size of the velocity jump
-and every other sample perfect.
+and every other sample perfect; and the RMSE without the ``no_info`` samples (a breakdown: the
+scored figure, ``track_vel_rmse_mps``, keeps every sample). The capture is cached (``--cache``);
+``--fresh`` captures again after a change of code that the closed loop sees.
 
-    PYTHONPATH=. python tools/track_breakdown.py lab_dynamic --seeds 7 1 2 [--set key=value ...]
+    PYTHONPATH=. python tools/track_breakdown.py lab_dynamic --seeds 7 1 2 [--fresh] [--set key=value ...]
 """
 
 from __future__ import annotations
@@ -56,8 +58,8 @@ class Capture:
 
 
 def capture(scenario_name: str, seed: int, config: str = "sim") -> Capture:
-    from robotnav.core import resources
     from robotnav.config import load_config
+    from robotnav.core import resources
     from robotnav.runtime.sim_harness import Mission
     from robotnav.runtime.wiring import build_sim_stack
     from robotnav.sim.scenario import load_scenario
@@ -234,6 +236,8 @@ def replay(cap: Capture, params=None, tracker_factory=None, settle_s: float = 0.
     total = sum(sse.values())
     out = {"figures": fig, "n_vel": n_vel,
            "rmse_check": math.sqrt(total / n_vel) if n_vel else None,
+           "rmse_with_info": (math.sqrt((total - sse["no_info"]) / (n_vel - n["no_info"]))
+                              if n_vel > n["no_info"] else None),
            "floor_rmse": math.sqrt(floor_sse / n_vel) if n_vel else None,
            "by_cause": {c: {"n": n[c], "sse": round(sse[c], 3),
                             "rms": round(math.sqrt(sse[c] / n[c]), 3) if n[c] else None,
@@ -250,18 +254,23 @@ def main(argv=None) -> int:
     ap.add_argument("scenario")
     ap.add_argument("--seeds", type=int, nargs="+", default=[7])
     ap.add_argument("--cache", default="/tmp/track_breakdown")
-    ap.add_argument("--set", action="append", default=[], help="perception key=value for the replay")
+    ap.add_argument("--fresh", action="store_true", help="capture again (after a code change: the "
+                    "capture is a closed-loop run of the code at the time)")
+    ap.add_argument("--set", action="append", default=[], help="perception key=value for the replay "
+                    "(default: the config's perception section as the code reads it now)")
     a = ap.parse_args(argv)
     cache = Path(a.cache)
     cache.mkdir(parents=True, exist_ok=True)
     for seed in a.seeds:
         f = cache / f"{a.scenario}_{seed}.pkl"
-        if f.exists():
+        if f.exists() and not a.fresh:
             cap = pickle.loads(f.read_bytes())
         else:
             cap = capture(a.scenario, seed)
             f.write_bytes(pickle.dumps(cap))
-        params = cap.params
+        from robotnav.config import load_config
+        from robotnav.core import resources
+        params = load_config(resources.resolve("config", "sim", "--config")).perception
         if a.set:
             kv = {}
             for s in a.set:
@@ -274,6 +283,7 @@ def main(argv=None) -> int:
         print(f"{a.scenario} seed {seed}: closed loop vel rmse {cap.result.get('track_vel_rmse_mps')}, "
               f"replayed {fig['track_vel_rmse_mps']:.4f} (check {r['rmse_check']:.4f}, n {r['n_vel']}), "
               f"steady {fig['track_vel_rmse_steady_mps']:.4f}, floor {r['floor_rmse']:.4f}, "
+              f"without no_info {r['rmse_with_info']:.4f}, "
               f"false {fig['false_tracks']}, pos {fig['track_pos_rmse_m']:.4f}, "
               f"missed {fig['missed_obstacle_s']:.2f} s")
         for c, d in r["by_cause"].items():

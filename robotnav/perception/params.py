@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
 
 from robotnav.core.configschema import Invalid, param
 
@@ -62,22 +61,6 @@ class PerceptionParams:
                                   "(0: not tried)")
     reversal_speed_std_mps: float = param(0.08, gt=0, le=10.0, doc="per axis, how much the speed after "
                                           "a reversal may differ from the speed before")
-    motion_model: Literal["imm", "cv_maneuver"] = param(
-        "cv_maneuver", doc="imm: an interacting multiple model filter per track (constant velocity, "
-        "maneuver, reversal; robotnav.perception.imm); cv_maneuver: one constant-velocity filter "
-        "that re-filters maneuver hypotheses when an innovation is unusual")
-    imm_cv_accel_std_mps2: float = param(0.5, gt=0, le=100.0, doc="imm: white acceleration of the "
-                                         "constant-velocity model")
-    imm_maneuver_accel_std_mps2: float = param(1.0, gt=0, le=100.0, doc="imm: white acceleration of the "
-                                               "maneuver model, which also allows a velocity jump of "
-                                               "maneuver_speed_change_std_mps")
-    imm_reversal_speed_std_mps: float = param(0.15, ge=0, le=10.0, doc="imm: per axis, how much the "
-                                              "speed after a reversal may differ from the speed before")
-    imm_maneuver_prob: float = param(0.05, ge=0, lt=1, doc="imm: probability per scan of switching "
-                                     "from constant velocity to the maneuver model ...")
-    imm_reversal_prob: float = param(0.03, ge=0, lt=1, doc="imm: ... and to a reversal (sum < 1)")
-    imm_maneuver_stay: float = param(0.5, ge=0, lt=1, doc="imm: probability per scan of staying in the "
-                                     "maneuver model")
     clipped_extra_std_m: float = param(0.25, ge=0, le=5.0, doc="a cluster partly hidden behind something "
                                        "closer: centre noise added across the line of sight ...")
     clipped_extra_radial_std_m: float = param(0.10, ge=0, le=5.0, doc="... and along it")
@@ -97,9 +80,9 @@ class PerceptionParams:
     radius_smoothing: float = param(0.3, gt=0, le=1, doc="weight of a new radius estimate")
 
     def check(self) -> None:
-        if self.imm_maneuver_prob + self.imm_reversal_prob >= 1.0:
-            raise Invalid("imm_reversal_prob", f"a number < 1 - imm_maneuver_prob "
-                          f"({1.0 - self.imm_maneuver_prob:g})", self.imm_reversal_prob)
+        if self.maneuver_prior + self.reversal_prior >= 1.0:
+            raise Invalid("reversal_prior", f"a number < 1 - maneuver_prior "
+                          f"({1.0 - self.maneuver_prior:g})", self.reversal_prior)
         if self.local_resolution_m * 4 > self.local_size_m:
             raise Invalid("local_resolution_m", f"a number <= local_size_m / 4 ({self.local_size_m / 4:g})",
                           self.local_resolution_m)

@@ -25,8 +25,22 @@ measurements, which the normal model partly absorbed, are filtered again from th
 them) are weighed by likelihood against a prior ``maneuver_prior``; the maneuver hypotheses are
 only tried when the whitened innovation, alone or summed with the previous ones, is unusual. The
 winner's update re-estimates the velocity, and the velocity variance it leaves lets the next scans
-settle it. Tracks are born tentative from unassigned clusters, confirmed after ``confirm_hits`` hits,
-and deleted after ``tentative_max_misses`` / ``delete_misses`` misses in a row.
+settle it. A jump of unknown size needs several scans to be measured, so a reversal (people pacing
+turn round on the spot) has hypotheses of its own, weighed against ``reversal_prior``: the velocity
+turned to ``-v`` (give or take ``reversal_speed_std_mps``) at one of four moments of the interval,
+since the last update or before one of the last ``_WINDOW`` (the moment marginalised; the likeliest
+one's state kept); it knows the new velocity from the first scan that shows the turn.
+
+Why not an IMM (one filter per motion model, mixed at every scan): one was built and measured on
+``lab_dynamic`` (velocity RMSE 0.31 / 0.35 / 0.32 on seeds 7 / 1 / 2 against 0.26 / 0.33 / 0.26
+for this filter without reversals). A reversal late in an interval moves the walker little, so
+the reversal model keeps some weight after every scan and the mixture pulls every velocity toward
+zero (0.24-0.26 m/s RMSE more than 0.5 s after a turn, against 0.05-0.06), and its wider mixed
+covariance lets wrong clusters through the gate. Deciding between hypotheses only when the
+innovation is unusual keeps the steady state a plain Kalman filter's.
+
+Tracks are born tentative from unassigned clusters, confirmed after ``confirm_hits`` hits, and
+deleted after ``tentative_max_misses`` / ``delete_misses`` misses in a row.
 
 A confirmed track is *moving* once its filtered speed exceeds ``moving_speed_mps`` and its filtered
 position really went somewhere: some position of its updates in the last ``moving_window_s`` lies at
@@ -52,7 +66,6 @@ from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 from scipy.optimize import linear_sum_assignment
 
-from robotnav.perception import imm
 from robotnav.perception.clusters import Cluster
 from robotnav.perception.params import PerceptionParams
 
@@ -125,6 +138,7 @@ def _maneuver_q(dt, std: float) -> np.ndarray:
 
 
 _REVERSAL_TAUS = (0.125, 0.375, 0.625, 0.875)  # moments of a reversal tried, fractions of the interval
+_REVERSAL_KNOWN = 2.0   # a reversal is tried from a state whose speed is this many std's or more
 
 
 def _reversed(x: np.ndarray, P: np.ndarray, dt: float, frac: float, q: np.ndarray,
@@ -165,10 +179,9 @@ def _loglik(y: np.ndarray, S: np.ndarray) -> tuple[float, np.ndarray]:
 
 class _TrackState:
     __slots__ = ("id", "kf", "born_t", "t", "t_upd", "hits", "misses", "confirmed", "moving",
-                 "radius", "history", "recent", "x_upd", "P_upd", "xm", "Pm", "mu")
+                 "radius", "history", "recent", "x_upd", "P_upd")
 
-    def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams,
-                 models: imm.ImmModels | None = None) -> None:
+    def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.H = _H.copy()
         kf.R = _meas_cov(c, p)
@@ -184,12 +197,6 @@ class _TrackState:
             [(t, np.array(c.centre, dtype=float), c.clipped, c.radius)])
         self.recent: collections.deque = collections.deque(maxlen=_WINDOW)  # the last updates
         self.x_upd, self.P_upd = kf.x.copy(), kf.P.copy()  # the state right after it
-        # the IMM's models (motion_model "imm"): their estimates and probabilities
-        self.xm = self.Pm = self.mu = None
-        if models is not None:
-            self.xm = np.repeat(kf.x[None, :], imm.N_MODELS, axis=0)
-            self.Pm = np.repeat(kf.P[None, :, :], imm.N_MODELS, axis=0)
-            self.mu = models.initial_mu
 
 
 class Tracker:
@@ -203,11 +210,6 @@ class Tracker:
         self._log_maneuver = float(np.log(params.maneuver_prior))
         self._log_no_maneuver = float(np.log1p(-params.maneuver_prior - params.reversal_prior))
         self._log_reversal = float(np.log(params.reversal_prior)) if params.reversal_prior > 0 else -np.inf
-        self._models = (imm.ImmModels.make(
-            params.imm_cv_accel_std_mps2, params.imm_maneuver_accel_std_mps2,
-            params.maneuver_speed_change_std_mps, params.imm_reversal_speed_std_mps,
-            params.imm_maneuver_prob, params.imm_reversal_prob, params.imm_maneuver_stay)
-            if params.motion_model == "imm" else None)
         self.counters = {"tracks_born": 0, "tracks_confirmed": 0, "tracks_deleted": 0,
                          "assignments": 0, "maneuvers": 0, "reversals": 0,
                          "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0,
@@ -230,33 +232,23 @@ class Tracker:
         self.counters["clusters_too_big"] += len(big)
         clusters = [c for c in clusters if c.radius <= p.max_cluster_radius_m]
         self.counters["clusters_clipped"] += sum(1 for c in clusters if c.clipped)
-        if self._models is not None:
-            self._imm_predict(t)
-        else:
-            for s in self._tracks:
-                dt = t - s.t
-                if dt > 0:
-                    s.kf.predict(F=_transition(dt), Q=self._q(dt))
-                    s.t = t
+        for s in self._tracks:
+            dt = t - s.t
+            if dt > 0:
+                s.kf.predict(F=_transition(dt), Q=self._q(dt))
+                s.t = t
         R = [_meas_cov(c, p) for c in clusters]
         pairs, outside, merged = self._associate(t, clusters, R)
         self.counters["clusters_merged"] += len(merged)
         done = set()
-        meas = []
         for ti, ci in pairs:
             s, c = self._tracks[ti], clusters[ci]
             # seen smaller than it is (part of it hidden or explained by the map): its seen centre
             # is off by up to the difference
             short = s.radius - c.radius if s.confirmed and not c.clipped else 0.0
             Rc = R[ci] + np.eye(2) * short * short if short > 0 else R[ci]
-            meas.append((s, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt)))
-        if self._models is not None:
-            self._imm_update(t, meas)
-        else:
-            for (s, z, Rc, H), (ti, _) in zip(meas, pairs, strict=True):
-                self._measure(s, t, z, Rc, H, outside=ti in outside)
-        for ti, ci in pairs:
-            s, c = self._tracks[ti], clusters[ci]
+            self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt),
+                          outside=ti in outside, partial=c.clipped)
             s.hits += 1
             s.misses = 0
             if not c.clipped:
@@ -286,7 +278,7 @@ class Tracker:
             fresh.remove(ci)
             self.counters["clusters_fragment"] += 1
         for ci in fresh:
-            survivors.append(_TrackState(next(self._ids), t, clusters[ci], p, self._models))
+            survivors.append(_TrackState(next(self._ids), t, clusters[ci], p))
             self.counters["tracks_born"] += 1
         self._tracks = survivors
 
@@ -306,53 +298,20 @@ class Tracker:
         hit = (d < rad[None, :] + rz[:, None]).any(axis=1)
         return [ci for ci, h in zip(fresh, hit.tolist(), strict=True) if h]
 
-    def _imm_predict(self, t: float) -> None:
-        """Every track's IMM to ``t`` at once (mixing, the models' predictions); its combined
-        estimate in ``kf`` (what association, classification and the queries read)."""
-        due = [s for s in self._tracks if t - s.t > 0]
-        if not due:
-            return
-        assert self._models is not None
-        x = np.stack([s.xm for s in due])
-        P = np.stack([s.Pm for s in due])
-        mu = np.stack([s.mu for s in due])
-        dt = np.array([t - s.t for s in due])
-        xp, Pp, cbar = imm.predict(self._models, x, P, mu, dt)
-        xc, Pc = imm.combine(xp, Pp, cbar)
-        for i, s in enumerate(due):
-            s.xm, s.Pm, s.mu = xp[i], Pp[i], cbar[i]
-            s.kf.x, s.kf.P = xc[i], Pc[i]
-            s.t = t
-
-    def _imm_update(self, t: float, meas: list) -> None:
-        """Update the IMMs of the measured tracks, all at once: ``meas`` holds (track, z, R, H)."""
-        if not meas:
-            return
-        x = np.stack([m[0].xm for m in meas])
-        P = np.stack([m[0].Pm for m in meas])
-        cbar = np.stack([m[0].mu for m in meas])
-        z = np.stack([m[1] for m in meas])
-        R = np.stack([m[2] for m in meas])
-        H = np.stack([m[3] for m in meas])
-        xu, Pu, mu, _ = imm.update(x, P, cbar, z, H, R)
-        xc, Pc = imm.combine(xu, Pu, mu)
-        self.counters["maneuvers"] += int(np.count_nonzero(mu[:, imm.CV] < 0.5))
-        best = np.argmax(mu, axis=1)
-        for i, (s, *_rest) in enumerate(meas):
-            s.xm, s.Pm, s.mu = xu[i], Pu[i], mu[i]
-            s.kf.x, s.kf.P = xu[i, best[i]].copy(), Pc[i]
-            s.x_upd, s.P_upd, s.t_upd = xc[i], Pc[i], t
-
     def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
-                 outside: bool) -> None:
+                 outside: bool, partial: bool = False) -> None:
         """Update ``s`` (already predicted to ``t``) with ``z``, deciding whether it maneuvered.
 
         Hypotheses, weighed by likelihood with a prior ``maneuver_prior`` for a maneuver: none
         (the normal model; not when only the maneuver gate took the pair, ``outside``); a
         velocity jump since the last update; a jump in the interval before one of the last
         ``_WINDOW`` updates, which the normal model then partly absorbed (those measurements are
-        filtered again from the state before it). The maneuver hypotheses are tried only when the
-        innovation, alone or summed with the previous ones (whitened), is unusual."""
+        filtered again from the state before it); a reversal (:meth:`_reversal`), for a moving
+        track, from a state whose velocity is known (a speed of ``_REVERSAL_KNOWN`` std's or more),
+        seen whole (``partial``: part of the cluster hidden, whose centre slides as the occluder's
+        edge sweeps across it, which a reversal would explain and amplify). The
+        maneuver hypotheses are tried only when the innovation, alone or summed with the previous
+        ones (whitened), is unusual."""
         p = self.params
         kf, recent = s.kf, s.recent
         x_p, P_p, t_prev = kf.x.copy(), kf.P.copy(), s.t_upd
@@ -395,7 +354,7 @@ class Tracker:
                 total = ll_new - ll_old + llz + self._log_maneuver
                 if total > best_ll:
                     best_ll, best = total, ("before", x, P, llz)
-        if unusual and self._log_reversal > -np.inf:
+        if unusual and s.moving and not partial and self._log_reversal > -np.inf:
             rev = self._reversal(s, t, z, R, H)
             if rev[3] > best_ll:
                 best_ll, best = rev[3], ("reversal", rev[0], rev[1], rev[2])
@@ -421,7 +380,6 @@ class Tracker:
         predicted to ``t`` of the likeliest (``x``, ``P``), its log-likelihood of ``z`` and the
         hypothesis' score: the log-likelihood of the measurements (the moment marginalised, the
         re-filtered ones against their old likelihood) plus the prior's log."""
-        p = self.params
         recent = list(s.recent)
         best: tuple[np.ndarray, np.ndarray, float, float] = (s.kf.x, s.kf.P, -np.inf, -np.inf)
         for j in range(len(recent) + 1):
@@ -430,14 +388,16 @@ class Tracker:
                 x0, P0, t0 = recs[0].x0, recs[0].P0, recs[0].t0
             else:
                 x0, P0, t0 = s.x_upd, s.P_upd, s.t_upd
+            if x0[2:] @ x0[2:] < _REVERSAL_KNOWN ** 2 * (P0[2, 2] + P0[3, 3]):
+                continue  # the velocity it would turn round is not known
             steps = [(rec.t, rec.z, rec.R, rec.H) for rec in recs] + [(t, z, R, H)]
             ll_old = sum(rec.ll for rec in recs)
-            lls = [self._refilter_reversed(x0, P0, t0, steps, frac)[2] for frac in _REVERSAL_TAUS]
-            score = float(np.logaddexp.reduce(lls)) - math.log(len(_REVERSAL_TAUS)) - ll_old \
-                + self._log_reversal
+            runs = [self._refilter_reversed(x0, P0, t0, steps, frac) for frac in _REVERSAL_TAUS]
+            lls = [r[2] for r in runs]
+            score = (float(np.logaddexp.reduce(lls)) - math.log(len(runs)) - ll_old
+                     + self._log_reversal)
             if score > best[3]:
-                k = int(np.argmax(lls))
-                x, P, _, llz = self._refilter_reversed(x0, P0, t0, steps, _REVERSAL_TAUS[k])
+                x, P, _, llz = runs[int(np.argmax(lls))]
                 best = (x, P, llz, score)
         return best
 
