@@ -56,6 +56,11 @@ class PerceptionParams:
                                                  "a match re-estimates the velocity")
     maneuver_prior: float = param(0.05, gt=0, lt=1, doc="prior probability of such a velocity "
                                   "change at an update, against which its likelihood is weighed")
+    reversal_prior: float = param(0.1, ge=0, lt=1, doc="prior probability that the velocity turned "
+                                  "round (v to about -v) at an update, a maneuver hypothesis of its own "
+                                  "(0: not tried)")
+    reversal_speed_std_mps: float = param(0.08, gt=0, le=10.0, doc="per axis, how much the speed after "
+                                          "a reversal may differ from the speed before")
     clipped_extra_std_m: float = param(0.25, ge=0, le=5.0, doc="a cluster partly hidden behind something "
                                        "closer: centre noise added across the line of sight ...")
     clipped_extra_radial_std_m: float = param(0.10, ge=0, le=5.0, doc="... and along it")
@@ -75,6 +80,9 @@ class PerceptionParams:
     radius_smoothing: float = param(0.3, gt=0, le=1, doc="weight of a new radius estimate")
 
     def check(self) -> None:
+        if self.maneuver_prior + self.reversal_prior >= 1.0:
+            raise Invalid("reversal_prior", f"a number < 1 - maneuver_prior "
+                          f"({1.0 - self.maneuver_prior:g})", self.reversal_prior)
         if self.local_resolution_m * 4 > self.local_size_m:
             raise Invalid("local_resolution_m", f"a number <= local_size_m / 4 ({self.local_size_m / 4:g})",
                           self.local_resolution_m)

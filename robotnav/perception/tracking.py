@@ -25,8 +25,22 @@ measurements, which the normal model partly absorbed, are filtered again from th
 them) are weighed by likelihood against a prior ``maneuver_prior``; the maneuver hypotheses are
 only tried when the whitened innovation, alone or summed with the previous ones, is unusual. The
 winner's update re-estimates the velocity, and the velocity variance it leaves lets the next scans
-settle it. Tracks are born tentative from unassigned clusters, confirmed after ``confirm_hits`` hits,
-and deleted after ``tentative_max_misses`` / ``delete_misses`` misses in a row.
+settle it. A jump of unknown size needs several scans to be measured, so a reversal (people pacing
+turn round on the spot) has hypotheses of its own, weighed against ``reversal_prior``: the velocity
+turned to ``-v`` (give or take ``reversal_speed_std_mps``) at one of four moments of the interval,
+since the last update or before one of the last ``_WINDOW`` (the moment marginalised; the likeliest
+one's state kept); it knows the new velocity from the first scan that shows the turn.
+
+Why not an IMM (one filter per motion model, mixed at every scan): one was built and measured on
+``lab_dynamic`` (velocity RMSE 0.31 / 0.35 / 0.32 on seeds 7 / 1 / 2 against 0.26 / 0.33 / 0.26
+for this filter without reversals). A reversal late in an interval moves the walker little, so
+the reversal model keeps some weight after every scan and the mixture pulls every velocity toward
+zero (0.24-0.26 m/s RMSE more than 0.5 s after a turn, against 0.05-0.06), and its wider mixed
+covariance lets wrong clusters through the gate. Deciding between hypotheses only when the
+innovation is unusual keeps the steady state a plain Kalman filter's.
+
+Tracks are born tentative from unassigned clusters, confirmed after ``confirm_hits`` hits, and
+deleted after ``tentative_max_misses`` / ``delete_misses`` misses in a row.
 
 A confirmed track is *moving* once its filtered speed exceeds ``moving_speed_mps`` and its filtered
 position really went somewhere: some position of its updates in the last ``moving_window_s`` lies at
@@ -123,6 +137,24 @@ def _maneuver_q(dt, std: float) -> np.ndarray:
     return Q
 
 
+_REVERSAL_TAUS = (0.125, 0.375, 0.625, 0.875)  # moments of a reversal tried, fractions of the interval
+_REVERSAL_KNOWN = 2.0   # a reversal is tried from a state whose speed is this many std's or more
+
+
+def _reversed(x: np.ndarray, P: np.ndarray, dt: float, frac: float, q: np.ndarray,
+              speed_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """``x``, ``P`` predicted over ``dt`` with the velocity turned round (to ``-v``, give or take
+    ``speed_std`` per axis) at ``frac * dt``: the position is ``p + (2 frac - 1) dt v``."""
+    a = (2.0 * frac - 1.0) * dt
+    J = np.eye(4)
+    J[0, 2] = J[1, 3] = a
+    J[2, 2] = J[3, 3] = -1.0
+    Pn = J @ P @ J.T + q
+    Pn[2, 2] += speed_std * speed_std
+    Pn[3, 3] += speed_std * speed_std
+    return J @ x, Pn
+
+
 class _Measurement:
     """One update of a track: what was measured, its log-likelihood and whitened innovation under
     the model it was filtered with, and the state before its prediction (to filter it again)."""
@@ -176,9 +208,10 @@ class Tracker:
         self._ids = itertools.count(1)
         self._q_cache: dict[float, np.ndarray] = {}
         self._log_maneuver = float(np.log(params.maneuver_prior))
-        self._log_no_maneuver = float(np.log1p(-params.maneuver_prior))
+        self._log_no_maneuver = float(np.log1p(-params.maneuver_prior - params.reversal_prior))
+        self._log_reversal = float(np.log(params.reversal_prior)) if params.reversal_prior > 0 else -np.inf
         self.counters = {"tracks_born": 0, "tracks_confirmed": 0, "tracks_deleted": 0,
-                         "assignments": 0, "maneuvers": 0,
+                         "assignments": 0, "maneuvers": 0, "reversals": 0,
                          "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0,
                          "clusters_fragment": 0}
 
@@ -215,7 +248,7 @@ class Tracker:
             short = s.radius - c.radius if s.confirmed and not c.clipped else 0.0
             Rc = R[ci] + np.eye(2) * short * short if short > 0 else R[ci]
             self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt),
-                          outside=ti in outside)
+                          outside=ti in outside, partial=c.clipped)
             s.hits += 1
             s.misses = 0
             if not c.clipped:
@@ -266,15 +299,19 @@ class Tracker:
         return [ci for ci, h in zip(fresh, hit.tolist(), strict=True) if h]
 
     def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
-                 outside: bool) -> None:
+                 outside: bool, partial: bool = False) -> None:
         """Update ``s`` (already predicted to ``t``) with ``z``, deciding whether it maneuvered.
 
         Hypotheses, weighed by likelihood with a prior ``maneuver_prior`` for a maneuver: none
         (the normal model; not when only the maneuver gate took the pair, ``outside``); a
         velocity jump since the last update; a jump in the interval before one of the last
         ``_WINDOW`` updates, which the normal model then partly absorbed (those measurements are
-        filtered again from the state before it). The maneuver hypotheses are tried only when the
-        innovation, alone or summed with the previous ones (whitened), is unusual."""
+        filtered again from the state before it); a reversal (:meth:`_reversal`), for a moving
+        track, from a state whose velocity is known (a speed of ``_REVERSAL_KNOWN`` std's or more),
+        seen whole (``partial``: part of the cluster hidden, whose centre slides as the occluder's
+        edge sweeps across it, which a reversal would explain and amplify). The
+        maneuver hypotheses are tried only when the innovation, alone or summed with the previous
+        ones (whitened), is unusual."""
         p = self.params
         kf, recent = s.kf, s.recent
         x_p, P_p, t_prev = kf.x.copy(), kf.P.copy(), s.t_upd
@@ -317,17 +354,72 @@ class Tracker:
                 total = ll_new - ll_old + llz + self._log_maneuver
                 if total > best_ll:
                     best_ll, best = total, ("before", x, P, llz)
+        if unusual and s.moving and not partial and self._log_reversal > -np.inf:
+            rev = self._reversal(s, t, z, R, H)
+            if rev[3] > best_ll:
+                best_ll, best = rev[3], ("reversal", rev[0], rev[1], rev[2])
         if best == "none":
             ll = ll0
         else:
             assert isinstance(best, tuple)  # outside: "since last" beats -inf
-            _, kf.x, kf.P, ll = best
+            kind, kf.x, kf.P, ll = best
             self.counters["maneuvers"] += 1
+            self.counters["reversals"] += kind == "reversal"
             recent.clear()  # filtered again: the old records no longer describe this state
         kf.update(z, R=R, H=H)
         recent.append(_Measurement(t, z, R, H, ll, w0 if best == "none" else None, s.x_upd,
                                    s.P_upd, t_prev))
         s.x_upd, s.P_upd, s.t_upd = kf.x.copy(), kf.P.copy(), t
+
+    def _reversal(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The reversal hypotheses: the velocity turned round (``v`` to about ``-v``) at one of
+        ``_REVERSAL_TAUS`` of the interval before this update or before one of the last
+        ``_WINDOW`` (those measurements filtered again). A maneuver of unknown size needs several
+        scans to re-estimate the velocity; a reversal knows it from the first. Returns the state
+        predicted to ``t`` of the likeliest (``x``, ``P``), its log-likelihood of ``z`` and the
+        hypothesis' score: the log-likelihood of the measurements (the moment marginalised, the
+        re-filtered ones against their old likelihood) plus the prior's log."""
+        recent = list(s.recent)
+        best: tuple[np.ndarray, np.ndarray, float, float] = (s.kf.x, s.kf.P, -np.inf, -np.inf)
+        for j in range(len(recent) + 1):
+            recs = recent[len(recent) - j:]
+            if recs:
+                x0, P0, t0 = recs[0].x0, recs[0].P0, recs[0].t0
+            else:
+                x0, P0, t0 = s.x_upd, s.P_upd, s.t_upd
+            if x0[2:] @ x0[2:] < _REVERSAL_KNOWN ** 2 * (P0[2, 2] + P0[3, 3]):
+                continue  # the velocity it would turn round is not known
+            steps = [(rec.t, rec.z, rec.R, rec.H) for rec in recs] + [(t, z, R, H)]
+            ll_old = sum(rec.ll for rec in recs)
+            runs = [self._refilter_reversed(x0, P0, t0, steps, frac) for frac in _REVERSAL_TAUS]
+            lls = [r[2] for r in runs]
+            score = (float(np.logaddexp.reduce(lls)) - math.log(len(runs)) - ll_old
+                     + self._log_reversal)
+            if score > best[3]:
+                x, P, _, llz = runs[int(np.argmax(lls))]
+                best = (x, P, llz, score)
+        return best
+
+    def _refilter_reversed(self, x: np.ndarray, P: np.ndarray, t_at: float, steps: list,
+                           frac: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """``steps`` (time, z, R, H) filtered again from ``x``, ``P`` at ``t_at`` under a reversal
+        at ``frac`` of the first interval: the state predicted to the last step (not updated with
+        it), the log-likelihood of all the steps' measurements, and of the last one alone."""
+        p = self.params
+        ll_all = ll = 0.0
+        for i, (ti, zi, Ri, Hi) in enumerate(steps):
+            dt = ti - t_at
+            if i == 0:
+                x, P = _reversed(x, P, dt, frac, self._q(dt), p.reversal_speed_std_mps)
+            else:
+                x, P = kf_predict(x, P, _transition(dt), self._q(dt))
+            ll, _ = _loglik(zi - Hi @ x, Hi @ P @ Hi.T + Ri)
+            ll_all += ll
+            if i < len(steps) - 1:
+                x, P = kf_update(x, P, zi, Ri, Hi)
+            t_at = ti
+        return x, P, ll_all, ll
 
     def _gate(self, X: np.ndarray, P: np.ndarray, Z: np.ndarray, dt: np.ndarray,
               R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
