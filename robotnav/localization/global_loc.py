@@ -5,15 +5,30 @@ every candidate pose at once, positions on a lattice (``step_m``) over the free 
 above ``min_clearance_m``) and every ``yaw_step_rad``. Each point's cost tolerates the lattice's
 half step and the yaw step's arc at its range (a point of a pose between the lattice's nodes still
 scores), so the coarse optimum is near the true one. The best distinct candidates are refined by
-the localiser's Gauss–Newton matcher (:class:`robotnav.localization.scanmatch.ScanMatcher`).
+the localiser's Gauss–Newton matcher (:class:`robotnav.localization.scanmatch.ScanMatcher`), once
+from the candidate and once after a fine search over the lattice's cell (``refine_*``), the better
+kept: from a node 10 cm off, Gauss–Newton alone can settle with the points inside a thin wall.
 
 Then hypotheses are tracked: each is carried by the odometry (rotating in place is enough: the
-robot need not drive) and re-matched on every scan; its fit is the mean over the scans of
-how close its points lie to the map's surfaces (1 = on them). Hypotheses that fit clearly worse than the best are dropped. The status stays
-``localising`` until the best has fitted well for ``min_scans`` scans and no other hypothesis fits
-within ``ambiguity_margin``; ``ambiguous`` (with the rival poses) when two still fit equally after
-``max_scans`` — a symmetric room is an answer, not a wrong pose; ``failed`` when none fits.
-Hand a ``converged`` pose to the EKF with ``Localizer.reset(pose, t)``.
+robot need not drive) and re-matched on every scan. Each scan scores each hypothesis twice:
+
+- how close its endpoints lie to the map's surfaces (1 = on them), and
+- negative evidence (:mod:`robotnav.localization.beam_check`): the fraction of its beams, all of
+  them, that contradict the map: that pass through a wall the map has, or stop where the map is
+  free. A wrong place in a maze has endpoints near *some* wall, but not beams that stop at the
+  first one.
+
+Its fit is their product's mean over the scans. Hypotheses that fit clearly worse than the best
+are dropped. A rival within ``ambiguity_margin`` of the best is a tie unless, paired scan by scan
+over at least ``paired_min_scans`` scans, it fits worse by ``paired_min_margin`` or has
+``paired_min_contradicted`` more of its beams contradicting the map, consistently
+(``paired_t`` standard errors): accumulated scans, a likelihood-ratio in spirit, decide where no
+single scan does. A feature thinner than a beam (a corner one beam grazes now and then) is not
+consistent, and does not decide. The status stays ``localising`` until one hypothesis has beaten
+every close rival, fits at least ``min_fit``, its beams contradict the map at most
+``max_contradicted`` of the time, and ``min_scans`` scans have passed; ``ambiguous`` (with the
+rival poses) when none has after ``max_scans`` — a symmetric room is an answer, not a wrong pose;
+``failed`` when none fits. Hand a ``converged`` pose to the EKF with ``Localizer.reset(pose, t)``.
 """
 
 from __future__ import annotations
@@ -24,6 +39,7 @@ import math
 import numpy as np
 
 from robotnav.core.types import Pose2D
+from robotnav.localization.beam_check import BeamCheck
 from robotnav.localization.params import GlobalLocParams, ScanMatchParams
 from robotnav.localization.scanmatch import ScanMatcher
 from robotnav.maps.grid import OccupancyGrid
@@ -33,7 +49,7 @@ from robotnav.maps.grid import OccupancyGrid
 class GlobalStatus:
     state: str                     # localising, converged, ambiguous, failed
     pose: Pose2D | None            # the best hypothesis (None before the first scan)
-    fit: float                     # its mean fit (1 = every point on a surface)
+    fit: float                     # its mean fit (1 = every point on a surface, no beam contradicts the map)
     rivals: tuple[Pose2D, ...]     # the other hypotheses still alive
     scans: int
 
@@ -43,15 +59,20 @@ class GlobalStatus:
 
 
 class _Hyp:
-    __slots__ = ("pose", "fits")
+    __slots__ = ("pose", "fits", "bad")
 
-    def __init__(self, pose: Pose2D, fit: float) -> None:
+    def __init__(self, pose: Pose2D, fit: float, bad: float) -> None:
         self.pose = pose
-        self.fits = [fit]
+        self.fits = [fit]   # per scan (the last max_scans)
+        self.bad = [bad]    # per scan: the fraction of its beams that contradict the map
 
     @property
     def fit(self) -> float:
         return float(np.mean(self.fits))
+
+    @property
+    def contradicted(self) -> float:
+        return float(np.mean(self.bad))
 
 
 class GlobalLocalizer:
@@ -59,7 +80,14 @@ class GlobalLocalizer:
                  match: ScanMatchParams | None = None) -> None:
         self.p = p = params or GlobalLocParams()
         self.grid = grid
-        self.matcher = ScanMatcher(grid, match or ScanMatchParams())
+        match = match or ScanMatchParams()
+        self.matcher = ScanMatcher(grid, match)
+        # the refinement's fine search over the lattice's cell
+        self.refiner = ScanMatcher(grid, dataclasses.replace(
+            match, search_xy_m=max(p.refine_xy_m, 1e-3), search_step_m=p.refine_step_m,
+            search_yaw_rad=max(p.refine_yaw_rad, 1e-3), search_step_rad=p.refine_step_rad,
+            search_points=max(match.search_points, 90)))
+        self.beams = BeamCheck(grid, p.beam_tol_m, p.beam_tol_rel)
         dist = grid.distance.values
         stride = max(int(round(p.step_m / grid.resolution)), 1)
         iy, ix = np.mgrid[stride // 2:grid.shape[0]:stride, stride // 2:grid.shape[1]:stride]
@@ -72,10 +100,11 @@ class GlobalLocalizer:
         self.scans = 0
 
     # the coarse search -------------------------------------------------------------------------
-    def search(self, points_base: np.ndarray) -> list[tuple[Pose2D, float]]:
-        """Refined distinct candidates for one scan, best first: (pose, inlier fraction)."""
+    def search(self, points_base: np.ndarray, sensor_base=(0.0, 0.0)) -> list[tuple[Pose2D, float, float]]:
+        """Refined distinct candidates for one scan, best first: (pose, fit, fraction of its beams
+        contradicting the map)."""
         p, g = self.p, self.grid
-        pts = np.asarray(points_base, dtype=float).reshape(-1, 2)
+        all_pts = pts = np.asarray(points_base, dtype=float).reshape(-1, 2)
         r = np.hypot(pts[:, 0], pts[:, 1])
         pts, r = pts[r <= p.max_range_m], r[r <= p.max_range_m]
         if len(pts) < 10 or len(self.candidates) == 0:
@@ -109,65 +138,71 @@ class GlobalLocalizer:
                 picked.append(pose)
                 if len(picked) >= p.hypotheses:
                     break
+        beams = self._beams(all_pts, sensor_base)
         out = []
         for prior in picked:
-            res = self.matcher.match(pts, prior, 0.15, 0.1)
-            out.append((res.pose, self.fit(pts, res.pose) if res.ok else 0.0))
+            best: tuple[Pose2D, float, float] = (prior, 0.0, 1.0)
+            for res in (self.matcher.match(all_pts, prior, 0.15, 0.1),
+                        self.refiner.match(all_pts, prior, 1.0, 1.0)):   # a prior this loose: search
+                if res.ok:
+                    fit, bad = self.score(all_pts, res.pose, beams)
+                    if fit > best[1]:
+                        best = (res.pose, fit, bad)
+            out.append(best)
         out.sort(key=lambda t: -t[1])
         return out
 
-    def fit(self, points_base: np.ndarray, pose: Pose2D) -> float:
-        """Mean over the points of exp(-(d / fit_sigma)^2 / 2), d their distance to the map's
-        surface at ``pose`` (0 for a point off the map): 1 for a perfect fit."""
+    def fit(self, points_base: np.ndarray, pose: Pose2D, sensor_base=(0.0, 0.0)) -> float:
+        """The scan's fit at ``pose``: see :meth:`score`."""
+        pts = np.asarray(points_base, dtype=float).reshape(-1, 2)
+        return self.score(pts, pose, self._beams(pts, sensor_base))[0]
+
+    def score(self, points_base: np.ndarray, pose: Pose2D, beams) -> tuple[float, float]:
+        """(fit, contradicted) of a scan at ``pose``. ``contradicted``: the fraction of the beams
+        that could be checked that pass through an occupied cell or stop where the map is free
+        (:class:`robotnav.localization.beam_check.BeamCheck`). ``fit``: the mean over the points
+        of exp(-(d / fit_sigma)^2 / 2), d their distance to the map's surface (0 for a point off
+        the map), times the fraction of beams that do not contradict it: 1 for a perfect fit."""
         f = self.matcher.field
-        local = f.origin_inv.compose(pose)
-        q = local.transform_points(np.asarray(points_base, dtype=float).reshape(-1, 2))
-        r, _, _, inside = f.lookup(q[:, 0], q[:, 1])
+        q = f.origin_inv.compose(pose).transform_points(points_base)
         if len(q) == 0:
-            return 0.0
+            return 0.0, 1.0
+        r, _, _, inside = f.lookup(q[:, 0], q[:, 1])
         z = r / self.p.fit_sigma_m
         near = float(np.mean(np.where(inside, np.exp(-0.5 * z * z), 0.0)))
-        return near * (1.0 - self._through_walls(points_base, pose))
+        ranges, angles, sensor = beams
+        bad, checked = self.beams.contradicted(ranges, angles, pose.compose(sensor))
+        frac = bad / checked if checked else 1.0
+        return near * (1.0 - frac), frac
 
-    def _through_walls(self, points_base: np.ndarray, pose: Pose2D) -> float:
-        """Fraction of beams (a sample of them) that pass through an occupied cell on their way:
-        in a dense map (a maze) the endpoints of a wrong pose still lie near some wall, but its
-        beams cross walls that the true pose's beams do not."""
-        g = self.grid
-        pts = np.asarray(points_base, dtype=float).reshape(-1, 2)
-        pts = pts[np.linspace(0, len(pts) - 1, min(self.p.ray_check_beams, len(pts))).round().astype(np.intp)]
-        r = np.hypot(pts[:, 0], pts[:, 1])
-        stop = r - self.p.ray_check_margin_m
-        step = g.resolution
-        n = np.maximum(np.floor(stop / step).astype(np.intp), 0)
-        if n.sum() == 0:
-            return 0.0
-        beam = np.repeat(np.arange(len(pts)), n)
-        k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + 1
-        t = k * step / np.maximum(r[beam], 1e-9)
-        q = pose.transform_points(pts[beam] * t[:, None])
-        ix, iy = g.world_to_cell(q)
-        inside = g.in_bounds(ix, iy)
-        occ = np.where(inside, g.occupied[np.clip(iy, 0, g.shape[0] - 1), np.clip(ix, 0, g.shape[1] - 1)], True)
-        crossed = np.zeros(len(pts), dtype=bool)
-        crossed[beam[occ]] = True
-        return float(crossed.mean())
+    @staticmethod
+    def _beams(points_base: np.ndarray, sensor_base) -> tuple[np.ndarray, np.ndarray, Pose2D]:
+        """The scan as beams from the sensor (at ``sensor_base`` in base_link): ranges, angles
+        (base_link's axes) and the sensor's offset as a pose."""
+        sx, sy = float(sensor_base[0]), float(sensor_base[1])
+        v = points_base - np.array([sx, sy])
+        return np.hypot(v[:, 0], v[:, 1]), np.arctan2(v[:, 1], v[:, 0]), Pose2D(sx, sy, 0.0)
 
     # tracking over scans -------------------------------------------------------------------------
-    def update(self, points_base: np.ndarray, odom_pose: Pose2D) -> GlobalStatus:
-        """One scan (base frame) and the odometry pose at its time (any frame)."""
+    def update(self, points_base: np.ndarray, odom_pose: Pose2D, sensor_base=(0.0, 0.0)) -> GlobalStatus:
+        """One scan's endpoints (base_link), the odometry pose at its time (any frame) and where
+        the lidar sits in base_link (the beams start there)."""
         p = self.p
         pts = np.asarray(points_base, dtype=float).reshape(-1, 2)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
         self.scans += 1
         if not self._hyps:
-            self._hyps = [_Hyp(pose, fit) for pose, fit in self.search(pts) if fit > 0.0]
+            self._hyps = [_Hyp(pose, fit, bad) for pose, fit, bad in self.search(pts, sensor_base) if fit > 0.0]
         else:
             d = self._last_odom.inverse().compose(odom_pose) if self._last_odom is not None else Pose2D()
+            beams = self._beams(pts, sensor_base)
             for hyp in self._hyps:
                 res = self.matcher.match(pts, hyp.pose.compose(d), 0.05, 0.05)
                 hyp.pose = res.pose if res.ok else hyp.pose.compose(d)
-                hyp.fits.append(self.fit(pts, hyp.pose) if res.ok else 0.0)
-                del hyp.fits[:-p.max_scans]
+                fit, bad = self.score(pts, hyp.pose, beams) if res.ok else (0.0, 1.0)
+                hyp.fits.append(fit)
+                hyp.bad.append(bad)
+                del hyp.fits[:-p.max_scans], hyp.bad[:-p.max_scans]
             self._merge()
         self._last_odom = odom_pose
         return self.status()
@@ -185,15 +220,15 @@ class GlobalLocalizer:
         self._hyps = kept
 
     def _beaten(self, best: _Hyp, rival: _Hyp) -> bool:
-        """A rival that fits worse than the best scan after scan, by a margin well beyond the
-        scans' spread (paired t statistic), is not a tie: the small difference is consistent."""
+        """Does ``best`` beat ``rival`` (a close one) on the accumulated scans? Paired scan by
+        scan, it fits better by a margin, or fewer of its beams contradict the map by a margin,
+        in either case consistently: the mean difference well beyond the scans' spread (paired t
+        statistic). A difference that shows in a scan now and then (a corner one beam grazes) or
+        in one scan only (noise) does not decide."""
         p = self.p
-        d = _paired(best, rival)
-        if len(d) < p.paired_min_scans:
-            return False
-        mean = float(d.mean())
-        se = float(d.std(ddof=1)) / math.sqrt(len(d))
-        return mean >= p.paired_min_margin and mean > p.paired_t * max(se, 1e-9)
+        return (_consistent(_paired(best.fits, rival.fits), p.paired_min_scans, p.paired_min_margin, p.paired_t)
+                or _consistent(_paired(rival.bad, best.bad), p.paired_min_scans, p.paired_min_contradicted,
+                               p.paired_t))
 
     def status(self) -> GlobalStatus:
         p = self.p
@@ -201,22 +236,36 @@ class GlobalLocalizer:
             state = "failed" if self.scans else "localising"
             return GlobalStatus(state, None, 0.0, (), self.scans)
         hyps = sorted(self._hyps, key=lambda h: -h.fit)
-        best = hyps[0]
-        rivals = [h for h in hyps[1:] if h.fit >= best.fit - p.ambiguity_margin
-                  and not self._beaten(best, h)]
+        close = [h for h in hyps if h.fit >= hyps[0].fit - p.ambiguity_margin]
+        # the one hypothesis that beats every close rival, and is beaten by none of them
+        winners = [h for h in close if all(self._beaten(h, g) and not self._beaten(g, h)
+                                           for g in close if g is not h)]
+        best = winners[0] if len(winners) == 1 else hyps[0]
         n = len(best.fits)
-        if best.fit >= p.min_fit and not rivals and n >= p.min_scans:
+        good = best.fit >= p.min_fit and best.contradicted <= p.max_contradicted
+        if len(winners) == 1 and good and n >= p.min_scans:
             state = "converged"
         elif n >= p.max_scans or self.scans >= p.max_scans:
-            state = "ambiguous" if best.fit >= p.min_fit else "failed"
+            state = "ambiguous" if good else "failed"
         else:
             state = "localising"
-        return GlobalStatus(state, best.pose, best.fit, tuple(h.pose for h in hyps[1:]), self.scans)
+        return GlobalStatus(state, best.pose, best.fit, tuple(h.pose for h in hyps if h is not best), self.scans)
 
 
-def _paired(a: _Hyp, b: _Hyp) -> np.ndarray:
-    n = min(len(a.fits), len(b.fits))
-    return np.asarray(a.fits[-n:]) - np.asarray(b.fits[-n:]) if n else np.zeros(0)
+def _paired(a: list[float], b: list[float]) -> np.ndarray:
+    """Scan-by-scan differences a - b over the scans both have (their last ones)."""
+    n = min(len(a), len(b))
+    return np.asarray(a[-n:]) - np.asarray(b[-n:]) if n else np.zeros(0)
+
+
+def _consistent(d: np.ndarray, min_n: int, min_mean: float, t: float) -> bool:
+    """The paired differences ``d`` are positive by ``min_mean`` on average, at ``t`` standard
+    errors, over ``min_n`` scans at least."""
+    if len(d) < min_n:
+        return False
+    mean = float(d.mean())
+    se = float(d.std(ddof=1)) / math.sqrt(len(d))
+    return mean >= min_mean and mean > t * max(se, 1e-9)
 
 
 def _same(a: Pose2D, b: Pose2D, dist_m: float, yaw_rad: float) -> bool:

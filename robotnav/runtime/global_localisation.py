@@ -58,7 +58,7 @@ class GlobalLocalisation:
         self._status_odom = Pose2D()   # the odometry pose of the scan the status is for
         self.dropped = 0
         self.timed_out = False
-        self._mailbox: queue.Queue[tuple[np.ndarray, Pose2D] | None] = queue.Queue(maxsize=1)
+        self._mailbox: queue.Queue[tuple[np.ndarray, Pose2D, tuple[float, float]] | None] = queue.Queue(maxsize=1)
         self._worker: threading.Thread | None = None
         if threaded:
             self._worker = threading.Thread(target=self._work, name="global-localisation", daemon=True)
@@ -80,7 +80,7 @@ class GlobalLocalisation:
         t_mid = float(scan.stamp) + (0.5 * (float(offs.min()) + float(offs.max())) if len(offs) else 0.0)
         lag = min(max(now - t_mid, 0.0), 1.0)
         back = Pose2D(-twist.vx * lag, -twist.vy * lag, -twist.wz * lag)
-        item = (deskewed_points(scan, twist.wz), self._odom.compose(back))
+        item = (deskewed_points(scan, twist.wz), self._odom.compose(back), (scan.mount.x, scan.mount.y))
         if not self._threaded:
             self._update(*item)
             return
@@ -156,7 +156,7 @@ class GlobalLocalisation:
             if self._status.state in DONE:
                 return
 
-    def _update(self, points: np.ndarray, odom: Pose2D) -> None:
-        st = self._gl.update(points, odom)
+    def _update(self, points: np.ndarray, odom: Pose2D, sensor: tuple[float, float]) -> None:
+        st = self._gl.update(points, odom, sensor)   # the beams start at the lidar
         with self._lock:
             self._status, self._status_odom = st, odom
