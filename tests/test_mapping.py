@@ -70,13 +70,15 @@ def _loop_path(step: float = 0.06):
 
 
 def _drive(loop_closure: bool, yaw_drift_per_m: float, seed: int = 3, **params):
-    """The lab loop with odometry that turns too much; returns (end error m, mapper)."""
+    """The lab loop with odometry that turns too much; returns (end error m, mapper, the world,
+    the true pose of each keyframe)."""
     truth = load_map(bundled_map_path("lab"))
     rc = RayCaster.from_grid(truth)
     rng = np.random.default_rng(seed)
     path = _loop_path()
     m = Mapper(MappingParams(loop_closure=loop_closure, **params), Pose2D(*path[0]))
     odom = prev = Pose2D(*path[0])
+    kf_truth = []
     for x, y, th in path:
         true = Pose2D(x, y, th)
         d = prev.inverse().compose(true)
@@ -86,9 +88,10 @@ def _drive(loop_closure: bool, yaw_drift_per_m: float, seed: int = 3, **params):
         ok = np.isfinite(r)
         pts = np.stack([r[ok] * np.cos(ANGLES[ok]), r[ok] * np.sin(ANGLES[ok])], axis=1)
         m.add_scan(pts, np.zeros((0, 2)), (0.0, 0.0), odom)
+        kf_truth += [(x, y, th)] * (len(m.keyframes) - len(kf_truth))
     m.close()  # a loop closure still on the worker is installed: the map and the pose hold it
     x, y, _ = path[-1]
-    return math.hypot(m.pose.x - x, m.pose.y - y), m, truth
+    return math.hypot(m.pose.x - x, m.pose.y - y), m, truth, np.array(kf_truth)
 
 
 @pytest.fixture(scope="module")
@@ -104,14 +107,28 @@ def mildly_drifted_run():
 
 
 def test_loop_closure_reduces_the_end_error_of_a_drifted_drive(drifted_runs):
-    (with_lc, m_lc, _), (without, m_no, _) = drifted_runs
+    (with_lc, m_lc, *_), (without, m_no, *_) = drifted_runs
     assert m_lc.stats().loop_closures >= 1 and m_no.stats().loop_closures == 0
     assert with_lc < without
     assert with_lc < 0.6 * without and with_lc <= 0.1
 
 
+def test_a_loop_edge_measures_the_true_relative_pose(mildly_drifted_run):
+    # the loop closure matches the returning keyframe against a submap of the old ones: a submap
+    # with walls as thick as the range noise made it settle a cell off in x and y (5-7 cm), and
+    # that error went straight into the end pose
+    from robotnav.mapping.posegraph import relative
+    for _, m, _, kf_truth in (mildly_drifted_run,):
+        loops = [e for e in m.edges if e.loop]
+        assert loops
+        for e in loops:
+            z_true = relative(kf_truth[[e.i]], kf_truth[[e.j]])[0]
+            assert math.hypot(e.z[0] - z_true[0], e.z[1] - z_true[1]) < 0.02, (e, z_true)
+            assert abs(math.remainder(e.z[2] - z_true[2], 2 * math.pi)) < math.radians(1.0)
+
+
 def test_the_map_agrees_with_the_world(mildly_drifted_run):
-    _, m, truth = mildly_drifted_run
+    _, m, truth, _ = mildly_drifted_run
     assert m.stats().loop_closures >= 1
     figures = compare_maps(m.occupancy_grid(), truth)
     assert figures["agreement"] >= 0.95
@@ -120,8 +137,8 @@ def test_the_map_agrees_with_the_world(mildly_drifted_run):
 
 def test_a_loop_closure_on_the_worker_gives_what_the_inline_one_gives(drifted_runs):
     # the worker's result is applied at a fixed keyframe whatever the thread's timing: the same map
-    (e1, m1, _), _ = drifted_runs
-    e2, m2, _ = _drive(True, 0.05, loop_worker=False)
+    (e1, m1, *_), _ = drifted_runs
+    e2, m2, *_ = _drive(True, 0.05, loop_worker=False)
     assert m1.p.loop_worker and not m2.p.loop_worker
     assert m1.stats().loop_closures >= 1 and m1.stats().loop_closures == m2.stats().loop_closures
     assert e1 == e2
@@ -148,6 +165,31 @@ def test_global_localisation_finds_the_robot_while_it_rotates(name, pose):
     assert st.state == "converged", st
     assert math.hypot(st.pose.x - x, st.pose.y - y) < 0.1
     assert abs(math.remainder(st.pose.yaw - yaw, 2 * math.pi)) < math.radians(5)
+
+
+def test_global_localisation_decides_a_near_tie_by_the_beams_that_contradict_the_map():
+    # a maze cell whose endpoints fit two places alike (0.978 against 0.977 over 15 s: the code
+    # before reported it ambiguous); the rival's beams run through walls the true pose's do not
+    from robotnav.bench.mapping import global_trial
+    truth = load_map(bundled_map_path("maze"))
+    rc = RayCaster.from_grid(truth)
+    out, t, _, st = global_trial(GlobalLocalizer(truth), rc, (3.4631, 2.4516, 1.8639), 1002)
+    assert out == "ok", st
+    assert t <= 5.0
+
+
+def test_global_localisation_stays_unsure_where_two_maze_cells_look_the_same():
+    # (1.63, 4.59) and (8.59, 3.37) turned by 90 degrees: every one of the 720 beams agrees within
+    # 2 cm over the whole turn. Nothing seen while rotating in place can decide: ambiguous, and
+    # the rival is named
+    from robotnav.bench.mapping import global_trial
+    truth = load_map(bundled_map_path("maze"))
+    rc = RayCaster.from_grid(truth)
+    out, _, _, st = global_trial(GlobalLocalizer(truth), rc, (1.6257, 4.5933, 2.4703), 17001)
+    assert out == "ambiguous", st
+    places = [(q.x, q.y) for q in (st.pose, *st.rivals)]
+    assert any(math.hypot(x - 1.63, y - 4.59) < 0.1 for x, y in places)
+    assert any(math.hypot(x - 8.59, y - 3.37) < 0.1 for x, y in places)
 
 
 def test_global_localisation_says_unsure_in_a_symmetric_room():

@@ -51,7 +51,7 @@ def _raised(cfg):
     return dataclasses.replace(cfg, sim=sim, drivers=dataclasses.replace(cfg.drivers, imu=imu))
 
 
-def _mapping_run(cfg, label: str) -> dict:
+def _mapping_run(cfg, label: str, seed: int = 0) -> dict:
     from robotnav.commands.map import _run_sim
     from robotnav.core.types import Pose2D
     from robotnav.mapping import MappingParams
@@ -60,7 +60,7 @@ def _mapping_run(cfg, label: str) -> dict:
     from robotnav.runtime.stack import MissionPlan, goals_from
 
     mf = load_mission(ROOT / "config/missions/lab_map_loop.yaml")
-    args = types.SimpleNamespace(world=str(ROOT / "config/maps/lab.yaml"), seed=0, time_limit=300.0)
+    args = types.SimpleNamespace(world=str(ROOT / "config/maps/lab.yaml"), seed=seed, time_limit=300.0)
     init = Pose2D(*(mf.initial_pose or (1.0, 1.0, 0.0)))
     stack, result, (truth, true_end) = _run_sim(cfg, args, init, MissionPlan(goals_from(mf.waypoints)),
                                                 MappingParams())
@@ -68,7 +68,7 @@ def _mapping_run(cfg, label: str) -> dict:
     cmp = compare_maps(stack.mapper.occupancy_grid(), truth)
     e = stack.pose
     stage = result["stage_ms"].get("mapping", {})
-    return {"label": label, "complete": stack.outcome == "reached", "keyframes": st.keyframes,
+    return {"label": label, "seed": seed, "complete": stack.outcome == "reached", "keyframes": st.keyframes,
             "loop_closures": st.loop_closures, "area_m2": round(st.area_m2, 1),
             "agreement": cmp["agreement"], "walls_within_one_cell": cmp["walls_within_one_cell"],
             "end_error_m": round(math.hypot(e.x - true_end.x, e.y - true_end.y), 4),
@@ -81,8 +81,57 @@ def _mapping_run(cfg, label: str) -> dict:
             "sim_s": result["time_s"], "wall_s": result["wall_s"]}
 
 
-def _global_trials(name: str, n: int, seed: int) -> dict:
+def trial_poses(truth, n: int, seed: int) -> list[tuple[float, float, float]]:
+    """``n`` random true starting poses (x, y, yaw) on a map's free space (clearance > 0.25 m):
+    drawn up front, so that the draw does not depend on how the trials go."""
+    rng = np.random.default_rng(seed)
+    free = np.argwhere(truth.distance.values > 0.25)
+    out = []
+    for _ in range(n):
+        iy, ix = free[rng.integers(len(free))]
+        x, y = truth.cell_to_world(ix, iy) + rng.uniform(-0.025, 0.025, 2)
+        out.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
+    return out
+
+
+def rotating_scans(rc, pose, seed, n_scans: int = 150):
+    """The scans of a robot turning in place at 0.5 rad/s from ``pose`` at 10 Hz: (endpoints in
+    base_link, odometry pose, true pose), 720 beams, 1 % range noise, 1 % dropouts, odometry yaw
+    noise 0.003 rad per scan (its own random stream: ``seed``)."""
+    rng = np.random.default_rng(seed)
     from robotnav.core.types import Pose2D
+    ang = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    x, y, th = pose
+    for k in range(n_scans):
+        yaw = th + 0.05 * k
+        odom_yaw = 0.05 * k + 0.003 * rng.standard_normal()
+        r = rc.cast((x, y), ang + yaw, 12.0) * (1.0 + 0.01 * rng.standard_normal(ang.size))
+        ok = np.isfinite(r) & (rng.random(ang.size) > 0.01)
+        pts = np.stack([r[ok] * np.cos(ang[ok]), r[ok] * np.sin(ang[ok])], axis=1)
+        yield pts, Pose2D(0.0, 0.0, odom_yaw), Pose2D(x, y, math.remainder(yaw, 2 * math.pi))
+
+
+def global_trial(gl, rc, pose, seed) -> tuple[str, float, list[float], object]:
+    """One trial: ("ok" | "wrong" | "ambiguous" | "failed" | "localising", seconds to the
+    outcome, per-scan update ms, the last status)."""
+    cost = []
+    st, true = None, None
+    k = 0
+    for k, (pts, odom, true) in enumerate(rotating_scans(rc, pose, seed)):
+        t0 = time.perf_counter()
+        st = gl.update(pts, odom)
+        cost.append((time.perf_counter() - t0) * 1e3)
+        if st.state != "localising":
+            break
+    assert st is not None and true is not None
+    if st.state == "converged" and st.pose is not None:
+        good = (math.hypot(st.pose.x - true.x, st.pose.y - true.y) <= 0.10
+                and abs(math.remainder(st.pose.yaw - true.yaw, 2 * math.pi)) <= math.radians(5))
+        return ("ok" if good else "wrong"), 0.1 * (k + 1), cost, st
+    return st.state, 0.1 * (k + 1), cost, st
+
+
+def _global_trials(name: str, n: int, seed: int) -> dict:
     from robotnav.localization.global_loc import GlobalLocalizer
     from robotnav.maps.bundled import bundled_map_path
     from robotnav.maps.io import load_map
@@ -90,41 +139,21 @@ def _global_trials(name: str, n: int, seed: int) -> dict:
 
     truth = load_map(bundled_map_path(name))
     rc = RayCaster.from_grid(truth)
-    rng = np.random.default_rng(seed)
-    ang = np.linspace(-math.pi, math.pi, 720, endpoint=False)
-    free = np.argwhere(truth.distance.values > 0.25)
     outcomes = {"ok": 0, "wrong": 0, "ambiguous": 0, "failed": 0, "localising": 0}
-    t_conv, cost = [], []
-    for _ in range(n):
-        iy, ix = free[rng.integers(len(free))]
-        x, y = truth.cell_to_world(ix, iy) + rng.uniform(-0.025, 0.025, 2)
-        th = rng.uniform(-math.pi, math.pi)
-        gl = GlobalLocalizer(truth)
-        odom_yaw = 0.0
-        for k in range(150):
-            yaw = th + 0.05 * k
-            odom_yaw = 0.05 * k + 0.003 * rng.standard_normal()
-            r = rc.cast((x, y), ang + yaw, 12.0) * (1.0 + 0.01 * rng.standard_normal(ang.size))
-            ok = np.isfinite(r) & (rng.random(ang.size) > 0.01)
-            pts = np.stack([r[ok] * np.cos(ang[ok]), r[ok] * np.sin(ang[ok])], axis=1)
-            t0 = time.perf_counter()
-            st = gl.update(pts, Pose2D(0.0, 0.0, odom_yaw))
-            cost.append((time.perf_counter() - t0) * 1e3)
-            if st.state != "localising":
-                break
-        if st.state == "converged" and st.pose is not None:
-            good = (math.hypot(st.pose.x - x, st.pose.y - y) <= 0.10
-                    and abs(math.remainder(st.pose.yaw - yaw, 2 * math.pi)) <= math.radians(5))
-            outcomes["ok" if good else "wrong"] += 1
-            if good:
-                t_conv.append(0.1 * (k + 1))
-        else:
-            outcomes[st.state] += 1
-    return {"map": name, "trials": n, **outcomes,
+    t_conv, cost, first = [], [], []
+    for i, pose in enumerate(trial_poses(truth, n, seed)):
+        out, t, c, _ = global_trial(GlobalLocalizer(truth), rc, pose, seed * 1000 + i)
+        outcomes[out] += 1
+        first.append(c[0])
+        cost.extend(c[1:])
+        if out == "ok":
+            t_conv.append(t)
+    return {"map": name, "trials": n, "seed": seed, **outcomes,
             "converged_correct_pct": round(100.0 * outcomes["ok"] / n, 1),
             "time_to_converge_s_p50": round(statistics.median(t_conv), 2) if t_conv else None,
             "time_to_converge_s_max": round(max(t_conv), 2) if t_conv else None,
-            "update_ms_p50": round(statistics.median(cost), 2)}
+            "first_scan_ms_p50": round(statistics.median(first), 1),
+            "update_ms_p50": round(statistics.median(cost), 2) if cost else None}
 
 
 def run(quick: bool) -> dict:
@@ -134,6 +163,8 @@ def run(quick: bool) -> dict:
     cfg = load_config(ROOT / "config/sim.yaml")
     maps = [_mapping_run(cfg, "default odometry errors")]
     if not quick:
+        # the end-of-loop error moves with the drive: the same loop under other seeds
+        maps += [_mapping_run(cfg, f"default odometry errors, seed {s}", s) for s in (1, 2)]
         maps.append(_mapping_run(_raised(cfg), "raised: slip x4, gyro bias 0.02 rad/s"))
     for m in maps:
         for k in ("mapping_ms_p50", "mapping_ms_p99"):

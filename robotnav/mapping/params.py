@@ -47,6 +47,11 @@ class MappingParams:
     loop_worker: bool = param(True, doc="compute a loop closure on a worker thread, off the control cycle")
     loop_apply_after: int = param(1, ge=0, doc="keyframes after the attempt at which its result is applied "
                                   "(waiting for the worker if need be: deterministic); 0 = at once, inline")
+    loop_refine: bool = param(True, doc="refine a loop match point to line on the submap's raw endpoints")
+    loop_refine_window: int = param(2, ge=0, doc="... of the keyframes this close in sequence to the old one ...")
+    loop_refine_pair_m: float = param(0.1, gt=0.0, doc="... pairing points this close ...")
+    loop_refine_max_m: float = param(0.1, gt=0.0, doc="... and keeping the grid's match if it moves farther ...")
+    loop_refine_max_rad: float = param(0.05, gt=0.0, doc="... or turns more than this")
     loop_std_m: float = param(0.03, gt=0.0)
     loop_std_rad: float = param(0.01, gt=0.0)
     odom_std_m: float = param(0.02, gt=0.0, doc="sequential edge: std per edge plus odom_rel_std x dist")

@@ -10,11 +10,11 @@ Keyframes (every ``keyframe_dist_m`` / ``keyframe_yaw_rad``) are integrated into
 and become nodes of a pose graph, linked in sequence by the front end's relative poses. When the
 robot comes back within ``loop_radius_m`` of a keyframe made long ago (``loop_min_gap`` keyframes,
 ``loop_min_travel_m`` driven), the keyframe's scan is matched, with a coarse search first, against
-a submap rasterised from that old keyframe and its neighbours: an accepted match is a loop edge,
-the graph is optimised (:mod:`robotnav.mapping.posegraph`) and the grid rebuilt from every
-keyframe at its corrected pose. That work (a coarse search, a sparse least-squares solve, a grid
-rebuild: over 100 ms on the Pi) runs on a worker thread on a snapshot of the keyframes' poses,
-while scans keep arriving; its result is applied when the next keyframe is made
+a submap of that old keyframe and its neighbours (built as the front end builds its local map): an
+accepted match is a loop edge, the graph is optimised (:mod:`robotnav.mapping.posegraph`) and the
+grid rebuilt from every keyframe at its corrected pose. That work (a coarse search, a sparse
+least-squares solve, a grid rebuild: over 100 ms on the Pi) runs on a worker thread on a
+snapshot of the keyframes' poses, while scans keep arriving; its result is applied when the next keyframe is made
 (``loop_apply_after``), waiting for the worker if it is not done, so the outcome does not depend on
 the thread's timing. Applying it moves the keyframes made meanwhile, the current pose and the
 odometry correction by the correction of the keyframe the loop was closed at. Matching against the local map rather than the whole map keeps the
@@ -36,6 +36,7 @@ import numpy as np
 from robotnav.core.types import Pose2D
 from robotnav.localization.params import ScanMatchParams
 from robotnav.localization.scanmatch import ScanMatcher
+from robotnav.mapping import icp
 from robotnav.mapping.grid import LogOddsGrid, grid_for
 from robotnav.mapping.params import MappingParams
 from robotnav.mapping.posegraph import Edge, optimize, relative
@@ -214,16 +215,23 @@ class Mapper:
 
     def _rebuild_matcher(self, k: int) -> None:
         g, p = self.grid, self.p
-        mask = (g.logodds > p.match_logodds) & (g.last_hit >= k - p.local_window + 1)
-        margin = int(math.ceil(self.match_params.field_max_m / g.resolution)) + 4
-        box = g.bbox(mask, margin)
+        local = self._match_map(g, (g.logodds > p.match_logodds) & (g.last_hit >= k - p.local_window + 1))
+        self._matcher = None if local is None else ScanMatcher(local, self.match_params)
+
+    def _match_map(self, g: LogOddsGrid, mask: np.ndarray) -> OccupancyGrid | None:
+        """The cells ``mask`` of grid ``g`` as a map to match against, cropped to them plus the
+        likelihood field's reach (None when no cell is set)."""
+        box = g.bbox(mask, int(math.ceil(self.match_params.field_max_m / g.resolution)) + 4)
         if box is None:
-            self._matcher = None
-            return
+            return None
         y0, y1, x0, x1 = box
-        local = OccupancyGrid(mask[y0:y1, x0:x1], g.resolution,
-                              Pose2D(g.origin_xy[0] + x0 * g.resolution, g.origin_xy[1] + y0 * g.resolution))
-        self._matcher = ScanMatcher(local, self.match_params)
+        return OccupancyGrid(mask[y0:y1, x0:x1], g.resolution,
+                             Pose2D(g.origin_xy[0] + x0 * g.resolution, g.origin_xy[1] + y0 * g.resolution))
+
+    def _blank_grid(self) -> LogOddsGrid:
+        g = self.grid
+        return LogOddsGrid(g.shape, g.resolution, g.origin_xy, g.hit, g.miss, g.clamp,
+                           g.clear_margin_m, g.clear_margin_frac)
 
     # loop closure -----------------------------------------------------------------------------
     def _try_loop_closure(self, k: int) -> None:
@@ -261,20 +269,20 @@ class Mapper:
         """The worker's part: match keyframe ``k`` against the submap around ``j``, optimise the
         graph and rebuild the grid, all on the snapshot; None when the match is not good enough."""
         p = self.p
-        submap = self._raster([kfs[i] for i in members], poses[members])
+        submap = self._submap([kfs[i] for i in members], poses[members])
         if submap is None:
             return None
         cur = kfs[k]
         res = ScanMatcher(submap, self.loop_match_params).match(cur.hits_base, Pose2D(*poses[k]), 1.0, 1.0)
         if not res.ok or res.inlier_fraction < p.loop_min_inlier_fraction:
             return None
-        z = relative(poses[[j]], _pose_array([res.pose]))[0]
+        near = [i for i in members if abs(i - j) <= p.loop_refine_window]
+        pose = self._refine_loop(cur, [kfs[i] for i in near], poses[near], res.pose)
+        z = relative(poses[[j]], _pose_array([pose]))[0]
         edge = Edge(j, k, (float(z[0]), float(z[1]), float(z[2])),
                     (p.loop_std_m, p.loop_std_m, p.loop_std_rad), loop=True)
         new = optimize(poses, edges + [edge])
-        g = self.grid
-        grid = LogOddsGrid(g.shape, g.resolution, g.origin_xy, g.hit, g.miss, g.clamp,
-                           g.clear_margin_m, g.clear_margin_frac)
+        grid = self._blank_grid()
         for kf, row in zip(kfs, new, strict=True):
             self._integrate(kf, grid, Pose2D(float(row[0]), float(row[1]), float(row[2])))
         return edge, new, grid
@@ -315,21 +323,36 @@ class Mapper:
         correction it made (identity when none)."""
         return self._apply_loop(self._job) if self._job is not None else Pose2D()
 
-    def _raster(self, kfs: list[Keyframe], poses: np.ndarray) -> OccupancyGrid | None:
-        """The endpoints of keyframes ``kfs`` at ``poses`` (rows x, y, yaw), as occupied cells of
-        a small grid."""
+    def _refine_loop(self, cur: Keyframe, kfs: list[Keyframe], poses: np.ndarray, matched: Pose2D) -> Pose2D:
+        """The loop match refined off the grid: keyframe ``cur``'s endpoints aligned point to line
+        on the raw endpoints of ``kfs`` at ``poses`` (:mod:`robotnav.mapping.icp`): the old
+        keyframe and its nearest neighbours only, since the edge is to the old keyframe and the
+        others' pose errors would blur it. The grid's match can still settle a cell off where a
+        wall's cells are two thick; the raw points have no cells. The grid's pose is kept when the refinement finds too few lines, leaves
+        a direction unpinned, or moves farther than ``loop_refine_max_m`` / ``_rad``."""
+        p = self.p
+        if not p.loop_refine:
+            return matched
         pts = np.concatenate([Pose2D(*row).transform_points(kf.hits_base) for kf, row in zip(kfs, poses, strict=True)])
-        if len(pts) == 0:
-            return None
-        res = self.p.resolution_m
-        margin = self.match_params.field_max_m + 4 * res
-        lo = np.floor((pts.min(axis=0) - margin) / res) * res
-        shape_xy = np.ceil((pts.max(axis=0) + margin - lo) / res).astype(int)
-        occ = np.zeros((shape_xy[1], shape_xy[0]), dtype=bool)
-        ix = np.floor((pts[:, 0] - lo[0]) / res).astype(np.intp)
-        iy = np.floor((pts[:, 1] - lo[1]) / res).astype(np.intp)
-        occ[iy, ix] = True
-        return OccupancyGrid(occ, res, Pose2D(float(lo[0]), float(lo[1])))
+        if len(pts) < 10:
+            return matched
+        refined, used = icp.align(cur.hits_base, icp.PointSet(pts), matched, max_pair_m=p.loop_refine_pair_m)
+        if not used or math.hypot(refined.x - matched.x, refined.y - matched.y) > p.loop_refine_max_m or \
+                abs(math.remainder(refined.yaw - matched.yaw, 2 * math.pi)) > p.loop_refine_max_rad:
+            return matched
+        return refined
+
+    def _submap(self, kfs: list[Keyframe], poses: np.ndarray) -> OccupancyGrid | None:
+        """Keyframes ``kfs`` at ``poses`` (rows x, y, yaw) integrated as the front end's local map
+        is (log-odds with free-space clearing, the cells above ``match_logodds``), so that a loop
+        edge and the sequential edges measure against the same kind of wall. A raster of their
+        raw endpoints instead makes walls as thick as the range noise (2-3 cells at 3 m); the
+        matcher, which puts the surface half a cell from an occupied cell, then settles on
+        either face of that thick wall: loop edges off by one cell in x and y, 5-7 cm."""
+        grid = self._blank_grid()
+        for kf, row in zip(kfs, poses, strict=True):
+            self._integrate(kf, grid, Pose2D(float(row[0]), float(row[1]), float(row[2])))
+        return self._match_map(grid, grid.logodds > self.p.match_logodds)
 
     # results ----------------------------------------------------------------------------------
     def known_mask(self) -> np.ndarray:
