@@ -3,15 +3,17 @@
 Mapping: ``robotnav map``'s stack drives ``config/missions/lab_map_loop.yaml`` (one loop around the
 lab's lower room) in the simulator; figures: of the observed cells, the fraction agreeing with
 the true map, built walls within one cell of a true wall, the end-of-loop pose error, loop
-closures; once with the simulator's default odometry errors and once with them raised (wheel
-slip 4x, a 0.02 rad/s gyro bias). Timing: the mapping stage of the control loop (p50/p99 per
+closures; with the simulator's default odometry errors (seeds 0, 1 and 2: the end-of-loop error
+moves with the drive; ``--quick``: seed 0 only) and once with them raised (wheel slip 4x, a
+0.02 rad/s gyro bias). Timing: the mapping stage of the control loop (p50/p99 per
 cycle) normalised as ``figure x 64 / reference_ms`` by the heapq A* baseline on the lab
 160 x 200 (:func:`robotnav.bench.planning.baseline_astar`, 63.6 ms on the development machine
 when quiet), measured in the same run.
 
 Global localisation: 20 random free poses on ``lab`` and on ``maze``; the robot rotates in place
 at 0.5 rad/s; scans are ray-cast by the simulator's ray caster (720 beams, 1 % range noise, 1 %
-dropouts) at 10 Hz for at most 15 s. Success: converged within 10 cm and 5 degrees; a converged
+dropouts) at 10 Hz for at most 15 s; the poses are drawn up front from the seed (11 for lab, 12
+for maze), each trial's noise from its own stream. Success: converged within 10 cm and 5 degrees; a converged
 pose farther off is "wrong"; "ambiguous" and "failed" are the localiser saying it is unsure.
 """
 
@@ -116,8 +118,9 @@ def global_trial(gl, rc, pose, seed) -> tuple[str, float, list[float], object]:
     outcome, per-scan update ms, the last status)."""
     cost = []
     st, true = None, None
-    k = 0
-    for k, (pts, odom, true) in enumerate(rotating_scans(rc, pose, seed)):
+    n = 0
+    for pts, odom, true_now in rotating_scans(rc, pose, seed):
+        n, true = n + 1, true_now
         t0 = time.perf_counter()
         st = gl.update(pts, odom)
         cost.append((time.perf_counter() - t0) * 1e3)
@@ -127,8 +130,8 @@ def global_trial(gl, rc, pose, seed) -> tuple[str, float, list[float], object]:
     if st.state == "converged" and st.pose is not None:
         good = (math.hypot(st.pose.x - true.x, st.pose.y - true.y) <= 0.10
                 and abs(math.remainder(st.pose.yaw - true.yaw, 2 * math.pi)) <= math.radians(5))
-        return ("ok" if good else "wrong"), 0.1 * (k + 1), cost, st
-    return st.state, 0.1 * (k + 1), cost, st
+        return ("ok" if good else "wrong"), 0.1 * n, cost, st
+    return st.state, 0.1 * n, cost, st
 
 
 def _global_trials(name: str, n: int, seed: int) -> dict:
