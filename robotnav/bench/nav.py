@@ -2,7 +2,13 @@
 
 Prints reached fraction, collisions, turning points of the driven path, smoothness (max
 curvature), path length, time, min clearance and end error per scenario and mode, the loop's
-timing, and checks the issue's targets. Writes ``out/bench_nav.json`` and one plot per scenario
+timing, and checks the issue's targets.
+
+A run *arrives* when it reached the goal without a collision: a run that drove through a walker
+to the goal has not succeeded. The issue's comparison with ``astar`` is over the scenarios where
+both modes arrive, each mode's figures averaged over its arriving runs (``*_arrived`` in the
+table). The old comparison, which counted a colliding run that reached the goal, is printed
+beside it so the two can be told apart. Writes ``out/bench_nav.json`` and one plot per scenario
 comparing the modes' driven paths (like the paper's Fig. 15).
 """
 
@@ -59,8 +65,9 @@ def summarise(runs: list[dict]) -> dict:
             if not rs:
                 continue
             ok = [r for r in rs if r["reached"]]
+            arrived = [r for r in ok if r["collisions"] == 0]
             table[f"{sc}/{mode}"] = {
-                "runs": len(rs), "reached": len(ok) / len(rs),
+                "runs": len(rs), "reached": len(ok) / len(rs), "arrived": len(arrived) / len(rs),
                 "collisions": sum(r["collisions"] for r in rs),
                 "turning_points": _mean([r["turning_points"] for r in ok]),
                 "total_turn_rad": _mean([r["total_turn_rad"] for r in ok]),
@@ -72,8 +79,22 @@ def summarise(runs: list[dict]) -> dict:
                 "cycle_ms_p50": _mean([r["cycle_ms_p50"] for r in rs]),
                 "cycle_ms_p99_max": max(r["cycle_ms_p99"] for r in rs),
                 "overruns": sum(r["overruns"] for r in rs),
+                # over the runs that arrived (reached, no collision): the issue's comparison
+                "turning_points_arrived": _mean([r["turning_points"] for r in arrived]),
+                "total_turn_rad_arrived": _mean([r["total_turn_rad"] for r in arrived]),
+                "path_length_m_arrived": _mean([r["path_length_m"] for r in arrived]),
             }
     return table
+
+
+def _sums(table: dict, arrive: str, suffix: str) -> tuple[list[str], dict[str, tuple[float, float]]]:
+    """The scenarios where both hybrid and astar have a run that ``arrive``s ("arrived" or
+    "reached") and, over them, each figure (with ``suffix``) summed as (hybrid, astar)."""
+    both = [sc for sc in SCENARIOS if table.get(f"{sc}/astar", {}).get(arrive, 0) > 0
+            and table.get(f"{sc}/hybrid", {}).get(arrive, 0) > 0]
+    sums = {k: (sum(table[f"{sc}/hybrid"][k + suffix] for sc in both), sum(table[f"{sc}/astar"][k + suffix] for sc in both))
+            for k in ("turning_points", "total_turn_rad", "path_length_m")}
+    return both, sums
 
 
 def targets(table: dict) -> dict:
@@ -84,21 +105,23 @@ def targets(table: dict) -> dict:
         if h is None:
             continue
         checks[f"{sc}: hybrid reaches 100%, 0 collisions"] = h["reached"] == 1.0 and h["collisions"] == 0
-        if a and a["reached"] > 0 and h["reached"] > 0:
-            checks[f"{sc}: hybrid turning points <= 50% of astar"] = h["turning_points"] <= 0.5 * a["turning_points"]
-            checks[f"{sc}: hybrid path no longer than astar"] = h["path_length_m"] <= a["path_length_m"]
-    both = [sc for sc in SCENARIOS if table.get(f"{sc}/astar", {}).get("reached", 0) > 0
-            and table.get(f"{sc}/hybrid", {}).get("reached", 0) > 0]
+        if a and a["arrived"] > 0 and h["arrived"] > 0:
+            checks[f"{sc}: hybrid turning points <= 50% of astar"] = \
+                h["turning_points_arrived"] <= 0.5 * a["turning_points_arrived"]
+            checks[f"{sc}: hybrid path no longer than astar"] = h["path_length_m_arrived"] <= a["path_length_m_arrived"]
+    both_reached, old = _sums(table, "reached", "")
+    if both_reached:
+        print(f"  counting runs that collided on the way (not the target's comparison), over "
+              f"{', '.join(both_reached)}: turning points hybrid {old['turning_points'][0]:.1f}, astar "
+              f"{old['turning_points'][1]:.1f}; total turn {old['total_turn_rad'][0]:.2f} / {old['total_turn_rad'][1]:.2f} rad; "
+              f"length {old['path_length_m'][0]:.2f} / {old['path_length_m'][1]:.2f} m")
+    both, new = _sums(table, "arrived", "_arrived")
     if both:
-        tp_h = sum(table[f"{sc}/hybrid"]["turning_points"] for sc in both)
-        tp_a = sum(table[f"{sc}/astar"]["turning_points"] for sc in both)
-        turn_h = sum(table[f"{sc}/hybrid"]["total_turn_rad"] for sc in both)
-        turn_a = sum(table[f"{sc}/astar"]["total_turn_rad"] for sc in both)
-        print(f"  summed over {', '.join(both)}: total turn hybrid {turn_h:.2f} rad, astar {turn_a:.2f} rad")
-        len_h = sum(table[f"{sc}/hybrid"]["path_length_m"] for sc in both)
-        len_a = sum(table[f"{sc}/astar"]["path_length_m"] for sc in both)
-        checks[f"all scenarios: hybrid turning points {tp_h:.1f} <= 50% of astar {tp_a:.1f}"] = tp_h <= 0.5 * tp_a
-        checks[f"all scenarios: hybrid length {len_h:.2f} m <= astar {len_a:.2f} m"] = len_h <= len_a
+        (tp_h, tp_a), (turn_h, turn_a), (len_h, len_a) = new["turning_points"], new["total_turn_rad"], new["path_length_m"]
+        print(f"  where both arrive (reached, no collision), over {', '.join(both)}: "
+              f"total turn hybrid {turn_h:.2f} rad, astar {turn_a:.2f} rad")
+        checks[f"all scenarios both arrive: hybrid turning points {tp_h:.1f} <= 50% of astar {tp_a:.1f}"] = tp_h <= 0.5 * tp_a
+        checks[f"all scenarios both arrive: hybrid length {len_h:.2f} m <= astar {len_a:.2f} m"] = len_h <= len_a
     d = table.get("paper_trap/dwa")
     if d is not None:
         checks["paper_trap: dwa fails, hybrid succeeds"] = d["reached"] == 0.0 and table["paper_trap/hybrid"]["reached"] == 1.0
@@ -110,12 +133,12 @@ def _fmt(v, spec=".2f"):
 
 
 def print_table(table: dict) -> None:
-    print("| scenario | mode | reached | collisions | turning points | total turn (rad) | smooth (max curvature 1/m) "
+    print("| scenario | mode | reached | arrived | collisions | turning points | total turn (rad) | smooth (max curvature 1/m) "
           "| path length (m) | time (s) | min clearance (m) | end error (cm) | cycle p50 / p99 (ms) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key, r in table.items():
         sc, mode = key.split("/")
-        print(f"| {sc} | {mode} | {r['reached'] * 100:.0f}% | {r['collisions']} | {_fmt(r['turning_points'], '.1f')} "
+        print(f"| {sc} | {mode} | {r['reached'] * 100:.0f}% | {r['arrived'] * 100:.0f}% | {r['collisions']} | {_fmt(r['turning_points'], '.1f')} "
               f"| {_fmt(r['total_turn_rad'], '.2f')} | {_fmt(r['max_curvature_inv_m'], '.1f')} | {_fmt(r['path_length_m'])} | {_fmt(r['time_s'], '.1f')} "
               f"| {_fmt(r['min_clearance_m'], '.3f')} | {_fmt(r['end_error_m'] * 100, '.1f')} "
               f"| {_fmt(r['cycle_ms_p50'])} / {_fmt(r['cycle_ms_p99_max'])} |")
