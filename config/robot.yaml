@@ -43,7 +43,11 @@ loop:
   rate_hz: 10.0
 
 dwa:
-  yaw_mode: face_goal   # drive forward towards the goal: faster than strafing (max_vy < max_vx)
+  yaw_mode: hold                # issue 15: turning the base to face each local goal bent the driven
+                                # path into arcs (a rolled-out body twist with a turn is an arc): holding
+                                # the heading, the robot strafes along the key-point lines instead
+                                # (lab_static 4.0 -> 3.1 turning points). face_goal drives forward, the
+                                # faster axis (0.5 vs 0.4 m/s); 0 collisions either way over 10 seeds.
   beta_stob: 0.3                # issue 15: the paper's 0.7 and a 0.3 m cap pulled the robot off the
   stob_cap_m: 0.05              # key-point lines at every corner (turning points); the collision test
                                 # and eq. 12 keep it safe. The direction-change term (epsilon_smooth)

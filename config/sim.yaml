@@ -33,8 +33,11 @@ loop:
   rate_hz: 20.0
 
 dwa:
-  yaw_mode: face_goal           # drive facing the goal: forward is the fast axis (0.5 vs 0.4 m/s),
-                                # so a moving obstacle's lane is crossed sooner
+  yaw_mode: hold                # issue 15: turning the base to face each local goal bent the driven
+                                # path into arcs (a rolled-out body twist with a turn is an arc): holding
+                                # the heading, the robot strafes along the key-point lines instead
+                                # (lab_static 4.0 -> 3.1 turning points). face_goal drives forward, the
+                                # faster axis (0.5 vs 0.4 m/s); 0 collisions either way over 10 seeds.
   beta_stob: 0.3                # issue 15: the paper's 0.7 and a 0.3 m cap pulled the robot off the
   stob_cap_m: 0.05              # key-point lines at every corner (turning points); the collision test
                                 # and eq. 12 keep it safe. The direction-change term (epsilon_smooth)

@@ -208,7 +208,7 @@ def test_path_history_is_bounded_and_keeps_the_first_and_the_latest():
 
 def test_navigator_replanning_for_ever_keeps_a_bounded_path_history():
     nav = navigator("hybrid", controller=FakeController(Twist2D(0.0, 0.0, 0.0)), planner_frequency_hz=10.0,
-                    history_paths=4, progress_window_s=1e6)
+                    history_paths=4, progress_window_s=1e6, replan_min_gain_m=0.0)
     pose = Pose2D(1.0, 2.0, 0.0)
     nav.set_goal(Goal(5.0, 2.0), 0.0, pose)
     try:

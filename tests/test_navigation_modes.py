@@ -98,10 +98,58 @@ def test_path_tracking_modes_plan_on_the_static_map_without_obstacles(make, mode
 
 def test_hybrid_replans_periodically(make):
     planner = FakePlanner()
-    nav = make("hybrid", plan_fn=planner, controller=FakeController(Twist2D()), planner_frequency_hz=2.0)
+    nav = make("hybrid", plan_fn=planner, controller=FakeController(Twist2D()), planner_frequency_hz=2.0,
+               replan_min_gain_m=0.0)
     _run(nav, 83)  # 4.1 s, standing still on the path
     assert len(planner.calls) == 1 + 8  # the first plan, then every 0.5 s (planner_frequency_hz)
     assert nav.counters["replans"] == 9  # each applied plan_latency_s after its request
+
+
+def test_a_periodic_replan_no_shorter_than_the_clear_path_keeps_it(make):
+    planner = FakePlanner()
+    nav = make("hybrid", plan_fn=planner, controller=FakeController(Twist2D()), planner_frequency_hz=2.0)
+    _run(nav, 83)
+    assert len(planner.calls) == 9  # still asked for, every 0.5 s
+    first = nav.path
+    assert nav.counters["replans"] == 1 and nav.counters["plans_kept"] == 8 and nav.path is first
+
+
+class DetourFirst(FakePlanner):
+    """The first plan goes round by (3, 3.4), the later ones straight."""
+
+    def __call__(self, grid, start, goal, dynamic_obstacles):
+        out = super().__call__(grid, start, goal, dynamic_obstacles)
+        if len(self.calls) > 1:
+            return out
+        from robotnav.core.types import Path
+
+        via = (3.0, 3.4)
+        pts = np.vstack([np.linspace(start, via, 40), np.linspace(via, goal, 40)[1:]])
+        return type(out)(path=Path(pts, key_points=[start, via, goal]))
+
+
+def test_a_periodic_replan_that_is_shorter_by_the_margin_replaces_the_path(make):
+    nav = make("hybrid", plan_fn=DetourFirst(), controller=FakeController(Twist2D()), planner_frequency_hz=2.0)
+    _run(nav, 5)
+    assert len(nav.path.key_points) == 3  # the detour
+    _run(nav, 20, t0=0.25)
+    assert len(nav.path.key_points) == 2 and nav.counters["replans"] == 2  # 1.2 m shorter: applied
+
+
+def test_a_blocked_path_or_a_replan_for_a_reason_is_never_kept():
+    mode = HybridMode(navigator("hybrid").p, controller=None, limits=LIMITS, holonomic=True,
+                      footprint_radius_m=FOOTPRINT_M)
+    from robotnav.navigation.local_goal import LocalGoalSelector
+
+    path = FakePlanner()(None, (1.0, 2.0), (5.0, 2.0), ()).path
+    cur, new = LocalGoalSelector(path, 1.2, 0.35), LocalGoalSelector(path, 1.2, 0.35)
+    xy = (1.0, 2.0)
+    clear = view_of(GRID)
+    blocked = view_of(GRID, costmap=room(6.0, 4.0, boxes=[(2.4, 1.8, 2.6, 2.2)]))
+    assert mode.keeps_path("periodic", cur, new, xy, clear)
+    assert not mode.keeps_path("periodic", cur, new, xy, blocked)
+    assert not mode.keeps_path("strayed from the path", cur, new, xy, clear)
+    assert not mode.keeps_path("path blocked", cur, new, xy, clear)
 
 
 def test_hybrid_replans_when_the_path_ahead_is_blocked_and_not_when_it_is_clear(make):

@@ -49,6 +49,11 @@ class LocalGoalSelector:
     def progress_m(self) -> float:
         return self._s
 
+    def remaining_m(self, xy) -> float:
+        """How far the robot at ``xy`` has to go along the path: to the path, then to its end."""
+        s, d = self._project(np.asarray(xy, dtype=float))
+        return d + float(self._cum[-1]) - s
+
     def distance_from_path(self, xy) -> float:
         return float(self._project(np.asarray(xy, dtype=float))[1])
 

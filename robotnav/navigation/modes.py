@@ -79,6 +79,12 @@ class Mode:
             return "strayed from the path"
         return None
 
+    def keeps_path(self, why: str, current: LocalGoalSelector, new: LocalGoalSelector, xy: tuple[float, float],
+                   view: WorldView) -> bool:
+        """Whether a plan requested for ``why`` is dropped and the ``current`` path kept (both
+        selectors already updated at the robot's ``xy``)."""
+        return False
+
     def new_goal(self) -> None:
         """A new goal: forget the last path's followers."""
 
@@ -138,6 +144,20 @@ class HybridMode(Mode):
         if p.planner_frequency_hz > 0 and now - last_plan_t >= 1.0 / p.planner_frequency_hz:
             return "periodic"
         return None
+
+    def keeps_path(self, why: str, current: LocalGoalSelector, new: LocalGoalSelector, xy: tuple[float, float],
+                   view: WorldView) -> bool:
+        """Hysteresis on periodic replans: the current path is kept unless the new one is
+        ``replan_min_gain_m`` shorter from where the robot is, or the current one is blocked.
+
+        Each plan starts where the robot was, so its key points differ a little from the last
+        one's even when nothing changed; applied every second, each new set of local goals bends
+        the driven path (a turning point per change). A replan for a reason (strayed, blocked)
+        is always applied."""
+        gain = self.p.replan_min_gain_m
+        if why != "periodic" or gain <= 0 or self.path_blocked(current, view):
+            return False
+        return new.remaining_m(xy) > current.remaining_m(xy) - gain
 
     def path_blocked(self, selector: LocalGoalSelector, view: WorldView) -> bool:
         """Whether the costmap's clearance is under the footprint anywhere on the path from

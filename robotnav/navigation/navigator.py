@@ -122,7 +122,7 @@ class Navigator:
         self.reason = ""
         self._last_plan_t = -math.inf
         self._progress_mark = 0.0
-        self.counters = {"replans": 0, "plan_failures": 0, "recoveries": 0, "no_admissible": 0,
+        self.counters = {"replans": 0, "plans_kept": 0, "plan_failures": 0, "recoveries": 0, "no_admissible": 0,
                          "oscillations": 0}
 
     @property
@@ -160,7 +160,7 @@ class Navigator:
         g = self.goal
         if g is None or self.status in (Status.REACHED, Status.FAILED, Status.IDLE):
             return NavCommand(ZERO_TWIST, self.status if g else Status.IDLE, self.reason)
-        self._collect_plan(now, pose)
+        self._collect_plan(now, pose, view)
         if self.status is Status.FAILED:
             return NavCommand(ZERO_TWIST, self.status, self.reason)
         d_goal = math.hypot(g.x - pose.x, g.y - pose.y)
@@ -229,7 +229,7 @@ class Navigator:
             self._last_plan_t = now
             log.debug("navigator: replan (%s)", why)
 
-    def _collect_plan(self, now: float, pose: Pose2D) -> None:
+    def _collect_plan(self, now: float, pose: Pose2D, view: WorldView) -> None:
         got = self.worker.poll(now)
         if got is None:
             return
@@ -243,14 +243,19 @@ class Navigator:
             if self.path is None and isinstance(outcome, NoPath) and self.mode.no_path_is_final:
                 self.status, self.reason = Status.FAILED, f"no path: {outcome}"
             return
+        p = self.p
+        lookahead = math.inf if p.local_goal == "key_point" else p.lookahead_m
+        selector = LocalGoalSelector(outcome.path, lookahead, p.key_point_reached_m, p.path_lookbehind_m,
+                                     blend_m=p.key_point_blend_m)
+        xy = (pose.x, pose.y)
+        selector.update(xy)
+        if self.selector is not None and self.mode.keeps_path(why, self.selector, selector, xy, view):
+            self.counters["plans_kept"] += 1
+            return
         self.counters["replans"] += 1
         self.path = outcome.path
         self.paths.add(outcome.path)
-        p = self.p
-        lookahead = math.inf if p.local_goal == "key_point" else p.lookahead_m
-        self.selector = LocalGoalSelector(outcome.path, lookahead, p.key_point_reached_m, p.path_lookbehind_m,
-                                          blend_m=p.key_point_blend_m)
-        self.selector.update((pose.x, pose.y))
+        self.selector = selector
         self.mode.on_path(outcome.path)
         self._progress_mark = self.selector.progress_m()
 
