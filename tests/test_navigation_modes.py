@@ -115,7 +115,7 @@ def test_a_periodic_replan_no_shorter_than_the_clear_path_keeps_it(make):
 
 
 class DetourFirst(FakePlanner):
-    """The first plan goes round by (3, 3.4), the later ones straight."""
+    """The first plan goes round by (3, 3.6), the later ones straight (1.1 m shorter)."""
 
     def __call__(self, grid, start, goal, dynamic_obstacles):
         out = super().__call__(grid, start, goal, dynamic_obstacles)
@@ -123,7 +123,7 @@ class DetourFirst(FakePlanner):
             return out
         from robotnav.core.types import Path
 
-        via = (3.0, 3.4)
+        via = (3.0, 3.6)
         pts = np.vstack([np.linspace(start, via, 40), np.linspace(via, goal, 40)[1:]])
         return type(out)(path=Path(pts, key_points=[start, via, goal]))
 
@@ -133,7 +133,7 @@ def test_a_periodic_replan_that_is_shorter_by_the_margin_replaces_the_path(make)
     _run(nav, 5)
     assert len(nav.path.key_points) == 3  # the detour
     _run(nav, 20, t0=0.25)
-    assert len(nav.path.key_points) == 2 and nav.counters["replans"] == 2  # 1.2 m shorter: applied
+    assert len(nav.path.key_points) == 2 and nav.counters["replans"] == 2  # 1.1 m shorter: applied
 
 
 def test_a_blocked_path_or_a_replan_for_a_reason_is_never_kept():

@@ -43,7 +43,7 @@ class NavigationParams:
     mode: NavMode = "hybrid"
     # replanning
     planner_frequency_hz: float = param(1.0, ge=0, le=20.0, doc="periodic replans; 0 = only on triggers")
-    replan_min_gain_m: float = param(0.3, ge=0, le=100.0, doc="hybrid: a periodic replan replaces a clear path "
+    replan_min_gain_m: float = param(1.0, ge=0, le=100.0, doc="hybrid: a periodic replan replaces a clear path "
                                      "only when what is left of it is this much shorter (0: always)")
     plan_latency_s: float = param(0.1, ge=0, le=10.0, doc="simulated planning latency (deterministic sim)")
     plan_in_process: bool = param(True, doc="plan in a forked child process (no interpreter lock "
