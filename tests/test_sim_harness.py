@@ -108,6 +108,6 @@ def test_cli_sim_writes_json_and_plot(tmp_path, capsys):
     from robotnav.planning.metrics import path_length, trajectory_metrics
 
     assert path_length(path[:, 1:3]) == pytest.approx(data["path_length_m"], rel=0.02)
-    m = trajectory_metrics(path[:, 1:3])
+    m = trajectory_metrics(path[:, 1:3])  # the shape figures are those of the published rows
     assert m.turning_points == data["turning_points"]
-    assert m.total_turn_rad == pytest.approx(data["total_turn_rad"], abs=0.05)
+    assert m.total_turn_rad == pytest.approx(data["total_turn_rad"], abs=1e-5)

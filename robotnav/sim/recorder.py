@@ -276,7 +276,9 @@ class Recorder:
         return rows.tolist()
 
     def result(self) -> dict:
-        xy = self.driven_xy()
+        path = self.driven_path()
+        # the shape figures from the very rows the result publishes, so anyone recomputes them
+        xy = np.array(path)[:, 1:3] if path else np.zeros((0, 2))
         end = self.world.pose
         end_err = math.hypot(end.x - self.goal[0], end.y - self.goal[1])
         world = self.world
@@ -294,7 +296,7 @@ class Recorder:
             "end_error_m": round(end_err, 6),
             "goal_tolerance_m": self.goal_tolerance_m,
             "end_pose": [round(end.x, 6), round(end.y, 6), round(end.yaw, 6)],
-            "driven_path": self.driven_path(),
+            "driven_path": path,
         }
         if self.cycles > len(self.t):  # shape and tracking figures cover the kept window only
             out["history_cycles"] = len(self.t)
