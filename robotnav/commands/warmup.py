@@ -15,6 +15,7 @@ import time
 KERNELS = {
     "robotnav.planning._kernels": "robotnav.planning:warm_up",
     "robotnav.localization._kernels": "robotnav.localization._kernels:warm_up",
+    "robotnav.localization._ekf_kernels": "robotnav.localization._ekf_kernels:warm_up",
     "robotnav.sim.raycast": "robotnav.sim.raycast:warm_up",
     "robotnav.control.fused": "robotnav.control.fused:warm_up",
 }

@@ -1,4 +1,4 @@
-"""The filter core: filterpy's ExtendedKalmanFilter with a mecanum motion model and a gate.
+"""The filter core: an EKF (filterpy's ExtendedKalmanFilter's state) with a mecanum motion model and a gate.
 
 State (``N_STATE`` = 7): map-frame pose x, y (m), yaw (rad), body twist vx, vy (m/s), wz (rad/s)
 and the gyro's z bias bg (rad/s). The motion model holds the body twist constant over a step and
@@ -6,12 +6,13 @@ integrates the pose at the mid-step heading (exact for straight lines and in-pla
 second order otherwise); the twist and bias follow random walks driven by white acceleration.
 
 Every measurement the localiser uses is linear in this state (odometry twist, gyro rate, yaw, a
-full pose), so each is a constant ``H`` with an optional wrapped-angle component, handed to
-filterpy's ``update`` through its ``HJacobian``/``Hx``/``residual`` hooks. The gate computes the
-innovation and its covariance first, and only a measurement that passes is given to filterpy,
-whose update is the Joseph form. After each update the covariance is symmetrised and, if a
-Cholesky factorisation fails, its eigenvalues are floored; a prediction (``F P F^T + Q``) keeps it
-positive definite, so it is only symmetrised and checked for overflow.
+full pose), so each is a constant ``H`` with an optional wrapped-angle component. The update
+(the Joseph form, as filterpy's) and the prediction are compiled kernels
+(:mod:`robotnav.localization._ekf_kernels`: on 7 x 7 matrices numpy's per-call overhead was the
+whole cost); :func:`propagate` and :func:`process_noise` are their numpy reference. The gate
+uses the innovation and its covariance the update computes. After each update the covariance is
+symmetrised and, if a Cholesky factorisation fails, its eigenvalues are floored; a prediction
+(``F P F^T + Q``) keeps it positive definite, so it is only symmetrised and checked for overflow.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from typing import Callable
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg.lapack import dpotrf
+
+from robotnav.localization import _ekf_kernels as _k
 
 X, Y, YAW, VX, VY, WZ, BG = range(7)
 N_STATE = 7
@@ -162,27 +165,19 @@ class MecanumEKF(ExtendedKalmanFilter):
         self.x = np.zeros(N_STATE)
         self.noise = noise
         self.repairs = 0
-        self._xn: np.ndarray | None = None
-
-    def predict_x(self, u=0) -> None:  # filterpy hook: the nonlinear state propagation
-        if self._xn is not None:
-            self.x = self._xn
-            self._xn = None
+        _k.warm_up()  # compiled once per machine (``robotnav warmup``), loaded from the cache after
 
     def predict_dt(self, dt: float) -> None:
-        """Propagate state and covariance over ``dt`` seconds (``dt`` > 0)."""
-        xn, F, c, s = propagate(self.x, dt)
-        self.F = F
-        self.Q = process_noise(self.noise, dt, c, s)
-        self._xn = xn
-        self.predict()
+        """Propagate state and covariance over ``dt`` seconds (``dt`` > 0): one compiled call
+        (:func:`robotnav.localization._ekf_kernels.predict`)."""
         # F P F^T + Q stays positive definite when P is (it is repaired after every update):
-        # symmetrise and check for overflow only
-        P = self.P
-        P = (P + P.T) * 0.5
-        if not np.isfinite(P).all():
+        # symmetrised and checked for overflow only
+        nz = self.noise
+        xn, P, finite = _k.predict(self.x, self.P, dt, nz.accel_std_mps2, nz.alpha_std_radps2,
+                                   nz.gyro_bias_walk_radps, nz.pose_walk_m, nz.yaw_walk_rad)
+        if not finite:
             raise np.linalg.LinAlgError("covariance is not finite")
-        self.P = P
+        self.x, self.P = xn, P
 
     def innovation(self, z: np.ndarray, model: LinearModel, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """(y, S, d^2): residual, its covariance and squared Mahalanobis distance (no update)."""
@@ -196,20 +191,21 @@ class MecanumEKF(ExtendedKalmanFilter):
                      threshold: float | None) -> tuple[bool, float]:
         """Fuse ``z`` unless its Mahalanobis d^2 exceeds ``threshold``. Returns (fused, d^2).
 
-        filterpy's update runs first (Joseph form, wrapped residual through its ``residual``
-        hook) and leaves the innovation ``y`` and its covariance ``S``; a measurement outside the
-        gate is then undone, so the common case computes S once. Raises
-        ``np.linalg.LinAlgError`` if S is singular; the caller restores its snapshot.
+        One compiled call (:func:`robotnav.localization._ekf_kernels.update`: Joseph form, wrapped
+        residual, the gate on the innovation it computes anyway); a covariance that comes out not
+        positive definite is repaired here. Raises ``np.linalg.LinAlgError`` if S is singular or
+        the result is not finite; the caller restores its snapshot.
         """
-        x0, P0 = self.x, self.P
-        self.update(z, HJacobian=_const_h, Hx=_linear_hx, R=R, args=(model.H,), hx_args=(model.H,),
-                    residual=model.residual)
-        y, S = self.y, self.S
-        d2 = float(y[0] * y[0] / S[0, 0]) if len(y) == 1 else float(y @ np.linalg.solve(S, y))
-        if threshold is not None and not d2 <= threshold:
-            self.x, self.P = x0, P0
+        H = model.H
+        ai = -1 if model.angle_index is None else model.angle_index
+        status, d2, x, P = _k.update(self.x, self.P, H, np.asarray(z, dtype=float), np.asarray(R, dtype=float),
+                                     ai, -1.0 if threshold is None else float(threshold))
+        if status == _k.GATED:
             return False, d2
-        self.x[YAW] = math.remainder(float(self.x[YAW]), 2.0 * math.pi)
-        self.P, rep = repair_covariance(self.P)
-        self.repairs += rep
+        if status == _k.NOT_FINITE:
+            raise np.linalg.LinAlgError("covariance is not finite")
+        if status == _k.NOT_PD:
+            P, _ = repair_covariance(P)
+            self.repairs += 1
+        self.x, self.P = x, P
         return True, d2

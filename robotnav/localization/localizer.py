@@ -44,6 +44,7 @@ import numpy as np
 from scipy.special import chdtri
 
 from robotnav.core.types import ImuSample, LaserScan, Pose2D, Twist2D, WheelState
+from robotnav.localization import _ekf_kernels
 from robotnav.localization.ekf import (
     BG,
     GYRO,
@@ -57,8 +58,6 @@ from robotnav.localization.ekf import (
     YAW_ONLY,
     MecanumEKF,
     ProcessNoise,
-    process_noise,
-    propagate,
 )
 from robotnav.localization.gyro_batching import GyroBatcher, Item, item_order
 from robotnav.localization.health import HealthMonitor, position_std, yaw_std
@@ -528,6 +527,7 @@ class Localizer:
         dt = t - t0
         if dt <= 0.0:
             return x.copy(), P.copy(), t0
-        xn, F, c, s = propagate(x, dt)
-        Pn = F @ P @ F.T + process_noise(self._noise, dt, c, s)
-        return xn, 0.5 * (Pn + Pn.T), t
+        nz = self._noise  # the EKF's predict (compiled), without touching the filter
+        xn, Pn, _ = _ekf_kernels.predict(x, P, dt, nz.accel_std_mps2, nz.alpha_std_radps2,
+                                         nz.gyro_bias_walk_radps, nz.pose_walk_m, nz.yaw_walk_rad)
+        return xn, Pn, t
