@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from robotnav.core.types import Path
+from robotnav.navigation import _path_kernels
 
 
 class LocalGoalSelector:
@@ -41,6 +42,7 @@ class LocalGoalSelector:
         self._kp_s = np.array([self._cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in self.key_points])
         self._k = 1 if len(self.key_points) > 1 else 0
         self._s = 0.0  # progress along the path (monotone)
+        _path_kernels.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
 
     @property
     def goal(self) -> np.ndarray:
@@ -79,6 +81,9 @@ class LocalGoalSelector:
 
     def points_at(self, s: np.ndarray) -> np.ndarray:
         """:meth:`point_at` of every arc length in ``s`` (1-D), as one (N, 2) array."""
+        if len(self.points) > 1:  # compiled, the same arithmetic
+            return _path_kernels.points_at(self.points, self._cum, self._seg_len,
+                                           np.ascontiguousarray(s, dtype=float).reshape(-1))
         s = np.clip(np.asarray(s, dtype=float), 0.0, float(self._cum[-1]))
         if len(self.points) == 1:
             return np.repeat(self.points[:1], len(s), axis=0)

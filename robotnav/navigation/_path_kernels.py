@@ -1,0 +1,38 @@
+"""Arc-length lookups along a dense path, compiled (numba, ``cache=True``).
+
+:meth:`robotnav.navigation.local_goal.LocalGoalSelector.points_at` runs several times a cycle
+(the passing policy's room probes, the path-blocked check) on a dozen arc lengths: in numpy that
+is ten array calls (two ``np.clip``, a ``searchsorted``, fancy indexing) whose overhead is the
+whole cost. :func:`points_at` does the same operations in the same order, point by point, so its
+result is the numpy one's exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def points_at(points, cum, seg_len, s):
+    """For every arc length in ``s``: the path point there (the path has >= 2 points)."""
+    n = s.shape[0]
+    out = np.empty((n, 2))
+    last = cum[cum.shape[0] - 1]
+    imax = points.shape[0] - 2
+    for k in range(n):
+        sk = min(max(s[k], 0.0), last)
+        i = np.searchsorted(cum, sk, side="right") - 1
+        i = min(max(i, 0), imax)
+        t = (sk - cum[i]) / max(seg_len[i], 1e-12)
+        t = min(max(t, 0.0), 1.0)
+        out[k, 0] = points[i, 0] + (points[i + 1, 0] - points[i, 0]) * t
+        out[k, 1] = points[i, 1] + (points[i + 1, 1] - points[i, 1]) * t
+    return out
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) before the first control cycle needs it."""
+    pts = np.zeros((2, 2))
+    pts.setflags(write=False)  # a Path's points are read-only
+    points_at(pts, np.array([0.0, 1.0]), np.array([1.0]), np.zeros(1))

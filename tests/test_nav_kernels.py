@@ -1,0 +1,66 @@
+"""The navigator's compiled lookups give the numpy answers exactly: arc-length points along a path
+(``LocalGoalSelector.points_at``) and the passing policy's room probe (``PassingPolicy._room``)."""
+
+import numpy as np
+import pytest
+
+from robotnav.core.types import Path, Pose2D
+from robotnav.maps.grid import DistanceField, OccupancyGrid
+from robotnav.navigation.local_goal import LocalGoalSelector
+from robotnav.navigation.params import PassingParams
+from robotnav.navigation.passing import PassingPolicy
+
+
+def _wiggly_path(rng, n=60):
+    xy = np.cumsum(rng.uniform(-0.1, 0.3, (n, 2)), axis=0) + 1.0
+    xy[5] = xy[4]  # a zero-length segment
+    return Path(xy, key_points=xy[[0, -1]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_points_at_is_point_at_for_every_arc_length_including_beyond_the_ends(seed):
+    rng = np.random.default_rng(seed)
+    sel = LocalGoalSelector(_wiggly_path(rng), 1.0, 0.3)
+    s = np.concatenate([rng.uniform(-1.0, sel._cum[-1] + 1.0, 200), sel._cum, [0.0, sel._cum[-1]]])
+    got = sel.points_at(s)
+    want = np.array([sel.point_at(float(v)) for v in s])
+    assert got.shape == (len(s), 2)
+    assert np.array_equal(got, want)
+
+
+class _NumpyOnly:
+    """The same field seen only through ``distance_at``: the passing policy's numpy path."""
+
+    def __init__(self, field):
+        self._f = field
+
+    def distance_at(self, xy):
+        return self._f.distance_at(xy)
+
+
+def _cluttered(rng, yaw=0.0):
+    occ = rng.random((90, 120)) < 0.004
+    occ[:, :3] = occ[:, -3:] = True
+    g = OccupancyGrid(occ, 0.05, origin=Pose2D(-0.3, 0.2, yaw))
+    return g.distance
+
+
+@pytest.mark.parametrize("seed,yaw", [(0, 0.0), (1, 0.0), (2, 0.3), (3, -0.2)])
+def test_the_compiled_room_probe_equals_the_numpy_probe(seed, yaw):
+    rng = np.random.default_rng(seed)
+    field = _cluttered(rng, yaw)
+    assert isinstance(field, DistanceField)
+    pol = PassingPolicy(PassingParams(), 0.18)
+    answers = set()
+    for _ in range(40):
+        sel = LocalGoalSelector(_wiggly_path(rng, 30), 1.0, 0.3)
+        s0 = float(rng.uniform(0.0, sel._cum[-1]))
+        ang = rng.uniform(-np.pi, np.pi)
+        n = np.array([np.cos(ang), np.sin(ang)])
+        for side in (-1.0, 1.0):
+            ahead = float(rng.uniform(0.0, 3.0))
+            got = pol._room(sel, s0, ahead, n, side, field)
+            want = pol._room(sel, s0, ahead, n, side, _NumpyOnly(field))
+            assert got == want
+            answers.add(got)
+    assert len(answers) > 5  # the cases span free, partly blocked and blocked probes
