@@ -18,6 +18,7 @@ KERNELS = {
     "robotnav.localization._ekf_kernels": "robotnav.localization._ekf_kernels:warm_up",
     "robotnav.sim.raycast": "robotnav.sim.raycast:warm_up",
     "robotnav.control.fused": "robotnav.control.fused:warm_up",
+    "robotnav.navigation._room_kernel": "robotnav.navigation._room_kernel:warm_up",
     "robotnav.navigation._path_kernels": "robotnav.navigation._path_kernels:warm_up",
 }
 

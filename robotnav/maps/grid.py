@@ -29,6 +29,11 @@ class DistanceField:
         self.origin = origin
         self._padded = np.pad(values, 1, mode="constant", constant_values=0.0)
 
+    @property
+    def padded(self) -> np.ndarray:
+        """The values with one cell of zeros around them (what :meth:`distance_at` reads)."""
+        return self._padded
+
     def distance_at(self, xy: np.ndarray) -> np.ndarray:
         """Bilinear distance (m) at points ``xy[..., 2]`` in the map frame."""
         xy = np.asarray(xy, dtype=float)

@@ -38,6 +38,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from robotnav.maps.grid import DistanceField
+from robotnav.navigation import _room_kernel
 from robotnav.navigation.params import PassingParams
 
 
@@ -55,6 +57,9 @@ class PassingPolicy:
         self.p = params
         self.footprint_radius_m = float(footprint_radius_m)
         self._field: Any = None
+        self._offs = np.zeros(0)
+        self._offs_key: tuple[float, float] | None = None
+        _room_kernel.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
 
     def adjust(self, xy: np.ndarray, selector: Any, local_goal: np.ndarray, speed_limit_mps: float,
                moving_obstacles: Sequence[tuple], static_field: Any) -> PassingDecision:
@@ -115,6 +120,15 @@ class PassingPolicy:
         goal = selector.point_at(s0 + p.narrow_goal_ahead_m) + n * offset
         return PassingDecision(goal, keep.speed_limit_mps, passing=False, offset_m=float(offset))
 
+    def _offsets(self) -> np.ndarray:
+        """The lateral offsets probed, 0 to ``max_offset_m`` by ``probe_step_m`` (made once)."""
+        p = self.p
+        key = (p.max_offset_m, p.probe_step_m)
+        if self._offs_key != key:
+            self._offs = np.arange(0.0, p.max_offset_m + 1e-9, p.probe_step_m)
+            self._offs_key = key
+        return self._offs
+
     def _room(self, selector: Any, s0: float, ahead_m: float, n: np.ndarray, side: float,
               static_field: Any) -> float:
         """How far (m) to ``side`` of the path the footprint keeps ``wall_clearance_m`` from the
@@ -124,10 +138,18 @@ class PassingPolicy:
             return p.max_offset_m
         s = s0 + np.arange(0.0, max(ahead_m, 0.0) + 1e-9, 0.25)
         base = selector.points_at(s)                                   # (S, 2)
-        offs = np.arange(0.0, p.max_offset_m + 1e-9, p.probe_step_m)    # (L,)
+        offs = self._offsets()                                         # (L,)
+        threshold = self.footprint_radius_m + p.wall_clearance_m
+        if getattr(type(static_field), "distance_at", None) is DistanceField.distance_at:
+            # compiled: each station walked outwards to its first blocked offset (the same answer)
+            o = static_field.origin
+            h, w = static_field.values.shape
+            first = _room_kernel.first_blocked(base, float(n[0]), float(n[1]), float(side), offs,
+                                               static_field.padded, o.x, o.y, o.yaw,
+                                               static_field.resolution, w, h, threshold)
+            return 0.0 if first == 0 else float(offs[first - 1])
         pts = base[:, None, :] + side * offs[None, :, None] * n         # (S, L, 2)
-        free = (static_field.distance_at(pts.reshape(-1, 2)).reshape(len(s), len(offs))
-                >= self.footprint_radius_m + p.wall_clearance_m)
+        free = static_field.distance_at(pts.reshape(-1, 2)).reshape(len(s), len(offs)) >= threshold
         # contiguous from the path outwards: the first blocked offset ends the room on that probe
         blocked = ~free
         first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(offs))
