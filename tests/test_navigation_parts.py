@@ -127,3 +127,34 @@ def test_points_at_matches_point_at():
     sel = LocalGoalSelector(l_path(), lookahead_m=1.0, reached_m=0.3)
     s = np.concatenate([np.linspace(-1.0, 9.0, 97), [0.0, 4.0, 8.0]])
     assert np.array_equal(sel.points_at(s), np.array([sel.point_at(v) for v in s]))
+
+
+def test_wait_due_waits_only_for_a_due_plan_and_leaves_the_answer_to_poll():
+    w = PlanWorker(deterministic=True, latency_s=0.1)
+    gate = threading.Event()
+    w.submit(0.0, lambda: gate.wait(5) and "path", tag="t")
+    w.wait_due(0.05)  # not due: returns at once although the worker is blocked
+    assert w.busy
+    threading.Timer(0.05, gate.set).start()
+    w.wait_due(0.1)  # due: returns once the worker has finished
+    assert w._pending[1].done() and w.busy  # finished, not yet taken: poll takes it
+    assert w.poll(0.1) == ("path", "t")
+    w.wait_due(0.2)  # nothing pending
+    w.close()
+
+
+@pytest.mark.skipif(not fork_available(), reason="needs fork")
+def test_process_wait_due_returns_with_the_answer_in_the_pipe_or_the_child_gone():
+    grid = OccupancyGrid(np.zeros((10, 10), bool), 0.05)
+    w = ProcessPlanWorker(deterministic=True, latency_s=0.1, plan_fn=_count_plan)
+    try:
+        w.submit_plan(0.0, grid, (0, 0), (0.5, 0.5), ())
+        w.wait_due(0.1)
+        assert w._conn.poll(0.0) and w.busy  # answered, not read
+        assert w.poll(0.1)[0][:2] == (0, 0)
+        w.submit_plan(1.0, grid, (0, 0), (6.0, 6.0), ())  # the child dies
+        w.wait_due(1.1)  # returns (EOF), no exception
+        out, _ = w.poll(1.1)
+        assert isinstance(out, RuntimeError)
+    finally:
+        w.close()

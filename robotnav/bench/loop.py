@@ -7,6 +7,9 @@ overruns of the 50 ms period, and the simulator's speed (simulated time / wall t
 ground-truth recorder included). The reference workload (the heapq A* baseline of
 ``bench planning``) is timed before and after the run; every time is also given normalised to a
 machine where the reference takes 64 ms (``figure * 64 / reference_ms``; speeds the other way).
+A plan that is due in simulated time but still being computed is waited for between cycles (the
+``worker_wait`` stage): the simulator's wait, in the speed but not in the stack's cycle, since on
+the robot the planner works through the cycle's sleep and its poll never blocks.
 """
 
 from __future__ import annotations

@@ -155,6 +155,13 @@ class Navigator:
     def close(self) -> None:
         self.worker.close()
 
+    def wait_for_due_plan(self, now: float) -> None:
+        """Simulation only: wait (outside the cycle) for a plan that is due at ``now`` but still
+        being computed (``Worker.wait_due``), so that :meth:`step`'s poll does not block."""
+        wait = getattr(self.worker, "wait_due", None)
+        if wait is not None:
+            wait(now)
+
     # the cycle ---------------------------------------------------------------------------------
     def step(self, now: float, pose: Pose2D, velocity: Twist2D, view: WorldView) -> NavCommand:
         g = self.goal

@@ -115,6 +115,25 @@ class ProcessPlanWorker:
         self._pending = None
         return outcome, tag
 
+    def wait_due(self, now: float) -> None:
+        """Simulation (``deterministic``): if the pending plan is due at ``now``, wait until its
+        answer is in the pipe (or the child is gone), without reading it. The simulator calls
+        this between cycles: a child slower than ``latency_s`` of compressed simulated time is the
+        simulator's wait, which the robot (whose :meth:`poll` never blocks) does not have; the
+        answer's unpickling stays in the cycle's :meth:`poll`."""
+        if not self.deterministic or self._pending is None:
+            return
+        t_req, _, failed = self._pending
+        conn, proc = self._conn, self._proc
+        if failed is not None or now < t_req + self.latency_s or conn is None or proc is None:
+            return
+        try:
+            while not conn.poll(0.5):
+                if not proc.is_alive():
+                    return
+        except (EOFError, OSError):
+            return
+
     def _receive(self, block: bool):
         conn, proc = self._conn, self._proc
         assert conn is not None and proc is not None  # a plan is pending: the child was running

@@ -59,6 +59,13 @@ class PlanWorker:
         self._pending = None
         return outcome, tag
 
+    def wait_due(self, now: float) -> None:
+        """Simulation (``deterministic``): if the pending plan is due at ``now``, wait for the
+        worker to finish it (see :meth:`ProcessPlanWorker.wait_due`: the simulator's wait, not
+        the cycle's)."""
+        if self.deterministic and self._pending is not None and now >= self._pending[0] + self.latency_s:
+            cf.wait([self._pending[1]])
+
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._pending = None

@@ -176,6 +176,10 @@ class _MissionBody:
         self._next_progress = -math.inf
 
     def cycle(self, now: float, stages) -> bool:
+        wait = getattr(self.stack, "wait_for_workers", None)
+        if wait is not None:
+            with stages("worker_wait"):  # the simulator's wait, not the stack's cycle
+                wait(now)
         keep = self.stack.cycle(now, stages)
         with stages("recorder"):
             self.m.recorder.on_cycle(now, self.stack)

@@ -140,6 +140,12 @@ class Stack:
         self.close_global_localisation()
         self.navigator.close()
 
+    def wait_for_workers(self, now: float) -> None:
+        """Simulation only, between cycles: wait for the planner's result due at ``now`` if the
+        planner is still at it (simulated time runs faster than its worker; on the robot the
+        worker runs during the cycle's sleep and its poll never waits)."""
+        self.navigator.wait_for_due_plan(now)
+
     # mission ---------------------------------------------------------------------------------
     @property
     def goal_index(self) -> int:
