@@ -52,3 +52,39 @@ def test_request_stop():
     loop = ControlLoop(clock, b, rate_hz=10)
     loop.run()
     assert b.n == 2
+
+
+class _Cycle:
+    """A reference cycle: collectable only by the cyclic collector."""
+
+    def __init__(self):
+        self.me = self
+
+
+def test_freeze_gc_freezes_what_lives_at_start_for_the_run_only():
+    import gc
+    import weakref
+
+    clock = SimClock(0.0)
+    seen = []
+
+    class Freezer(Body):
+        def cycle(self, now, stages):
+            seen.append(gc.get_freeze_count())
+            garbage = _Cycle()
+            ref = weakref.ref(garbage)
+            del garbage
+            gc.collect()
+            seen.append(ref() is None)  # garbage made during the run is still collected
+            return super().cycle(now, stages)
+
+    old = _Cycle()
+    old_ref = weakref.ref(old)
+    del old  # garbage before the start: collected, not frozen
+    ControlLoop(clock, Freezer(clock, stop_after=2), rate_hz=20, freeze_gc=True).run()
+    assert old_ref() is None
+    assert seen[0] > 1000 and seen[1] is True  # the modules and the test's objects are frozen
+    assert gc.get_freeze_count() == 0  # unfrozen when the loop returns
+    seen.clear()
+    ControlLoop(clock, Freezer(clock, stop_after=1), rate_hz=20).run()
+    assert seen[0] == 0  # off unless asked

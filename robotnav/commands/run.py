@@ -134,7 +134,7 @@ def _run(args, lc) -> int:
     body, tel = telemetry.attach(topts, tap, stack, lc, cfg=cfg, grid=grid, now=clock.now, initial_pose=initial,
                                  t0=t0, mission=stack.mission, mode=None, command="run")
     drivers.open_under(lc, stack.stop_motors)
-    loop_ = ControlLoop(clock, body, cfg.loop.rate_hz, stop=lc.stop)
+    loop_ = ControlLoop(clock, body, cfg.loop.rate_hz, stop=lc.stop, freeze_gc=True)
     if tel is not None:
         tel.loop = loop_
     if world is not None:

@@ -11,7 +11,7 @@
             d.open()
         lc.on_stop(stack.stop_motors)            # the very first thing any stop does
         lc.running()                             # from here a signal wakes the loop instead
-        ControlLoop(clock, stack, rate_hz, stop=lc.stop).run()
+        ControlLoop(clock, stack, rate_hz, stop=lc.stop, freeze_gc=True).run()
     return lc.exit_status                        # reached when start-up was stopped: 0
 
 What it guarantees:

@@ -13,11 +13,20 @@ slices of at most :data:`SLEEP_SLICE_S`, which changes nothing a simulation comp
 
 The loop runs for days on the robot, so its timings live in fixed-size ring buffers: percentiles
 are over the last ``history`` cycles, the cycle count, overruns and maximum over the whole run.
+
+With ``freeze_gc`` the loop collects once before its first cycle and moves everything alive then
+(modules, compiled kernels, maps, the stack itself: ~150 000 objects) out of the cyclic
+collector's reach (``gc.freeze``) until it ends. Otherwise every full collection, due whenever the
+long-lived objects have grown by a quarter, walks all of them inside some cycle: tens of ms here,
+ten times that on a Pi. Frozen objects are still freed by reference counting; the loop unfreezes
+them when it returns, so cycles among them are collected again afterwards.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import logging
 import math
 import threading
@@ -137,11 +146,12 @@ class LoopReport:
 
 class ControlLoop:
     """``history``: the ring buffers keep the last N cycle and stage timings (None: DEFAULT_HISTORY);
-    ``stop``: the flag that ends the loop and wakes its sleep (default: its own event)."""
+    ``stop``: the flag that ends the loop and wakes its sleep (default: its own event);
+    ``freeze_gc``: collect once, then freeze the start-up objects for the run (module docstring)."""
 
     def __init__(self, clock: Clock, body: CycleBody, rate_hz: float,
                  timer: Callable[[], float] = time.perf_counter, history: int | None = None,
-                 stop: StopEvent | None = None) -> None:
+                 stop: StopEvent | None = None, freeze_gc: bool = False) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be > 0")
         self.clock = clock
@@ -154,12 +164,17 @@ class ControlLoop:
         self.overruns = 0
         self.cycle_s_max = 0.0
         self._stop: StopEvent = stop if stop is not None else threading.Event()
+        self.freeze_gc = bool(freeze_gc)
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle (signal handlers call this)."""
         self._stop.set()
 
     def run(self, max_cycles: int | None = None) -> LoopReport:
+        with _frozen_gc() if self.freeze_gc else contextlib.nullcontext():
+            return self._run(max_cycles)
+
+    def _run(self, max_cycles: int | None) -> LoopReport:
         t0 = self.clock.now()
         k = 0
         while not self._stop.is_set() and (max_cycles is None or k < max_cycles):
@@ -208,3 +223,14 @@ class ControlLoop:
         return LoopReport(cycles=self.cycles, overruns=self.overruns,
                           cycle_ms_p50=float(np.percentile(c, 50)), cycle_ms_p99=float(np.percentile(c, 99)),
                           cycle_ms_max=self.cycle_s_max * 1e3, stage_ms=stage_ms)
+
+
+@contextlib.contextmanager
+def _frozen_gc():
+    """Collect, freeze what is alive for the block, unfreeze after."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()

@@ -105,7 +105,7 @@ class Service:
                  localise: Callable[[float], None] | None = None) -> None:
         self.stack = stack
         self.clock = clock
-        self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept, stop=stop)
+        self.loop = ControlLoop(clock, self, rate_hz, history=timings_kept, stop=stop, freeze_gc=True)
         self.goal_check = goal_check
         self.notifier = notifier
         self.map_path = map_path

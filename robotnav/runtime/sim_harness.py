@@ -130,7 +130,7 @@ class Mission:
         try:
             self.stack = stack = stack_factory(self.context(mode))
             body = _MissionBody(self, stack, limit, progress, progress_every_s)
-            self.loop = ControlLoop(self.world_clock, body, self.config.loop.rate_hz)
+            self.loop = ControlLoop(self.world_clock, body, self.config.loop.rate_hz, freeze_gc=True)
             report = self.loop.run()
         finally:
             close = getattr(self.stack, "close", None)
