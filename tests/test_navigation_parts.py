@@ -158,3 +158,17 @@ def test_process_wait_due_returns_with_the_answer_in_the_pipe_or_the_child_gone(
         assert isinstance(out, RuntimeError)
     finally:
         w.close()
+
+
+@pytest.mark.skipif(not fork_available() or not hasattr(os, "SCHED_BATCH"), reason="needs fork and SCHED_BATCH")
+def test_the_planner_child_is_niced_and_batch_scheduled_so_its_wake_up_does_not_preempt_the_loop():
+    grid = OccupancyGrid(np.zeros((10, 10), bool), 0.05)
+    w = ProcessPlanWorker(deterministic=True, latency_s=0.0, plan_fn=_count_plan)
+    try:
+        w.submit_plan(0.0, grid, (0, 0), (0.5, 0.5), ())
+        assert w.poll(0.0) is not None  # answered: the child is past its set-up
+        pid = w._proc.pid
+        assert os.sched_getscheduler(pid) == os.SCHED_BATCH
+        assert os.getpriority(os.PRIO_PROCESS, pid) >= 10
+    finally:
+        w.close()

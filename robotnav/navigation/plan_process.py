@@ -44,7 +44,11 @@ log = logging.getLogger(__name__)
 NICENESS = 10
 """The child runs at this niceness. At 0, a request's wake-up makes the kernel switch to the child
 on the loop's own core (it has slept, so it is owed CPU), holding the loop up by a time slice
-(4-9 ms measured on the loaded 2-core machine); at 10 it waits for a free core instead."""
+(4-9 ms measured on the loaded 2-core machine); at 10 it waits for a free core instead. Niceness
+alone does not stop the switch (a sleeper is still owed CPU), so the child also runs under
+``SCHED_BATCH`` where Linux has it: a batch task never preempts the loop on waking, and still gets
+its (niced) share of the CPU, so the plan is not starved as under ``SCHED_IDLE``. (The request's
+``send`` in the cycle: median 5.6 ms niced, 2.4 ms batch too, one mission each at load 9: noisy.)"""
 
 
 def fork_available() -> bool:
@@ -234,6 +238,19 @@ def close_inherited_devices(keep: tuple[int, ...] = ()) -> int:
     return closed
 
 
+def batch_scheduling() -> bool:
+    """Put this process under ``SCHED_BATCH`` (no wake-up preemption of other tasks); returns
+    whether that was done (False where the platform has no such policy)."""
+    policy = getattr(os, "SCHED_BATCH", None)
+    if policy is None:
+        return False
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(0))
+    except OSError:
+        return False
+    return True
+
+
 def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | None = None) -> None:
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
     # Ctrl-C reaches the whole process group: the parent stops the child, so the child ignores the
@@ -247,6 +264,7 @@ def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | 
         die_with_parent(parent_pid)
     if niceness:
         os.nice(niceness)
+        batch_scheduling()
     while True:
         try:
             req = conn.recv()
