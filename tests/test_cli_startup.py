@@ -65,3 +65,23 @@ def test_check_config_loads_no_compiled_kernels_and_no_scipy():
     rc, out, mods = _modules("check-config", str(ROOT / "config" / "robot.yaml"))
     assert rc == 0 and "valid" in out
     assert not (mods & {"numba", "scipy", "filterpy", "cantools"}), sorted(mods & {"numba", "scipy", "filterpy", "cantools"})
+
+
+_FULL_PROBE = r"""
+import json, sys
+from robotnav.cli import main
+rc = main(sys.argv[1:])
+print(json.dumps({"rc": rc, "modules": sorted(sys.modules)}))
+"""
+
+
+def test_the_robots_start_path_does_not_import_scipy_signal():
+    """``scipy.signal`` takes seconds to import (its docstrings are parsed at import); the path
+    metrics and the localisation streams import it only when they smooth or filter."""
+    proc = subprocess.run([sys.executable, "-c", _FULL_PROBE, "--log-level", "warning", "run", "--config", "sim",
+                           "--mission", "lab_patrol", "--max-cycles", "1", "--no-blackbox"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120, check=True)
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert data["rc"] == 0
+    assert "robotnav.planning.metrics" in data["modules"]  # the planners' metrics are there...
+    assert "scipy.signal" not in data["modules"]  # ...without scipy.signal

@@ -21,7 +21,6 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from robotnav.maps.grid import DistanceField
 
@@ -218,6 +217,10 @@ def trajectory_metrics(xy, distance_field: DistanceField | None = None, *,
     r = resample(raw, spacing_m)
     win = int(round(smoothing_window_m / spacing_m)) | 1
     if smoothing_window_m > 0 and len(r) > win >= 5:
+        # here, not at the top: scipy.signal takes seconds to import (docstrings parsed), and every
+        # planner imports this module on the robot's start path, which needs only path_metrics
+        from scipy.signal import savgol_filter
+
         r = np.stack([savgol_filter(r[:, 0], win, 2, mode="interp"),
                       savgol_filter(r[:, 1], win, 2, mode="interp")], axis=-1)
         r[0], r[-1] = raw[0], raw[-1]

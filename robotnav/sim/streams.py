@@ -25,7 +25,6 @@ import math
 from typing import Callable, Iterator
 
 import numpy as np
-from scipy.signal import lfilter
 
 from robotnav.core.types import ImuSample, LaserScan, Pose2D, WheelState
 from robotnav.localization.metrics import localization_metrics
@@ -89,6 +88,8 @@ class SyntheticRun:
         tg = np.arange(0.0, self.duration + 2 * dt, dt)
         w = self.kin.inverse_array(self.traj.twist_array(tg))           # (T, 4) true wheel speeds
         if sp.slip_std > 0:
+            from scipy.signal import lfilter  # here: scipy.signal takes seconds to import
+
             a = math.exp(-dt / sp.slip_corr_s)
             e = self.rng.standard_normal((len(tg), 4)) * (sp.slip_std * math.sqrt(1 - a * a))
             slip = lfilter([1.0], [1.0, -a], e, axis=0)
