@@ -64,3 +64,30 @@ def test_the_compiled_room_probe_equals_the_numpy_probe(seed, yaw):
             assert got == want
             answers.add(got)
     assert len(answers) > 5  # the cases span free, partly blocked and blocked probes
+
+
+def _project_numpy(sel, xy):
+    """The projection as numpy array operations (what the kernel must equal)."""
+    pts = sel.points
+    a = pts[:-1]
+    d = pts[1:] - a
+    L2 = np.maximum(sel._seg_len ** 2, 1e-12)
+    t = np.clip(((xy - a) * d).sum(axis=1) / L2, 0.0, 1.0)
+    dist = np.hypot(*((a + d * t[:, None]) - xy).T)
+    window = (sel._cum[:-1] + t * sel._seg_len) >= sel._s - sel.lookbehind_m
+    dist_w = np.where(window, dist, np.inf)
+    i = int(np.argmin(dist_w))
+    return float(sel._cum[i] + t[i] * sel._seg_len[i]), float(dist_w[i])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_projection_equals_the_numpy_one_with_the_lookbehind_window(seed):
+    rng = np.random.default_rng(seed)
+    loop = np.array([[1.0, 1.0], [4.0, 1.0], [4.0, 3.0], [1.0, 3.0], [1.0, 1.05], [4.0, 1.05]])
+    paths = [_wiggly_path(rng), Path(loop, key_points=loop[[0, -1]])]  # a loop passes itself
+    for path in paths:
+        sel = LocalGoalSelector(path, 1.0, 0.3, lookbehind_m=0.5)
+        for progress in (0.0, 2.0, 7.5, 1e9):
+            sel._s = progress
+            for xy in rng.uniform(0.0, 8.0, (60, 2)):
+                assert sel._project(xy) == _project_numpy(sel, xy)

@@ -1,5 +1,10 @@
 """Arc-length lookups along a dense path, compiled (numba, ``cache=True``).
 
+:func:`project` is :meth:`robotnav.navigation.local_goal.LocalGoalSelector`'s closest-point
+projection (twice a cycle, over every segment of the path: a dozen numpy calls on a few hundred
+segments), segment by segment with the numpy version's operations in its order, so its answer is
+the numpy one's exactly.
+
 :meth:`robotnav.navigation.local_goal.LocalGoalSelector.points_at` runs several times a cycle
 (the passing policy's room probes, the path-blocked check) on a dozen arc lengths: in numpy that
 is ten array calls (two ``np.clip``, a ``searchsorted``, fancy indexing) whose overhead is the
@@ -8,6 +13,8 @@ result is the numpy one's exactly.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -31,8 +38,35 @@ def points_at(points, cum, seg_len, s):
     return out
 
 
+@njit(cache=True, nogil=True)
+def project(points, cum, seg_len, x, y, s_min):
+    """(arc length, distance) of the point of the path (>= 2 points) closest to (x, y) among the
+    segment points at arc length >= ``s_min`` (the first such minimum; (arc length of the first
+    segment's projection, inf) when there is none)."""
+    best_i = 0
+    best_d = math.inf
+    best_s = 0.0
+    for i in range(points.shape[0] - 1):
+        ax = points[i, 0]
+        ay = points[i, 1]
+        dx = points[i + 1, 0] - ax
+        dy = points[i + 1, 1] - ay
+        L2 = max(seg_len[i] * seg_len[i], 1e-12)
+        t = ((x - ax) * dx + (y - ay) * dy) / L2
+        t = min(max(t, 0.0), 1.0)
+        s = cum[i] + t * seg_len[i]
+        d = math.hypot(ax + dx * t - x, ay + dy * t - y) if s >= s_min else math.inf
+        if i == 0:
+            best_s = s
+            best_d = d
+        elif d < best_d:
+            best_i, best_d, best_s = i, d, s
+    return best_s, best_d, best_i
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first control cycle needs it."""
     pts = np.zeros((2, 2))
     pts.setflags(write=False)  # a Path's points are read-only
     points_at(pts, np.array([0.0, 1.0]), np.array([1.0]), np.zeros(1))
+    project(pts, np.array([0.0, 1.0]), np.array([1.0]), 0.5, 0.5, 0.0)

@@ -59,17 +59,11 @@ class LocalGoalSelector:
         pts = self.points
         if len(pts) == 1:
             return 0.0, float(np.hypot(*(xy - pts[0])))
-        a = pts[:-1]
-        d = pts[1:] - a
-        L2 = np.maximum(self._seg_len ** 2, 1e-12)
-        t = np.clip(((xy - a) * d).sum(axis=1) / L2, 0.0, 1.0)
-        proj = a + d * t[:, None]
-        dist = np.hypot(*(proj - xy).T)
-        # only look a little behind the current progress: never jump back along a looping path
-        window = (self._cum[:-1] + t * self._seg_len) >= self._s - self.lookbehind_m
-        dist_w = np.where(window, dist, np.inf)
-        i = int(np.argmin(dist_w))
-        return float(self._cum[i] + t[i] * self._seg_len[i]), float(dist_w[i])
+        # every segment's closest point, clamped to the segment; only those at most lookbehind_m
+        # behind the current progress count: never jump back along a looping path (compiled)
+        s, dist, _ = _path_kernels.project(pts, self._cum, self._seg_len, float(xy[0]), float(xy[1]),
+                                           self._s - self.lookbehind_m)
+        return float(s), float(dist)
 
     def point_at(self, s: float) -> np.ndarray:
         s = min(max(s, 0.0), float(self._cum[-1]))
