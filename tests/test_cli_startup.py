@@ -76,8 +76,9 @@ print(json.dumps({"rc": rc, "modules": sorted(sys.modules)}))
 
 
 def test_the_robots_start_path_does_not_import_scipy_signal():
-    """``scipy.signal`` takes seconds to import (its docstrings are parsed at import); the path
-    metrics and the localisation streams import it only when they smooth or filter."""
+    """``scipy.signal`` is slow to import (its docstrings are parsed at import: ~0.4 s on top of
+    scipy.stats at load 16); the path metrics and the localisation streams import it only when
+    they smooth or filter."""
     proc = subprocess.run([sys.executable, "-c", _FULL_PROBE, "--log-level", "warning", "run", "--config", "sim",
                            "--mission", "lab_patrol", "--max-cycles", "1", "--no-blackbox"],
                           cwd=ROOT, capture_output=True, text=True, timeout=120, check=True)

@@ -217,8 +217,8 @@ def trajectory_metrics(xy, distance_field: DistanceField | None = None, *,
     r = resample(raw, spacing_m)
     win = int(round(smoothing_window_m / spacing_m)) | 1
     if smoothing_window_m > 0 and len(r) > win >= 5:
-        # here, not at the top: scipy.signal takes seconds to import (docstrings parsed), and every
-        # planner imports this module on the robot's start path, which needs only path_metrics
+        # here, not at the top: scipy.signal adds ~0.4 s (at load 16; its docstrings are parsed at
+        # import) to every start of run and serve, whose planners import this module for path_metrics
         from scipy.signal import savgol_filter
 
         r = np.stack([savgol_filter(r[:, 0], win, 2, mode="interp"),

@@ -88,7 +88,7 @@ class SyntheticRun:
         tg = np.arange(0.0, self.duration + 2 * dt, dt)
         w = self.kin.inverse_array(self.traj.twist_array(tg))           # (T, 4) true wheel speeds
         if sp.slip_std > 0:
-            from scipy.signal import lfilter  # here: scipy.signal takes seconds to import
+            from scipy.signal import lfilter  # here: scipy.signal is slow to import
 
             a = math.exp(-dt / sp.slip_corr_s)
             e = self.rng.standard_normal((len(tg), 4)) * (sp.slip_std * math.sqrt(1 - a * a))
