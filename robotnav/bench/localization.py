@@ -132,12 +132,12 @@ def _bench_cycle(grid, duration_s: float, repeat: int) -> dict:
                 loc.estimate(t)
                 ms.append((time.perf_counter() - t0) * 1e3)
             per.append(ms)
-        ms = np.median(np.array(per), axis=0)[20:]  # per cycle, median over the repeats
+        med = np.median(np.array(per), axis=0)[20:]  # per cycle, median over the repeats
         scan = np.array([any(k == "scan" for k, _ in msgs) for _, msgs in cycles])[20:]
-        out[f"localization_{label}_p50_ms"] = float(np.percentile(ms, 50))
-        out[f"localization_{label}_p99_ms"] = float(np.percentile(ms, 99))
-        out[f"localization_{label}_scan_p50_ms"] = float(np.median(ms[scan]))
-        out[f"localization_{label}_noscan_p50_ms"] = float(np.median(ms[~scan]))
+        out[f"localization_{label}_p50_ms"] = float(np.percentile(med, 50))
+        out[f"localization_{label}_p99_ms"] = float(np.percentile(med, 99))
+        out[f"localization_{label}_scan_p50_ms"] = float(np.median(med[scan]))
+        out[f"localization_{label}_noscan_p50_ms"] = float(np.median(med[~scan]))
     out["localization_cycle_speedup_p50"] = (out["localization_cycle_per_sample_gyro_p50_ms"]
                                              / out["localization_cycle_p50_ms"])
     return out
