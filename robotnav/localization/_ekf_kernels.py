@@ -135,6 +135,19 @@ def _positive_definite(A):
 
 
 @njit(cache=True, nogil=True)
+def _mm(X, Y):
+    """``X @ Y``, each entry summed in index order from 0.0."""
+    out = np.zeros((X.shape[0], Y.shape[1]))
+    for i in range(X.shape[0]):
+        for j in range(Y.shape[1]):
+            acc = 0.0
+            for k in range(X.shape[1]):
+                acc += X[i, k] * Y[k, j]
+            out[i, j] = acc
+    return out
+
+
+@njit(cache=True, nogil=True)
 def update(x, P, H, z, R, angle_index, threshold):
     """Fuse ``z = H x`` (noise ``R``; component ``angle_index`` an angle, -1 for none) unless its
     squared Mahalanobis distance exceeds ``threshold`` (negative: no gate).
@@ -143,13 +156,7 @@ def update(x, P, H, z, R, angle_index, threshold):
     but P' is not positive definite: the caller repairs it) or NOT_FINITE (P' has a NaN/inf)."""
     n = x.shape[0]
     m = H.shape[0]
-    PHT = np.zeros((n, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for k in range(n):
-                acc += P[i, k] * H[j, k]
-            PHT[i, j] = acc
+    PHT = _mm(P, H.T)
     S = np.zeros((m, m))
     for i in range(m):
         for j in range(m):
@@ -158,13 +165,7 @@ def update(x, P, H, z, R, angle_index, threshold):
                 acc += H[i, k] * PHT[k, j]
             S[i, j] = acc
     SI = np.linalg.inv(S)  # raises LinAlgError when S is singular
-    K = np.zeros((n, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for k in range(m):
-                acc += PHT[i, k] * SI[k, j]
-            K[i, j] = acc
+    K = _mm(PHT, SI)
     y = np.zeros(m)
     for i in range(m):
         acc = 0.0
@@ -192,27 +193,9 @@ def update(x, P, H, z, R, angle_index, threshold):
         xn[i] += acc
     xn[2] = wrap(xn[2])
     # Joseph form: (I - K H) P (I - K H)^T + K R K^T
-    A = np.eye(n)
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(m):
-                acc += K[i, k] * H[k, j]
-            A[i, j] -= acc
-    AP = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += A[i, k] * P[k, j]
-            AP[i, j] = acc
-    KR = np.zeros((n, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for k in range(m):
-                acc += K[i, k] * R[k, j]
-            KR[i, j] = acc
+    A = np.eye(n) - _mm(K, H)
+    AP = _mm(A, P)
+    KR = _mm(K, R)
     Pn = np.zeros((n, n))
     for i in range(n):
         for j in range(n):
