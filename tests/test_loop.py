@@ -88,3 +88,16 @@ def test_freeze_gc_freezes_what_lives_at_start_for_the_run_only():
     seen.clear()
     ControlLoop(clock, Freezer(clock, stop_after=1), rate_hz=20).run()
     assert seen[0] == 0  # off unless asked
+
+
+def test_a_loop_run_in_slices_collects_on_its_first_slice_only(monkeypatch):
+    import gc
+
+    calls = []
+    monkeypatch.setattr(gc, "collect", lambda *a: calls.append(a) or 0)
+    clock = SimClock(0.0)
+    loop = ControlLoop(clock, Body(clock), rate_hz=20, freeze_gc=True)
+    for _ in range(3):
+        loop.run(max_cycles=1)
+        assert gc.get_freeze_count() == 0  # unfrozen after every slice
+    assert len(calls) == 1

@@ -165,13 +165,17 @@ class ControlLoop:
         self.cycle_s_max = 0.0
         self._stop: StopEvent = stop if stop is not None else threading.Event()
         self.freeze_gc = bool(freeze_gc)
+        self._collected = False  # the one full collection, before the first run's first cycle
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle (signal handlers call this)."""
         self._stop.set()
 
     def run(self, max_cycles: int | None = None) -> LoopReport:
-        with _frozen_gc() if self.freeze_gc else contextlib.nullcontext():
+        if not self.freeze_gc:
+            return self._run(max_cycles)
+        with _frozen_gc(collect=not self._collected):
+            self._collected = True
             return self._run(max_cycles)
 
     def _run(self, max_cycles: int | None) -> LoopReport:
@@ -226,9 +230,12 @@ class ControlLoop:
 
 
 @contextlib.contextmanager
-def _frozen_gc():
-    """Collect, freeze what is alive for the block, unfreeze after."""
-    gc.collect()
+def _frozen_gc(collect: bool):
+    """(Collect,) freeze what is alive for the block, unfreeze after. Freezing and unfreezing
+    move whole generations (cheap); the collection walks every object (~0.1 s with numba loaded),
+    so a loop run in slices (``run(max_cycles=...)`` again and again) collects on its first only."""
+    if collect:
+        gc.collect()
     gc.freeze()
     try:
         yield
