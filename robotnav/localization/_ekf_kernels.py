@@ -30,6 +30,19 @@ GATED, FUSED, NOT_PD, NOT_FINITE = 0, 1, 2, 3
 
 
 @njit(cache=True, nogil=True)
+def _mm(X, Y):
+    """``X @ Y``, each entry summed in index order from 0.0."""
+    out = np.zeros((X.shape[0], Y.shape[1]))
+    for i in range(X.shape[0]):
+        for j in range(Y.shape[1]):
+            acc = 0.0
+            for k in range(X.shape[1]):
+                acc += X[i, k] * Y[k, j]
+            out[i, j] = acc
+    return out
+
+
+@njit(cache=True, nogil=True)
 def wrap(a):
     """``math.remainder(a, 2 pi)`` (exact: fmod is exact, and so is the one subtraction after it,
     by Sterbenz's lemma); a tie gives +pi, the codebase's (-pi, pi]."""
@@ -66,20 +79,7 @@ def predict(x, P, dt, accel_std, alpha_std, bias_walk, pose_walk, yaw_walk):
     F[1, 5] = 0.5 * dt * dy_dth
     F[2, 5] = dt
     # F P F^T
-    FP = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += F[i, k] * P[k, j]
-            FP[i, j] = acc
-    Pn = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += FP[i, k] * F[j, k]
-            Pn[i, j] = acc
+    Pn = _mm(_mm(F, P), F.T)
     # + Q (process_noise)
     qa = accel_std * accel_std * dt
     qw = alpha_std * alpha_std * dt
@@ -132,19 +132,6 @@ def _positive_definite(A):
                 acc -= L[i, k] * L[j, k]
             L[i, j] = acc / ljj
     return True
-
-
-@njit(cache=True, nogil=True)
-def _mm(X, Y):
-    """``X @ Y``, each entry summed in index order from 0.0."""
-    out = np.zeros((X.shape[0], Y.shape[1]))
-    for i in range(X.shape[0]):
-        for j in range(Y.shape[1]):
-            acc = 0.0
-            for k in range(X.shape[1]):
-                acc += X[i, k] * Y[k, j]
-            out[i, j] = acc
-    return out
 
 
 @njit(cache=True, nogil=True)
