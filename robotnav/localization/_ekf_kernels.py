@@ -43,6 +43,21 @@ def _mm(X, Y):
 
 
 @njit(cache=True, nogil=True)
+def _symmetrise(P):
+    """Replace ``P`` (in place) by (P + P^T) / 2; whether every entry is finite."""
+    n = P.shape[0]
+    finite = True
+    for i in range(n):
+        for j in range(i, n):
+            v = (P[i, j] + P[j, i]) * 0.5
+            P[i, j] = v
+            P[j, i] = v
+            if not math.isfinite(v):
+                finite = False
+    return finite
+
+
+@njit(cache=True, nogil=True)
 def wrap(a):
     """``math.remainder(a, 2 pi)`` (exact: fmod is exact, and so is the one subtraction after it,
     by Sterbenz's lemma); a tie gives +pi, the codebase's (-pi, pi]."""
@@ -102,15 +117,7 @@ def predict(x, P, dt, accel_std, alpha_std, bias_walk, pose_walk, yaw_walk):
     Pn[4, 4] += qa
     Pn[5, 5] += qw
     Pn[6, 6] += bias_walk * bias_walk * dt
-    finite = True
-    for i in range(n):
-        for j in range(i, n):
-            v = (Pn[i, j] + Pn[j, i]) * 0.5
-            Pn[i, j] = v
-            Pn[j, i] = v
-            if not math.isfinite(v):
-                finite = False
-    return xn, Pn, finite
+    return xn, Pn, _symmetrise(Pn)
 
 
 @njit(cache=True, nogil=True)
@@ -192,16 +199,10 @@ def update(x, P, H, z, R, angle_index, threshold):
             for k in range(m):
                 acc += KR[i, k] * K[j, k]
             Pn[i, j] = acc
-    finite = True
+    finite = _symmetrise(Pn)
     for i in range(n):
         if not math.isfinite(xn[i]):
             finite = False
-        for j in range(i, n):
-            v = (Pn[i, j] + Pn[j, i]) * 0.5
-            Pn[i, j] = v
-            Pn[j, i] = v
-            if not math.isfinite(v):
-                finite = False
     if not finite:
         return NOT_FINITE, d2, xn, Pn
     if not _positive_definite(Pn):
