@@ -16,8 +16,11 @@ KERNELS = {
     "robotnav.planning._kernels": "robotnav.planning:warm_up",
     "robotnav.localization._kernels": "robotnav.localization._kernels:warm_up",
     "robotnav.localization.beam_check": "robotnav.localization.beam_check:warm_up",
+    "robotnav.localization._ekf_kernels": "robotnav.localization._ekf_kernels:warm_up",
     "robotnav.sim.raycast": "robotnav.sim.raycast:warm_up",
     "robotnav.control.fused": "robotnav.control.fused:warm_up",
+    "robotnav.navigation._room_kernel": "robotnav.navigation._room_kernel:warm_up",
+    "robotnav.navigation._path_kernels": "robotnav.navigation._path_kernels:warm_up",
 }
 
 

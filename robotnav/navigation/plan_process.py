@@ -44,7 +44,11 @@ log = logging.getLogger(__name__)
 NICENESS = 10
 """The child runs at this niceness. At 0, a request's wake-up makes the kernel switch to the child
 on the loop's own core (it has slept, so it is owed CPU), holding the loop up by a time slice
-(4-9 ms measured on the loaded 2-core machine); at 10 it waits for a free core instead."""
+(4-9 ms measured on the loaded 2-core machine); at 10 it waits for a free core instead. Niceness
+alone does not stop the switch (a sleeper is still owed CPU), so the child also runs under
+``SCHED_BATCH`` where Linux has it: a batch task never preempts the loop on waking, and still gets
+its (niced) share of the CPU, so the plan is not starved as under ``SCHED_IDLE``. (The request's
+``send`` in the cycle: median 5.6 ms niced, 2.4 ms batch too, one mission each at load 9: noisy.)"""
 
 
 def fork_available() -> bool:
@@ -114,6 +118,25 @@ class ProcessPlanWorker:
                 return None
         self._pending = None
         return outcome, tag
+
+    def wait_due(self, now: float) -> None:
+        """Simulation (``deterministic``): if the pending plan is due at ``now``, wait until its
+        answer is in the pipe (or the child is gone), without reading it. The simulator calls
+        this between cycles: a child slower than ``latency_s`` of compressed simulated time is the
+        simulator's wait, which the robot (whose :meth:`poll` never blocks) does not have; the
+        answer's unpickling stays in the cycle's :meth:`poll`."""
+        if not self.deterministic or self._pending is None:
+            return
+        t_req, _, failed = self._pending
+        conn, proc = self._conn, self._proc
+        if failed is not None or now < t_req + self.latency_s or conn is None or proc is None:
+            return
+        try:
+            while not conn.poll(0.5):
+                if not proc.is_alive():
+                    return
+        except (EOFError, OSError):
+            return
 
     def _receive(self, block: bool):
         conn, proc = self._conn, self._proc
@@ -224,6 +247,19 @@ def _is_device_claim(fd: int) -> bool:
     return name.startswith("robotnav-") and name.endswith(".lock")
 
 
+def batch_scheduling() -> bool:
+    """Put this process under ``SCHED_BATCH`` (no wake-up preemption of other tasks); returns
+    whether that was done (False where the platform has no such policy)."""
+    policy = getattr(os, "SCHED_BATCH", None)
+    if policy is None:
+        return False
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(0))
+    except OSError:
+        return False
+    return True
+
+
 def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | None = None) -> None:
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
     # Ctrl-C reaches the whole process group: the parent stops the child, so the child ignores the
@@ -237,6 +273,7 @@ def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | 
         die_with_parent(parent_pid)
     if niceness:
         os.nice(niceness)
+        batch_scheduling()
     while True:
         try:
             req = conn.recv()

@@ -130,7 +130,7 @@ class Mission:
         try:
             self.stack = stack = stack_factory(self.context(mode))
             body = _MissionBody(self, stack, limit, progress, progress_every_s)
-            self.loop = ControlLoop(self.world_clock, body, self.config.loop.rate_hz)
+            self.loop = ControlLoop(self.world_clock, body, self.config.loop.rate_hz, freeze_gc=True)
             report = self.loop.run()
         finally:
             close = getattr(self.stack, "close", None)
@@ -176,6 +176,10 @@ class _MissionBody:
         self._next_progress = -math.inf
 
     def cycle(self, now: float, stages) -> bool:
+        wait = getattr(self.stack, "wait_for_workers", None)
+        if wait is not None:
+            with stages("worker_wait"):  # the simulator's wait, not the stack's cycle
+                wait(now)
         keep = self.stack.cycle(now, stages)
         with stages("recorder"):
             self.m.recorder.on_cycle(now, self.stack)
