@@ -37,6 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from robotnav.core.sched import yield_to_loop
 from robotnav.maps.grid import OccupancyGrid
 
 log = logging.getLogger(__name__)
@@ -247,19 +248,6 @@ def _is_device_claim(fd: int) -> bool:
     return name.startswith("robotnav-") and name.endswith(".lock")
 
 
-def batch_scheduling() -> bool:
-    """Put this process under ``SCHED_BATCH`` (no wake-up preemption of other tasks); returns
-    whether that was done (False where the platform has no such policy)."""
-    policy = getattr(os, "SCHED_BATCH", None)
-    if policy is None:
-        return False
-    try:
-        os.sched_setscheduler(0, policy, os.sched_param(0))
-    except OSError:
-        return False
-    return True
-
-
 def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | None = None) -> None:
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
     # Ctrl-C reaches the whole process group: the parent stops the child, so the child ignores the
@@ -272,8 +260,7 @@ def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | 
     if parent_pid is not None:
         die_with_parent(parent_pid)
     if niceness:
-        os.nice(niceness)
-        batch_scheduling()
+        yield_to_loop(niceness)
     while True:
         try:
             req = conn.recv()

@@ -4,7 +4,7 @@ Encoding a cycle into Foxglove messages is Python (protobuf builders, JSON) and 
 the cycle's own bookkeeping; on a thread of the robot's process it held the interpreter lock (GIL)
 while the control loop needed it, which showed as late cycles (a p99 effect: a thread that wants
 the GIL waits up to the 5 ms switch interval). In a child process it has its own interpreter, and
-it runs niced with the ``SCHED_BATCH`` policy (:func:`deprioritise`), so on a busy core the
+it runs niced with the ``SCHED_BATCH`` policy (:func:`robotnav.core.sched.yield_to_loop`), so on a busy core the
 kernel lets the loop go first.
 
 The control thread pickles each cycle's snapshot as plain values (:mod:`robotnav.telemetry.wire`:
@@ -42,6 +42,8 @@ import threading
 import time
 from typing import Any
 
+from robotnav.core.sched import yield_to_loop
+
 log = logging.getLogger(__name__)
 
 NICENESS = 10
@@ -59,26 +61,6 @@ MAX_MESSAGE_B = 16 << 20
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 PARENT_GONE = "crash: the robotnav process ended without closing telemetry"
-
-
-def deprioritise(niceness: int) -> None:
-    """Make this process (its threads from now on: call it before starting any) yield to the
-    control loop: ``niceness``, and on Linux the ``SCHED_BATCH`` policy, whose wake-ups never
-    preempt a running task. Without it each snapshot sent wakes the writer, and the kernel often
-    switches to it at once on the sending core, in the middle of the loop's cycle (measured on the
-    busy 2-core development machine: ``send`` took 0.14 ms at the median but 6 ms at p90, the
-    time slice the writer was given). The writer keeps its CPU share: it runs when the loop
-    sleeps or at the next scheduler tick."""
-    try:
-        os.nice(niceness)
-    except OSError:
-        pass
-    batch = getattr(os, "SCHED_BATCH", None)
-    if batch is not None:
-        try:
-            os.sched_setscheduler(0, batch, os.sched_param(0))
-        except OSError:
-            pass
 
 
 class WriterGone(Exception):
@@ -424,7 +406,7 @@ def main(argv: list[str]) -> int:
         init = pickle.loads(sys.stdin.buffer.read())
     except (EOFError, OSError, pickle.UnpicklingError):  # the parent gave up before it was set up
         return 1
-    deprioritise(int(init.get("niceness", NICENESS)))
+    yield_to_loop(int(init.get("niceness", NICENESS)))
     opts = init["opts"]
     try:
         writer = Writer(opts, init["meta"], init["map_bytes"], segment=bool(init.get("segment")))
