@@ -150,6 +150,10 @@ def test_a_blocked_path_or_a_replan_for_a_reason_is_never_kept():
     assert not mode.keeps_path("periodic", cur, new, xy, blocked)
     assert not mode.keeps_path("strayed from the path", cur, new, xy, clear)
     assert not mode.keeps_path("path blocked", cur, new, xy, clear)
+    # off the path after a dodge (farther than key_point_reached_m): the straight line back to the
+    # current path may cross a wall, so its remaining length is no ground to keep it
+    assert mode.keeps_path("periodic", cur, new, (2.0, 2.3), clear)
+    assert not mode.keeps_path("periodic", cur, new, (2.0, 2.5), clear)
 
 
 def test_hybrid_replans_when_the_path_ahead_is_blocked_and_not_when_it_is_clear(make):

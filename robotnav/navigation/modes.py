@@ -153,9 +153,13 @@ class HybridMode(Mode):
         Each plan starts where the robot was, so its key points differ a little from the last
         one's even when nothing changed; applied every second, each new set of local goals bends
         the driven path (a turning point per change). A replan for a reason (strayed, blocked)
-        is always applied."""
+        is always applied, and so is a periodic one while the robot is off its path by more than
+        ``key_point_reached_m`` (after a dodge): the current path's remaining length is measured
+        to its nearest point in a straight line, which may lie across a wall."""
         gain = self.p.replan_min_gain_m
         if why != "periodic" or gain <= 0 or self.path_blocked(current, view):
+            return False
+        if current.distance_from_path(xy) > self.p.key_point_reached_m:
             return False
         return new.remaining_m(xy) > current.remaining_m(xy) - gain
 
