@@ -6,8 +6,8 @@ exits, however it exits: no stale lock files to clean up after a crash.
 * A **serial port** is locked on the port itself, as pyserial's ``exclusive=True`` does
   (:func:`open_serial`), so a second robotnav, a second probe or any other program that opens
   the port exclusively is refused. A driver that closes and reopens its port to recover (a link
-  timeout, a garbled reply) also holds a lock file for the port (:func:`claim_serial`) for its
-  whole session, so another robotnav cannot take the port in the gap.
+  timeout, a garbled reply) also holds a lock file for the configured port
+  (:func:`claim_serial`) for its whole session, so another robotnav cannot take it in the gap.
 * An **I2C device** shares its bus with others, so it is claimed per bus and address with a lock
   file (:func:`claim_i2c`) in a lock directory (``/run/lock`` when writable, else the system's
   temporary directory).
@@ -160,9 +160,11 @@ def lock_dir(configured: str | os.PathLike[str] | None = None) -> pathlib.Path:
 def claim_serial(what: str, port: str, directory: str | os.PathLike[str] | None = None) -> FileLock:
     """Claim serial ``port`` for this process across reopenings (DeviceBusy if another has it).
 
-    The lock file is named after the port's real path, so a by-id symlink and the tty it points
-    at are one claim."""
-    name = os.path.realpath(port).strip("/").replace("/", "_") or "root"
+    The lock file is named after the configured path as given (absolute), not the tty it points
+    at: a ``/dev/serial/by-id/...`` link vanishes while the adapter is unplugged and may point at
+    another tty after a replug, and the claim must cover that gap. Another alias of the same tty
+    is still refused by the port's own lock while the port is open."""
+    name = os.path.abspath(port).strip("/").replace("/", "_") or "root"
     return FileLock(lock_dir(directory) / f"robotnav-serial-{name}.lock", what, port).acquire()
 
 

@@ -42,7 +42,6 @@ class LocalGoalSelector:
         self._kp_s = np.array([self._cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in self.key_points])
         self._k = 1 if len(self.key_points) > 1 else 0
         self._s = 0.0  # progress along the path (monotone)
-        _path_kernels.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
 
     @property
     def goal(self) -> np.ndarray:

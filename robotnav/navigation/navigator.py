@@ -21,6 +21,7 @@ from typing import Any, Iterator, Protocol
 
 from robotnav.core.errors import NoPath, PlanningError
 from robotnav.core.types import ZERO_TWIST, Path, Pose2D, Twist2D
+from robotnav.navigation import _path_kernels
 from robotnav.navigation.behaviours import (
     BehaviourResult,
     BehaviourStatus,
@@ -100,6 +101,9 @@ class Navigator:
         self.p = params
         self.mode = mode
         self.plan_fn = plan_fn
+        # the path kernels load here, once (compiled per machine by ``robotnav warmup``), not
+        # in the cycle that collects the first plan: a selector is built for every plan
+        _path_kernels.warm_up()
         self.static_grid = static_grid
         self.limits = limits
         self.footprint_radius_m = footprint_radius_m
