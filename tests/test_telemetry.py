@@ -490,3 +490,27 @@ def test_a_start_up_cut_short_leaves_no_writer_and_no_traceback(tmp_path, monkey
     with pytest.raises(KeyboardInterrupt):
         w.start()
     assert _writer_children() == [] and w.link is None
+
+
+def test_killing_a_writer_the_kernel_has_not_reaped_does_not_raise_into_the_loop():
+    # the recorder replaces a dead writer from the control thread: a wait that times out must not
+    # escape from its exception handler and stop the loop
+    from robotnav.telemetry.writer import WriterProcess
+
+    class Unreaped:
+        pid = 12345
+        killed = False
+
+        def kill(self):
+            self.killed = True
+
+        def wait(self, timeout=None):
+            raise subprocess.TimeoutExpired("writer", timeout)
+
+        def poll(self):
+            return None
+
+    w = WriterProcess({})
+    w.proc = Unreaped()
+    w.kill()
+    assert w.proc.killed

@@ -103,6 +103,7 @@ class Telemetry:
         self.live: LiveInfo | None = None
         self._last_dump_t = -math.inf
         self._last_path: Any = None
+        self._meta_pending = False  # a mission change not yet sent to the writer
         self._next_costmap = -math.inf
         self._next_truth_obs = -math.inf
         self._stops_seen = 0
@@ -231,7 +232,10 @@ class Telemetry:
                 self.meta["mission"] = {"goals": [], "loop": False}
             else:
                 continue
-            self._send(("meta", {"mission": self.meta["mission"]}), None if self.opts.lossless else 1.0)
+            self._meta_pending = True
+        if self._meta_pending:  # never waited for on the control thread: retried next cycle if full
+            self._meta_pending = not self._send(("meta", {"mission": self.meta["mission"]}),
+                                                None if self.opts.lossless else 0)
         tracks = stack.current_tracks
         rows = np.array([[tr.position[0], tr.position[1], tr.velocity[0], tr.velocity[1], tr.radius]
                          for tr in tracks], dtype=float).reshape(-1, 5)

@@ -95,6 +95,7 @@ class Link:
                 with self._send_lock:
                     self.sock.sendall(len(data).to_bytes(8, "little") + data)
                 return True
+            deadline = None if timeout is None else time.monotonic() + timeout
             while True:
                 try:
                     self.sock.send(data, socket.MSG_DONTWAIT)
@@ -102,8 +103,11 @@ class Link:
                 except BlockingIOError:
                     if timeout == 0:
                         return False
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return False
                 # writable once a quarter of the buffer is in use at most: room for a snapshot
-                _, w, _ = select.select([], [self.sock], [], timeout)
+                _, w, _ = select.select([], [self.sock], [], left)
                 if not w:
                     return False
         except ConnectionError as e:  # broken pipe, reset, refused
@@ -186,8 +190,13 @@ class WriterProcess:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
         cmd = [sys.executable, "-m", "robotnav.telemetry.writer", str(theirs.fileno()), "1" if kind else "0"]
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, pass_fds=(theirs.fileno(),), env=env,
-                                     close_fds=True)
+        try:
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, pass_fds=(theirs.fileno(),), env=env,
+                                         close_fds=True)
+        except BaseException:  # no process (EAGAIN, ENOMEM): no socket left open either
+            mine.close()
+            theirs.close()
+            raise
         try:
             self._hand_over(mine, theirs, kind is not None, wait_ready)
         except BaseException:  # a stop asked for during start-up (or a failed start): no child left
@@ -247,7 +256,11 @@ class WriterProcess:
         stats = None
         if self.link is not None:
             try:
-                self.link.send(STOP, timeout)
+                if not self.link.send(STOP, timeout):  # hung, or too far behind to take the stop
+                    log.warning("telemetry writer took no stop in %.0f s: killed", timeout)
+                    self.kill()
+                    self.proc = None
+                    return None
                 while True:  # a restarted child's "ready" may come first
                     reply = self.receive(timeout)
                     if reply is None:
@@ -269,9 +282,14 @@ class WriterProcess:
         return stats
 
     def kill(self) -> None:
+        """SIGKILL the child and reap it (never raises: it runs on the control thread when the
+        writer is replaced; a child the kernel has not reaped within a second is left to it)."""
         if self.proc is not None:
-            self.proc.kill()
-            self.proc.wait(timeout=5.0)
+            try:
+                self.proc.kill()
+                self.proc.wait(timeout=1.0)
+            except (OSError, subprocess.TimeoutExpired) as e:
+                log.warning("telemetry writer %s: not reaped after SIGKILL (%r)", self.proc.pid, e)
         if self.link is not None:
             self.link.close()
             self.link = None
@@ -414,7 +432,11 @@ def main(argv: list[str]) -> int:
         log.exception("telemetry writer: could not open its sinks")
         link.send(pickle.dumps(("failed", f"{type(e).__name__}: {e}")), 5.0)
         return 1
-    link.send(pickle.dumps(("ready", None if writer.live is None else writer.live.port)), 5.0)
+    try:
+        link.send(pickle.dumps(("ready", None if writer.live is None else writer.live.port)), 5.0)
+    except WriterGone:  # the parent gave up on the start: close the files properly
+        writer.close()
+        return 1
     cpu0 = time.process_time()  # the writer's work from here on (not its start-up's imports)
     q: queue.Queue = queue.Queue(maxsize=max(1, int(opts.queue_size)))
     counts = {"dropped": 0}
