@@ -9,7 +9,8 @@ Every measurement the localiser uses is linear in this state (odometry twist, gy
 full pose), so each is a constant ``H`` with an optional wrapped-angle component. The update
 (the Joseph form, as filterpy's) and the prediction are compiled kernels
 (:mod:`robotnav.localization._ekf_kernels`: on 7 x 7 matrices numpy's per-call overhead was the
-whole cost); :func:`propagate` and :func:`process_noise` are their numpy reference. The gate
+whole cost); :func:`propagate` and :func:`process_noise` are the prediction's numpy reference
+(tests/test_ekf_kernels.py compares them). The gate
 uses the innovation and its covariance the update computes. After each update the covariance is
 symmetrised and, if a Cholesky factorisation fails, its eigenvalues are floored; a prediction
 (``F P F^T + Q``) keeps it positive definite, so it is only symmetrised and checked for overflow.
@@ -30,14 +31,6 @@ from robotnav.localization import _ekf_kernels as _k
 X, Y, YAW, VX, VY, WZ, BG = range(7)
 N_STATE = 7
 EIG_FLOOR = 1e-12
-
-
-def _const_h(_x: np.ndarray, h: np.ndarray) -> np.ndarray:
-    return h
-
-
-def _linear_hx(x: np.ndarray, h: np.ndarray) -> np.ndarray:
-    return h @ x
 
 
 def _make_residual(angle_index: int | None):

@@ -24,9 +24,9 @@ class TelemetryOptions:
     queue_size: int = 512
     costmap_period_s: float = 1.0
     lossless: bool = False
-    """Wait for room in the queue instead of dropping (the simulator off real time: simulated time
-    waits, and replay needs every cycle). Otherwise the writer also pauses while a control cycle
-    runs, so it works in the loop's idle time and contends with a cycle for the GIL at most once."""
+    """Wait for room in the writer's socket instead of dropping (the simulator off real time:
+    simulated time waits, and replay needs every cycle). Otherwise a snapshot that finds no room is
+    dropped and counted: the control thread never waits for the writer process."""
 
     @property
     def active(self) -> bool:

@@ -116,7 +116,6 @@ class Telemetry:
         self._lock = threading.Lock()  # a writer's replacement (the loop and the log handler send)
         self._child_stats: dict = {}
         self._handler: _LogHandler | None = None
-        self.period_s = 1.0 / float(self.meta.get("rate_hz", 20.0))
 
     # set-up -------------------------------------------------------------------------------------
     def start(self) -> Telemetry:

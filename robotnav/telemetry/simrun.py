@@ -44,7 +44,6 @@ def sim_telemetry(opts: TelemetryOptions, mission: Any, scenario: Any, mode: str
         tel.meta = run_meta(cfg=ctx.config, grid=ctx.map, initial_pose=ctx.start, t0=ctx.clock.now(),
                             goals=goals, loop=False, mode=ctx.mode, deterministic=True, command="sim",
                             extra={"scenario": scenario.name, "seed": mission.seed})
-        tel.period_s = 1.0 / float(ctx.config.loop.rate_hz)
         tel.start()
         holder["t"] = tel
         return TappedStack(stack, tel, tap, loop_getter=lambda: getattr(mission, "loop", None))

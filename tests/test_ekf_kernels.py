@@ -1,0 +1,24 @@
+"""The EKF's compiled prediction against its numpy reference (robotnav.localization.ekf)."""
+
+import numpy as np
+
+from robotnav.localization import _ekf_kernels as k
+from robotnav.localization.ekf import N_STATE, ProcessNoise, process_noise, propagate
+
+
+def test_the_compiled_prediction_equals_the_motion_model_and_its_process_noise():
+    rng = np.random.default_rng(3)
+    noise = ProcessNoise(accel_std_mps2=0.8, alpha_std_radps2=2.0, gyro_bias_walk_radps=1e-3,
+                         pose_walk_m=1e-3, yaw_walk_rad=1e-3)
+    for _ in range(200):
+        x = rng.normal(size=N_STATE) * np.array([3, 3, 3, 0.5, 0.4, 1.5, 0.01])
+        A = rng.normal(size=(N_STATE, N_STATE)) * 0.1
+        P = A @ A.T + 1e-4 * np.eye(N_STATE)
+        dt = float(rng.uniform(1e-3, 0.2))
+        xn, F, c, s = propagate(x, dt)
+        Pn = F @ P @ F.T + process_noise(noise, dt, c, s)
+        kx, kP, finite = k.predict(x, P, dt, noise.accel_std_mps2, noise.alpha_std_radps2,
+                                   noise.gyro_bias_walk_radps, noise.pose_walk_m, noise.yaw_walk_rad)
+        assert finite
+        assert np.allclose(kx, xn, rtol=1e-12, atol=1e-12)
+        assert np.allclose(kP, 0.5 * (Pn + Pn.T), rtol=1e-10, atol=1e-14)
