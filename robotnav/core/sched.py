@@ -10,6 +10,18 @@ the loop sleeps or at the next scheduler tick). ``SCHED_IDLE`` would starve it o
 from __future__ import annotations
 
 import os
+import signal
+
+#: the signals that stop a robotnav process (:mod:`robotnav.runtime.lifecycle`), and that a helper
+#: child leaves to its parent
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+def ignore_stop_signals() -> None:
+    """In a helper child: ignore the stop signals. Ctrl-C reaches the whole process group and a
+    service manager may signal every process of the unit; the parent stops its children in order."""
+    for s in STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
 
 
 def yield_to_loop(niceness: int) -> bool:

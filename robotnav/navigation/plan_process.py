@@ -37,7 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from robotnav.core.sched import yield_to_loop
+from robotnav.core.sched import ignore_stop_signals, yield_to_loop
 from robotnav.maps.grid import OccupancyGrid
 
 log = logging.getLogger(__name__)
@@ -193,7 +193,6 @@ def _unpack_grid(packed: tuple) -> OccupancyGrid:
                          np.unpackbits(unk, count=n).reshape(shape).astype(bool), unknown_is_occupied, name)
 
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 PR_SET_PDEATHSIG = 1
 
 
@@ -252,8 +251,7 @@ def _serve(conn, plan_fn, niceness: int = 0, parent_end=None, parent_pid: int | 
     """The child: answer plan requests until told to stop (None) or the parent goes away."""
     # Ctrl-C reaches the whole process group: the parent stops the child, so the child ignores the
     # stop signals instead of dying with a KeyboardInterrupt traceback (see the module's doc)
-    for s in STOP_SIGNALS:
-        signal.signal(s, signal.SIG_IGN)
+    ignore_stop_signals()
     if parent_end is not None:
         parent_end.close()  # else the child holds both ends and never sees EOF
     close_inherited_devices(keep=(conn.fileno(),))

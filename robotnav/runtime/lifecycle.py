@@ -61,9 +61,10 @@ import time
 from types import FrameType, TracebackType
 from typing import Callable
 
+from robotnav.core.sched import STOP_SIGNALS
+
 log = logging.getLogger(__name__)
 
-STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
 class StopRequested(BaseException):

@@ -34,7 +34,6 @@ import pathlib
 import pickle
 import queue
 import select
-import signal
 import socket
 import subprocess
 import sys
@@ -42,7 +41,7 @@ import threading
 import time
 from typing import Any
 
-from robotnav.core.sched import yield_to_loop
+from robotnav.core.sched import ignore_stop_signals, yield_to_loop
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +57,6 @@ POLL_S = 0.05
 MAX_MESSAGE_B = 16 << 20
 """The child's receive buffer: larger than any send buffer, so a message is never truncated."""
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 PARENT_GONE = "crash: the robotnav process ended without closing telemetry"
 
@@ -415,8 +413,7 @@ STOP = pickle.dumps(("stop",))
 
 
 def main(argv: list[str]) -> int:
-    for s in STOP_SIGNALS:  # the parent closes the writer in order (see the module's doc)
-        signal.signal(s, signal.SIG_IGN)
+    ignore_stop_signals()  # the parent closes the writer in order (see the module's doc)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)-7s %(name)s: %(message)s",
                         datefmt="%H:%M:%S")
     link = Link(socket.socket(fileno=int(argv[0])), argv[1] == "1")
