@@ -75,10 +75,11 @@ print(json.dumps({"rc": rc, "modules": sorted(sys.modules)}))
 """
 
 
-def test_the_robots_start_path_does_not_import_scipy_signal():
-    """``scipy.signal`` is slow to import (its docstrings are parsed at import: ~0.4 s on top of
-    scipy.stats at load 16); the path metrics and the localisation streams import it only when
-    they smooth or filter."""
+def test_the_robots_start_path_imports_neither_scipy_signal_nor_scipy_stats():
+    """``scipy.signal`` is slow to import (its docstrings are parsed at import: ~0.4 s at load 16);
+    the path metrics and the localisation streams import it only when they smooth or filter.
+    ``scipy.stats`` comes with ``filterpy.kalman``'s package (~0.75 s and ~45 MB on a quiet
+    machine): the EKF and the tracker do their own steps (robotnav.perception.kalman)."""
     proc = subprocess.run([sys.executable, "-c", _FULL_PROBE, "--log-level", "warning", "run", "--config", "sim",
                            "--mission", "lab_patrol", "--max-cycles", "1", "--no-blackbox"],
                           cwd=ROOT, capture_output=True, text=True, timeout=120, check=True)
@@ -86,3 +87,5 @@ def test_the_robots_start_path_does_not_import_scipy_signal():
     assert data["rc"] == 0
     assert "robotnav.planning.metrics" in data["modules"]  # the planners' metrics are there...
     assert "scipy.signal" not in data["modules"]  # ...without scipy.signal
+    assert "robotnav.perception.tracking" in data["modules"] and "robotnav.localization.ekf" in data["modules"]
+    assert not {"scipy.stats", "filterpy.kalman"} & set(data["modules"])

@@ -22,3 +22,30 @@ def test_the_compiled_prediction_equals_the_motion_model_and_its_process_noise()
         assert finite
         assert np.allclose(kx, xn, rtol=1e-12, atol=1e-12)
         assert np.allclose(kP, 0.5 * (Pn + Pn.T), rtol=1e-10, atol=1e-14)
+
+
+def test_the_compiled_update_equals_filterpys_kalman_update_and_gates_on_its_distance():
+    from filterpy.kalman import update as kf_update
+
+    rng = np.random.default_rng(5)
+    for m in (1, 2, 3):
+        for _ in range(100):
+            x = rng.normal(size=N_STATE) * 0.5
+            A = rng.normal(size=(N_STATE, N_STATE)) * 0.1
+            P = A @ A.T + 1e-3 * np.eye(N_STATE)
+            H = np.zeros((m, N_STATE))
+            H[np.arange(m), rng.choice(N_STATE, m, replace=False)] = 1.0
+            B = rng.normal(size=(m, m)) * 0.05
+            R = B @ B.T + 1e-3 * np.eye(m)
+            z = H @ x + rng.normal(size=m) * 0.1
+            status, d2, kx, kP = k.update(x, P, H, z, R, -1, -1.0)
+            assert status in (k.FUSED, k.NOT_PD)
+            fx, fP, _, _, S, _ = kf_update(x, P, z, R, H, return_all=True)
+            fx = fx.copy()
+            fx[2] = np.remainder(fx[2] + np.pi, 2 * np.pi) - np.pi  # the kernel wraps the yaw
+            y = z - H @ x
+            assert np.isclose(d2, float(y @ np.linalg.solve(S, y)), rtol=1e-10)
+            assert np.allclose(kx, fx, rtol=1e-10, atol=1e-12)
+            assert np.allclose(kP, fP, rtol=1e-9, atol=1e-13)
+            gated = k.update(x, P, H, z, R, -1, 0.5 * d2)
+            assert gated[0] == k.GATED and gated[2] is x and gated[3] is P

@@ -484,3 +484,25 @@ def test_an_mcu_slow_to_answer_is_retried_with_backoff_and_the_wait_is_reported(
             assert d.open_attempts_used >= 2 and d.open_wait_s > 2.0
         finally:
             d.close()
+
+
+def test_the_start_is_logged_with_the_process_age_the_startup_bench_reads():
+    probe = textwrap.dedent("""
+        import logging, sys, time
+        from robotnav.runtime.lifecycle import Lifecycle, process_age_s
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+        time.sleep(0.3)
+        with Lifecycle("probe") as lc:
+            lc.running()
+        print(process_age_s())
+    """)
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    elapsed = time.monotonic() - t0
+    from robotnav.bench.startup import RUNNING
+
+    m = RUNNING.search(proc.stderr.encode())
+    assert m, proc.stderr
+    logged, after = float(m.group(1)), float(proc.stdout.strip())
+    # from the process's creation (to the clock tick: 10 ms), not from the import; logged to 10 ms
+    assert 0.3 <= logged <= after + 0.006 and after <= elapsed + 0.011

@@ -6,7 +6,7 @@ import importlib
 import json
 
 BENCHES = ("planning", "dwa", "raycast", "perception", "localization", "nav", "motors", "lidar",
-           "mapping", "loop", "soak", "record")
+           "mapping", "loop", "soak", "record", "startup")
 
 
 def add_parser(sub):

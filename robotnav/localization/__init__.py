@@ -1,8 +1,8 @@
-"""Localisation: an EKF (filterpy) fusing wheel odometry, the gyro, optionally the magnetometer,
+"""Localisation: an EKF fusing wheel odometry, the gyro, optionally the magnetometer,
 and lidar scan matching against the static map. The control loop uses :class:`Localizer`.
 
 Names are imported on first use, so loading the configuration (``localization.params``) does not
-pull in filterpy, scipy and the compiled scan-match kernels.
+pull in numpy, scipy and the compiled scan-match kernels.
 """
 
 from __future__ import annotations

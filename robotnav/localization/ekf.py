@@ -1,4 +1,4 @@
-"""The filter core: an EKF (filterpy's ExtendedKalmanFilter's state) with a mecanum motion model and a gate.
+"""The filter core: an EKF with a mecanum motion model and a gate.
 
 State (``N_STATE`` = 7): map-frame pose x, y (m), yaw (rad), body twist vx, vy (m/s), wz (rad/s)
 and the gyro's z bias bg (rad/s). The motion model holds the body twist constant over a step and
@@ -10,7 +10,10 @@ full pose), so each is a constant ``H`` with an optional wrapped-angle component
 (the Joseph form, as filterpy's) and the prediction are compiled kernels
 (:mod:`robotnav.localization._ekf_kernels`: on 7 x 7 matrices numpy's per-call overhead was the
 whole cost); :func:`propagate` and :func:`process_noise` are the prediction's numpy reference
-(tests/test_ekf_kernels.py compares them). The gate
+(tests/test_ekf_kernels.py compares them, and the update with filterpy's). The filter holds its
+own state: filterpy's ``ExtendedKalmanFilter`` was only its container by then, and importing
+``filterpy.kalman`` imports ``scipy.stats`` (~0.75 s of the start and ~50 MB here, ten times the
+time on a Pi 3B+); ``robotnav bench localization`` keeps filterpy's EKF as its baseline. The gate
 uses the innovation and its covariance the update computes. After each update the covariance is
 symmetrised and, if a Cholesky factorisation fails, its eigenvalues are floored; a prediction
 (``F P F^T + Q``) keeps it positive definite, so it is only symmetrised and checked for overflow.
@@ -23,7 +26,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg.lapack import dpotrf
 
 from robotnav.localization import _ekf_kernels as _k
@@ -147,15 +149,15 @@ def repair_covariance(P: np.ndarray) -> tuple[np.ndarray, bool]:
     return (v * np.maximum(w, floor)) @ v.T, True
 
 
-class MecanumEKF(ExtendedKalmanFilter):
-    """filterpy's EKF with the mecanum process model (``predict_dt``) and a gated update."""
+class MecanumEKF:
+    """An EKF with the mecanum process model (``predict_dt``) and a gated update.
 
-    x: np.ndarray  # filterpy's state and covariance
-    P: np.ndarray
+    ``x`` (``N_STATE``) and ``P`` (``N_STATE`` x ``N_STATE``, identity at first) are its state and
+    covariance; the owner may set both."""
 
     def __init__(self, noise: ProcessNoise) -> None:
-        super().__init__(dim_x=N_STATE, dim_z=3)
         self.x = np.zeros(N_STATE)
+        self.P = np.eye(N_STATE)
         self.noise = noise
         self.repairs = 0
         _k.warm_up()  # compiled once per machine (``robotnav warmup``), loaded from the cache after

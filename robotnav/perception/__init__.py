@@ -3,7 +3,7 @@
 The navigator uses :class:`Perception` (one ``update`` per scan; ``costmap()``,
 ``costmap_field()``, ``moving_tracks(t)``); the simulator scores runs with :func:`score_tracks`.
 Names are imported on first use, so loading the configuration (``perception.params``) does not
-pull in scipy.optimize and filterpy.
+pull in numpy and scipy.optimize.
 """
 
 from __future__ import annotations

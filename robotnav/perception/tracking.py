@@ -1,6 +1,6 @@
 """Multi-target tracking of obstacle clusters: one constant-velocity Kalman filter per track.
 
-State ``[x, y, vx, vy]`` in the map frame (filterpy ``KalmanFilter``; process noise from a white
+State ``[x, y, vx, vy]`` in the map frame (filterpy's ``KalmanFilter`` arithmetic, :mod:`robotnav.perception.kalman`; process noise from a white
 acceleration of ``accel_std_mps2``). Each cycle every track is predicted to the scan time, clusters
 are gated by Mahalanobis distance (``gate_chi2``) and by ``gate_max_m``, and assigned to tracks by
 ``scipy.optimize.linear_sum_assignment``. A cluster is measured when the beams swept it, ``dt``
@@ -61,12 +61,12 @@ import math
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 from scipy.optimize import linear_sum_assignment
 
 from robotnav.perception.clusters import Cluster
+from robotnav.perception.kalman import LinearKF
+from robotnav.perception.kalman import predict as kf_predict
+from robotnav.perception.kalman import update as kf_update
 from robotnav.perception.params import PerceptionParams
 
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
@@ -182,11 +182,7 @@ class _TrackState:
                  "radius", "history", "recent", "x_upd", "P_upd")
 
     def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams) -> None:
-        kf = KalmanFilter(dim_x=4, dim_z=2)
-        kf.H = _H.copy()
-        kf.R = _meas_cov(c, p)
-        kf.x = np.array([c.centre[0], c.centre[1], 0.0, 0.0])
-        kf.P = np.zeros((4, 4))
+        kf = LinearKF(np.array([c.centre[0], c.centre[1], 0.0, 0.0]), np.zeros((4, 4)), _H.copy(), _meas_cov(c, p))
         kf.P[:2, :2] = kf.R
         kf.P[2, 2] = kf.P[3, 3] = p.initial_speed_std_mps ** 2
         self.id, self.kf, self.born_t, self.t, self.t_upd = tid, kf, t, t, t
@@ -235,7 +231,7 @@ class Tracker:
         for s in self._tracks:
             dt = t - s.t
             if dt > 0:
-                s.kf.predict(F=_transition(dt), Q=self._q(dt))
+                s.kf.predict(_transition(dt), self._q(dt))
                 s.t = t
         R = [_meas_cov(c, p) for c in clusters]
         pairs, outside, merged = self._associate(t, clusters, R)
@@ -366,7 +362,7 @@ class Tracker:
             self.counters["maneuvers"] += 1
             self.counters["reversals"] += kind == "reversal"
             recent.clear()  # filtered again: the old records no longer describe this state
-        kf.update(z, R=R, H=H)
+        kf.update(z, R, H)
         recent.append(_Measurement(t, z, R, H, ll, w0 if best == "none" else None, s.x_upd,
                                    s.P_upd, t_prev))
         s.x_upd, s.P_upd, s.t_upd = kf.x.copy(), kf.P.copy(), t

@@ -66,6 +66,17 @@ from robotnav.core.sched import STOP_SIGNALS
 log = logging.getLogger(__name__)
 
 
+def process_age_s() -> float | None:
+    """Seconds since this process was created (Linux ``/proc``; None where there is none)."""
+    try:
+        with open("/proc/self/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+        started = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # starttime: clock ticks after boot
+        return max(0.0, time.clock_gettime(time.CLOCK_BOOTTIME) - started)
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
 
 class StopRequested(BaseException):
     """A stop signal arrived during start-up (raised in the main thread by the handler).
@@ -193,9 +204,15 @@ class Lifecycle:
             self._call_stopper(fn)
 
     def running(self) -> None:
-        """Start-up is over: from now on a stop signal sets :attr:`stop` and wakes its waiters."""
+        """Start-up is over: from now on a stop signal sets :attr:`stop` and wakes its waiters.
+
+        Logs how long the start took, from the process's creation (interpreter start and imports
+        included) to here, where the first control cycle follows."""
         if self._phase == "starting":
             self._phase = "running"
+            age = process_age_s()
+            if age is not None:
+                self.log.info("%s: running, %.2f s after the process started", self.name, age)
 
     @property
     def phase(self) -> str:
