@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 test: $(STAMP)
+	$(VENV)/bin/robotnav warmup || echo "make: no ahead-of-time kernels; the tests run them just in time"
 	$(PY) -m pytest
 
 lint: $(STAMP)
@@ -22,6 +23,7 @@ lint: $(STAMP)
 	$(PY) -m mypy
 
 sim: $(STAMP)
+	$(VENV)/bin/robotnav warmup || echo "make: no ahead-of-time kernels; they compile just in time"
 	$(VENV)/bin/robotnav sim config/scenarios/lab_dynamic.yaml --mode hybrid --plot out/lab_dynamic.png --json out/lab_dynamic.json
 
 bench: $(STAMP)

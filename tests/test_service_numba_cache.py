@@ -2,6 +2,7 @@
 writable cache (systemd's CacheDirectory=), and a configured location that is not writable is
 one warning line and a fallback, never ``RuntimeError: ... no locator available``."""
 
+import os
 import pathlib
 import subprocess
 import sys
@@ -52,9 +53,13 @@ print("imported; cache in", os.environ.get("NUMBA_CACHE_DIR"))
 
 
 def test_a_home_less_user_of_a_read_only_install_does_not_crash():
-    r = subprocess.run([sys.executable, "-c", REPRO, "bare"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    # the kernels compiled just in time (no ahead-of-time extension, or one of other sources)
+    env = dict(os.environ, ROBOTNAV_KERNELS="jit")
+    r = subprocess.run([sys.executable, "-c", REPRO, "bare"], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                       env=env)
     assert r.returncode != 0 and "no locator available" in r.stderr  # the crash, reproduced
-    r = subprocess.run([sys.executable, "-c", REPRO, "setup"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    r = subprocess.run([sys.executable, "-c", REPRO, "setup"], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                       env=env)
     assert r.returncode == 0, r.stderr
     assert "imported; cache in" in r.stdout and "robotnav-numba-" in r.stdout
     assert r.stderr.strip().splitlines() == [

@@ -21,10 +21,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from robotnav.core.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _lookup(coef, nx, x0, y0, inv, x, y):
     tx = (x - x0) * inv
     ty = (y - y0) * inv
@@ -44,7 +45,7 @@ def _lookup(coef, nx, x0, y0, inv, x, y):
     return (coef[i, 0] + coef[i, 1] * tx) + vd
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def evaluate(px, py, sx, sy, coef, nx, x0, y0, inv, threshold, has_window,
              times, obstacles, footprint, clear, min_clear, first_hit, end_clear, gap):
     """Per candidate k: ``min_clear[k]`` (min over rollout and stob path), ``first_hit[k]`` (first

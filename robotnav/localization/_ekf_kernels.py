@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from robotnav.core.compiled import kernel
 
 TWO_PI = 2.0 * math.pi
 
@@ -29,7 +30,7 @@ TWO_PI = 2.0 * math.pi
 GATED, FUSED, NOT_PD, NOT_FINITE = 0, 1, 2, 3
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _mm(X, Y):
     """``X @ Y``, each entry summed in index order from 0.0."""
     out = np.zeros((X.shape[0], Y.shape[1]))
@@ -42,7 +43,7 @@ def _mm(X, Y):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _symmetrise(P):
     """Replace ``P`` (in place) by (P + P^T) / 2; whether every entry is finite."""
     n = P.shape[0]
@@ -57,7 +58,7 @@ def _symmetrise(P):
     return finite
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def wrap(a):
     """``math.remainder(a, 2 pi)`` (exact: fmod is exact, and so is the one subtraction after it,
     by Sterbenz's lemma); a tie gives +pi, the codebase's (-pi, pi]."""
@@ -69,7 +70,7 @@ def wrap(a):
     return r
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def predict(x, P, dt, accel_std, alpha_std, bias_walk, pose_walk, yaw_walk):
     """``(x', P', finite)`` after ``dt`` seconds; ``P'`` symmetrised."""
     n = 7
@@ -120,7 +121,7 @@ def predict(x, P, dt, accel_std, alpha_std, bias_walk, pose_walk, yaw_walk):
     return xn, Pn, _symmetrise(Pn)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _positive_definite(A):
     """Whether the Cholesky factorisation of the symmetric ``A`` succeeds (LAPACK's dpotrf test)."""
     n = A.shape[0]
@@ -141,7 +142,7 @@ def _positive_definite(A):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def update(x, P, H, z, R, angle_index, threshold):
     """Fuse ``z = H x`` (noise ``R``; component ``angle_index`` an angle, -1 for none) unless its
     squared Mahalanobis distance exceeds ``threshold`` (negative: no gate).

@@ -20,10 +20,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from robotnav.core.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def normal_equations(px, py, x, y, th, flat, wp, hp, inv_res, w_m, h_m, offset_m, k, cauchy,
                      outlier_m, inlier_m):
     """(H, g, sum_w, sum_w_r2, n_inliers, sum_r2_inliers) at the pose (x, y, th) and loss scale k."""
@@ -101,7 +102,7 @@ def normal_equations(px, py, x, y, th, flat, wp, hp, inv_res, w_m, h_m, offset_m
     return H, g, sw, swrr, n_in, sr2_in
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _solve_spd3(H, g, lam):
     """x with (H + lam I) x = g by Cholesky; ok False if the matrix is not positive definite."""
     a00 = H[0, 0] + lam
@@ -131,7 +132,7 @@ def _solve_spd3(H, g, lam):
     return out, True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def gauss_newton(px, py, x, y, th, flat, wp, hp, inv_res, w_m, h_m, offset_m, cauchy, outlier_m,
                  inlier_m, k0, robust_scale_m, max_iterations, converge_m, converge_rad):
     """Iteratively reweighted Gauss-Newton from (x, y, th): the robust scale starts at ``k0`` and

@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from robotnav.core.compiled import kernel
 from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
 
@@ -30,7 +30,7 @@ CONSISTENT, THROUGH, SHORT, UNVERIFIABLE = 0, 1, 2, 3
 _FREE, _OCC, _UNK = 0, 1, 2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _check(cells, w, h, inv_res, ox, oy, ang, rng, tol_m, tol_rel, out):
     """Classify beams from grid-frame origin ``(ox, oy)`` (metres from the grid's lower-left
     corner) along grid-frame angles ``ang`` with measured ranges ``rng`` (metres)."""

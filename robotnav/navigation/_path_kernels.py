@@ -17,10 +17,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from robotnav.core.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def points_at(points, cum, seg_len, s):
     """For every arc length in ``s``: the path point there (the path has >= 2 points)."""
     n = s.shape[0]
@@ -38,7 +39,7 @@ def points_at(points, cum, seg_len, s):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def project(points, cum, seg_len, x, y, s_min):
     """(arc length, distance) of the point of the path (>= 2 points) closest to (x, y) among the
     segment points at arc length >= ``s_min`` (the first such minimum; (arc length of the first

@@ -16,10 +16,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from robotnav.core.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _distance_at(px, py, padded, ox, oy, c, s, rotated, res, w, h):
     """``DistanceField.distance_at`` of one point (the same operations in the same order)."""
     dx = px - ox
@@ -40,7 +41,7 @@ def _distance_at(px, py, padded, ox, oy, c, s, rotated, res, w, h):
             + padded[y0 + 1, x0] * (1 - tx) * ty + padded[y0 + 1, x0 + 1] * tx * ty)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def first_blocked(base, nx, ny, side, offs, padded, ox, oy, oyaw, res, w, h, threshold):
     """The smallest, over the stations ``base`` (S, 2), of the index of the first offset in
     ``offs`` at which the point ``base + side * off * n`` reads less than ``threshold`` (``len(offs)``

@@ -20,7 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from robotnav.core.compiled import kernel
 
 SQRT2 = math.sqrt(2.0)
 # the 8 motion directions: 4 axis moves first, then the diagonals
@@ -29,12 +30,12 @@ DIRS_Y = np.array([0, 1, 0, -1, 1, 1, -1, -1], dtype=np.int64)
 
 
 # ---------------------------------------------------------------------------------- heap
-@njit(cache=True, nogil=True)
+@kernel
 def _less(fk, hk, a, b):
     return fk[a] < fk[b] or (fk[a] == fk[b] and hk[a] < hk[b])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _sift_up(heap, pos, fk, hk, i):
     item = heap[i]
     while i > 0:
@@ -50,7 +51,7 @@ def _sift_up(heap, pos, fk, hk, i):
     pos[item] = i
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _sift_down(heap, pos, fk, hk, i, n):
     item = heap[i]
     while True:
@@ -71,7 +72,7 @@ def _sift_down(heap, pos, fk, hk, i, n):
     pos[item] = i
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _push_or_decrease(heap, pos, fk, hk, n, item):
     """Insert ``item`` (its keys already set) or restore order after its key decreased."""
     if pos[item] < 0:
@@ -83,7 +84,7 @@ def _push_or_decrease(heap, pos, fk, hk, n, item):
     return n
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _pop(heap, pos, fk, hk, n):
     top = heap[0]
     n -= 1
@@ -95,7 +96,7 @@ def _pop(heap, pos, fk, hk, n):
     return top, n
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _trace(parent, node):
     count = 0
     k = node
@@ -111,7 +112,7 @@ def _trace(parent, node):
 
 
 # -------------------------------------------------------------------- clearance lookups
-@njit(cache=True, nogil=True)
+@kernel
 def bilinear(padded, fx, fy):
     """Clearance (cells) at cell coordinates (fx, fy); 0 outside the map."""
     h = padded.shape[0] - 2
@@ -128,7 +129,7 @@ def bilinear(padded, fx, fy):
             + padded[y0 + 1, x0] * (1.0 - tx) * ty + padded[y0 + 1, x0 + 1] * tx * ty)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def segment_free(padded, x0, y0, x1, y1, thr, delta):
     """True when every point of the segment has clearance > thr - sqrt(2) * delta / 2."""
     dx = x1 - x0
@@ -150,7 +151,7 @@ def segment_free(padded, x0, y0, x1, y1, thr, delta):
         s += step
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def string_pull(px, py, padded, thr, delta):
     """Indices of the points kept by greedy line-of-sight shortcuts (first and last included).
 
@@ -173,7 +174,7 @@ def string_pull(px, py, padded, thr, delta):
     return keep[:m]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def polylines_free(px, py, starts, padded, thr, delta):
     """For each polyline ``s`` (points ``starts[s]:starts[s+1]``): are all its chords free?"""
     ns = starts.shape[0] - 1
@@ -187,7 +188,7 @@ def polylines_free(px, py, starts, padded, thr, delta):
 
 
 # ------------------------------------------------------------------- traditional A*
-@njit(cache=True, nogil=True)
+@kernel
 def grid_astar(free, sx, sy, tx, ty, ndir):
     """A* on the grid graph: ``ndir`` 4 or 8 neighbours, Euclidean heuristic (eq. 2).
 
@@ -247,7 +248,7 @@ def grid_astar(free, sx, sy, tx, ty, ndir):
 
 
 # --------------------------------------------------------------- improved A* (eqs. 3-4)
-@njit(cache=True, nogil=True)
+@kernel
 def step_length(x1, x2, d, l_min, l_max, k1, k2, c):
     """Adaptive step (eqs. 3-4): f = 1/(k1 x1 + k2 x2 + c) if d = 0 else 1;
     l = f l_max if d = 0 else f l_min; clamped to [l_min, l_max]."""
@@ -262,7 +263,7 @@ def step_length(x1, x2, d, l_min, l_max, k1, k2, c):
     return ll
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _box_sum(integral, x0, x1, y0, y1):
     ny = integral.shape[0] - 1
     nx = integral.shape[1] - 1
@@ -280,7 +281,7 @@ def _box_sum(integral, x0, x1, y0, y1):
             - integral[y1 + 1, x0] + integral[y0, x0])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _zone_count(integral, cx, cy, half):
     """Blocked cells whose centres lie in the axis-aligned square of half side ``half`` centred
     at (cx, cy) (cell coordinates)."""
@@ -288,7 +289,7 @@ def _zone_count(integral, cx, cy, half):
                     int(math.ceil(cy - half - 0.5)), int(math.floor(cy + half - 0.5)))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def zone_counts(integral, px, py, ux, uy, near_c, far_c):
     """(blocked cells in the near zone, in the far zone) ahead of (px, py) along the unit vector u.
 
@@ -302,7 +303,7 @@ def zone_counts(integral, px, py, ux, uy, near_c, far_c):
     return a, b
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def zone_boxes(hx, hy, nhead, near_c, far_c):
     """Cell-index ranges (x0, x1, y0, y1) of the near and far zone of each of the first ``nhead``
     headings (hx, hy), as offsets from the cell of a point at its centre: (nhead, 2, 4)."""
@@ -324,7 +325,7 @@ def zone_boxes(hx, hy, nhead, near_c, far_c):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _dynamic_in_direction(dyn, px, py, ux, uy, far_c, half_sector):
     """d of eq. 3: is a dynamic obstacle (x, y, r in cells) within the far zone along u, inside
     the sector of half angle ``half_sector`` (widened by the obstacle's angular radius)?"""
@@ -345,7 +346,7 @@ def _dynamic_in_direction(dyn, px, py, ux, uy, far_c, half_sector):
     return 0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _square(x, y, w_c, h_c, key_c, kx_n):
     """Index of the search square holding the point (x, y) (cells), or -1 outside the map."""
     if not (0.0 <= x < w_c and 0.0 <= y < h_c):
@@ -353,7 +354,7 @@ def _square(x, y, w_c, h_c, key_c, kx_n):
     return int(y / key_c) * kx_n + int(x / key_c)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _step_free(padded, px, py, vp, x, y, length, thr, delta):
     """segment_free from p (clearance ``vp`` there) to (x, y), ``length`` apart, with two cheap
     exits first: the end point's clearance, and the Lipschitz bound from both ends (every point
@@ -366,7 +367,7 @@ def _step_free(padded, px, py, vp, x, y, length, thr, delta):
     return segment_free(padded, px, py, x, y, thr, delta)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def adaptive_astar(integral, padded, sfx, sfy, tfx, tfy, l_min, l_max, k1, k2, c,
                    near_c, far_c, unit_cells, dyn, nhead, thr, delta, key_c):
     """Improved A* with the adaptive step of eqs. 3-4, any-angle successors (all lengths in cells).
@@ -516,7 +517,7 @@ def adaptive_astar(integral, padded, sfx, sfy, tfx, tfy, l_min, l_max, k1, k2, c
 
 
 # ------------------------------------------------------------------ key-point corners
-@njit(cache=True, nogil=True)
+@kernel
 def merge_corners(px, py, padded, thr, delta, max_gap, max_turn):
     """Merge pairs of neighbouring key points that turn the same way into one corner.
 

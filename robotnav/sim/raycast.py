@@ -28,9 +28,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from scipy import ndimage
 
+from robotnav.core.compiled import kernel
 from robotnav.maps.grid import DistanceField, OccupancyGrid
 
 _SQRT2 = math.sqrt(2.0)
@@ -43,7 +43,7 @@ PackedShapes = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
 
 # ------------------------------------------------------------------------------------------------
 # compiled loops (all positions in padded-cell units: the map's cell (0, 0) starts at (PAD, PAD))
-@njit(cache=True, nogil=True)
+@kernel
 def _trace(blocked, step, w, px, py, dx, dy, limit):
     """Parameter (cells) at which the beam ``p + d t`` enters its first blocked cell; inf past limit."""
     ix = int(px)
@@ -90,7 +90,7 @@ def _trace(blocked, step, w, px, py, dx, dy, limit):
             return t
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _cast_many(blocked, step, w, h, gx0, gy0, inv_res, ox, oy, ang, limit, out):
     """Static ranges (cells) of beams from world origins ``ox, oy`` along world angles ``ang``."""
     xmax = w - 0.5
@@ -101,7 +101,7 @@ def _cast_many(blocked, step, w, h, gx0, gy0, inv_res, ox, oy, ang, limit, out):
         out[i] = _trace(blocked, step, w, px, py, math.cos(ang[i]), math.sin(ang[i]), limit)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _ray_circle(ox, oy, dx, dy, cx, cy, r):
     px = ox - cx
     py = oy - cy
@@ -118,7 +118,7 @@ def _ray_circle(ox, oy, dx, dy, cx, cy, r):
     return max(-b - sq, 0.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _ray_box(ox, oy, dx, dy, cx, cy, hx, hy):
     if dx == 0.0:
         if abs(ox - cx) > hx:
@@ -140,7 +140,7 @@ def _ray_box(ox, oy, dx, dy, cx, cy, hx, hy):
     return _INF
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _position(k, t, mode, par, first, count, cum, xs, ys):
     """Centre of packed obstacle ``k`` at time ``t`` (as :meth:`Obstacle.positions`)."""
     f0 = first[k]
@@ -166,7 +166,7 @@ def _position(k, t, mode, par, first, count, cum, xs, ys):
             ys[f0 + i] + f * (ys[f0 + i + 1] - ys[f0 + i]))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def scan_kernel(blocked, step, w, h, gx0, gy0, inv_res, res, max_range_m,
                 hist, times, angles, mx, my, myaw,
                 kind, mode, par, first, count, cum, xs, ys, out):

@@ -1,0 +1,264 @@
+"""Compiled kernels: an ahead-of-time built extension when one matches these sources, else numba's JIT.
+
+Every compiled loop of the stack is a plain Python function decorated with :func:`kernel` in one
+of :data:`KERNEL_MODULES`. Two ways to run them:
+
+- **ahead of time** (``robotnav warmup`` builds it once after installing, with numba's ``pycc``,
+  for this machine's CPU): one extension module holds every kernel with the argument types the
+  stack calls it with. A
+  process that finds it imports neither numba nor LLVM: ~95 MB less resident memory (numba's
+  import ~50 MB, its compiler's set-up on the first kernel ~45 MB) and ~0.8 s less start here,
+  several seconds on a Pi 3B+. The GIL is released inside the kernels, as with ``nogil=True``.
+- **just in time** (numba's ``njit(cache=True, nogil=True)``, its on-disk cache): when there is
+  no extension, when it was built from other sources or elsewhere (its name carries a digest of
+  the kernel modules' sources, of the Python, numpy and numba versions and of the CPU), or with
+  ``ROBOTNAV_KERNELS=jit``.
+
+The extension's own argument conversion does not check types (a float32 array where it was built
+for float64 reads the wrong memory), so each exported kernel is called through a check of its
+arguments' dtypes, dimensions and layout against what it was built for (a few microseconds). A call
+that does not match, and a kernel the build did not see called, switch every kernel module to the
+JIT for the rest of the process (one warning; the first such call compiles, as without the
+extension). The extension lives where numba's cache does: ``$NUMBA_CACHE_DIR``, else the
+package's ``__pycache__``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
+import logging
+import os
+import pathlib
+import sys
+import sysconfig
+from typing import Any, Callable
+
+log = logging.getLogger(__name__)
+
+#: every module with compiled kernels, and the function that exercises each of them with the
+#: argument types the stack uses (``robotnav warmup`` runs them; the build reads the types off)
+KERNEL_MODULES: dict[str, str] = {
+    "robotnav.planning._kernels": "robotnav.planning:warm_up",
+    "robotnav.localization._kernels": "robotnav.localization._kernels:warm_up",
+    "robotnav.localization.beam_check": "robotnav.localization.beam_check:warm_up",
+    "robotnav.localization._ekf_kernels": "robotnav.localization._ekf_kernels:warm_up",
+    "robotnav.sim.raycast": "robotnav.sim.raycast:warm_up",
+    "robotnav.control.fused": "robotnav.control.fused:warm_up",
+    "robotnav.navigation._room_kernel": "robotnav.navigation._room_kernel:warm_up",
+    "robotnav.navigation._path_kernels": "robotnav.navigation._path_kernels:warm_up",
+}
+MODE_ENV = "ROBOTNAV_KERNELS"  # "auto" (default), "jit", or "aot" (the extension or an error)
+_PACKAGE = pathlib.Path(__file__).resolve().parents[1]
+
+
+class _Registry:
+    """The process's kernels: the Python originals, what each name is bound to, and the extension."""
+
+    def __init__(self) -> None:
+        self.originals: dict[tuple[str, str], Callable] = {}
+        self.bound: dict[int, tuple[str, str]] = {}  # id(what a module holds) -> (module, name)
+        self.jit: dict[tuple[str, str], Any] = {}
+        self.extension: Any = None
+        self.manifest: dict[str, list] = {}
+        self.loaded = False
+        self.demoted = False
+
+
+_REG = _Registry()  # one per process, as numba's own dispatchers are
+
+
+def digest() -> str:
+    """A digest of the kernels' sources and of what their machine code depends on."""
+    h = hashlib.sha256()
+    for name in sorted(KERNEL_MODULES) + [__name__]:
+        h.update(name.encode() + b"\0" + _source_path(name).read_bytes() + b"\0")
+    import numpy
+
+    numba_spec = importlib.util.find_spec("numba")
+    numba_version = ""
+    if numba_spec is not None and numba_spec.origin:  # without importing numba
+        version_file = pathlib.Path(numba_spec.origin).with_name("_version.py")
+        numba_version = version_file.read_text() if version_file.exists() else numba_spec.origin
+    h.update(f"{sys.version}|{numpy.__version__}|{numba_version}|{sysconfig.get_platform()}".encode())
+    h.update(_cpu_identity())  # built for this CPU's instruction set: not for a copy elsewhere
+    return h.hexdigest()[:16]
+
+
+def _cpu_identity() -> bytes:
+    """The CPU's model and instruction-set lines of ``/proc/cpuinfo`` (empty where there is none)."""
+    try:
+        with open("/proc/cpuinfo", "rb") as f:
+            lines = f.read().split(b"\n\n")[0].splitlines()
+    except OSError:
+        return b""
+    keep = (b"model name", b"flags", b"Features", b"CPU part", b"CPU implementer")
+    return b"\n".join(line for line in lines if line.split(b":")[0].strip() in keep)
+
+
+def _source_path(module: str) -> pathlib.Path:
+    parts = module.split(".")
+    assert parts[0] == "robotnav"
+    return _PACKAGE.joinpath(*parts[1:]).with_suffix(".py")
+
+
+def cache_dir() -> pathlib.Path:
+    """Where the extension is built and looked for: numba's cache directory."""
+    configured = os.environ.get("NUMBA_CACHE_DIR")
+    return pathlib.Path(configured) if configured else _PACKAGE / "__pycache__"
+
+
+def extension_name(d: str | None = None) -> str:
+    return f"robotnav_kernels_{d or digest()}"
+
+
+def extension_path(d: str | None = None) -> pathlib.Path:
+    return cache_dir() / (extension_name(d) + (sysconfig.get_config_var("EXT_SUFFIX") or ".so"))
+
+
+def export_name(module: str, name: str) -> str:
+    return f"{module.replace('.', '_')}__{name}"
+
+
+def mode() -> str:
+    m = os.environ.get(MODE_ENV, "auto") or "auto"
+    if m not in ("auto", "jit", "aot"):
+        raise RuntimeError(f"{MODE_ENV}={m}: expected auto, jit or aot")
+    return m
+
+
+def _load() -> None:
+    if _REG.loaded:
+        return
+    _REG.loaded = True
+    m = mode()
+    if m == "jit":
+        return
+    path = extension_path()
+    if not path.exists():
+        if m == "aot":
+            raise RuntimeError(f"{MODE_ENV}=aot: no compiled kernels at {path} (run robotnav warmup)")
+        return
+    try:
+        manifest = json.loads(path.with_suffix(".json").read_text())
+        loader = importlib.machinery.ExtensionFileLoader(extension_name(), str(path))
+        spec = importlib.util.spec_from_loader(extension_name(), loader)
+        assert spec is not None
+        ext = importlib.util.module_from_spec(spec)
+        loader.exec_module(ext)
+    except (OSError, ImportError, ValueError, AssertionError) as e:
+        if m == "aot":
+            raise
+        log.warning("compiled kernels at %s unusable (%s): compiling them just in time", path, e)
+        return
+    _REG.extension, _REG.manifest = ext, manifest
+
+
+def using_extension() -> bool:
+    """True while the kernels run from the ahead-of-time extension."""
+    _load()
+    return _REG.extension is not None and not _REG.demoted
+
+
+def kernel(fn: Callable) -> Any:
+    """Decorate a kernel: the extension's compiled function (behind its argument check) when
+    there is one, else numba's ``njit(cache=True, nogil=True)``."""
+    key = (fn.__module__, fn.__name__)
+    _REG.originals[key] = fn
+    if using_extension():
+        entry = _REG.manifest.get(export_name(*key))  # [[exported name, argument types], ...]
+        bound: Any = (_Checked(key, [(getattr(_REG.extension, e), specs) for e, specs in entry]) if entry
+                      else _Unbuilt(key))
+    else:
+        bound = _jit(key)
+    _REG.bound[id(bound)] = key
+    return bound
+
+
+def _jit(key: tuple[str, str]) -> Any:
+    if key not in _REG.jit:
+        from numba import njit
+
+        _REG.jit[key] = njit(cache=True, nogil=True)(_REG.originals[key])
+    return _REG.jit[key]
+
+
+def _demote(why: str) -> None:
+    """Every kernel module back to the JIT: rebind each module-level name that holds an extension
+    kernel to its numba dispatcher (a kernel calling another must find a dispatcher there)."""
+    if _REG.demoted:
+        return
+    _REG.demoted = True
+    log.warning("compiled kernels: %s; every kernel is compiled just in time from now on", why)
+    for module in KERNEL_MODULES:
+        mod = sys.modules.get(module)
+        if mod is None:
+            continue
+        for name, value in list(vars(mod).items()):
+            key = _REG.bound.get(id(value))
+            if key is not None and isinstance(value, (_Checked, _Unbuilt)):
+                setattr(mod, name, _jit(key))
+
+
+# a built argument type, in the manifest: "f" float, "i" integer, "b" bool, ["a", dtype, ndim, C?]
+class _Checked:
+    """An extension kernel behind a check that its arguments are what it was built for (one or
+    more variants: the argument types of each, and the compiled function for them)."""
+
+    __slots__ = ("key", "variants", "__name__", "__wrapped__")
+
+    def __init__(self, key: tuple[str, str], variants: list[tuple[Callable, list]]) -> None:
+        self.key = key
+        self.__name__, self.__wrapped__ = key[1], _REG.originals[key]
+        self.variants = tuple((fn, tuple(_check(s) for s in specs)) for fn, specs in variants)
+
+    def __call__(self, *args: Any) -> Any:
+        if not _REG.demoted:
+            n = len(args)
+            for fn, checks in self.variants:
+                if n == len(checks) and all(map(_accepts, checks, args)):
+                    return fn(*args)
+            _demote(f"{'.'.join(self.key)} called with {_describe(args)}, not the types it was built for")
+        return _jit(self.key)(*args)
+
+
+def _check(spec: Any) -> tuple:
+    """A built argument type as a check: ``(dtype, ndim, must be C-contiguous)`` for an array,
+    ``(None, accepted types)`` for a scalar."""
+    import numpy as np
+
+    if isinstance(spec, list):
+        return (np.dtype(spec[1]), int(spec[2]), bool(spec[3]))
+    if spec == "f":
+        return (None, (float, int, np.floating, np.integer))
+    if spec == "i":
+        return (None, (int, np.integer))
+    return (None, (bool, np.bool_))
+
+
+def _accepts(check: tuple, a: Any) -> bool:
+    if check[0] is None:
+        return isinstance(a, check[1]) and not (a.__class__ is bool and check[1][0] is int)
+    return (getattr(a, "dtype", None) == check[0] and a.ndim == check[1]
+            and (not check[2] or a.flags.c_contiguous))
+
+
+class _Unbuilt:
+    """A kernel the extension does not have (the build never saw it called from Python)."""
+
+    __slots__ = ("key", "__name__")
+
+    def __init__(self, key: tuple[str, str]) -> None:
+        self.key, self.__name__ = key, key[1]
+
+    def __call__(self, *args: Any) -> Any:
+        _demote(f"{'.'.join(self.key)} is not in the ahead-of-time build")
+        return _jit(self.key)(*args)
+
+
+def _describe(args: tuple) -> str:
+    return "(" + ", ".join(f"{a.dtype}[{a.ndim}d{'' if a.flags.c_contiguous else ', strided'}]"
+                           if hasattr(a, "dtype") and hasattr(a, "flags") else type(a).__name__
+                           for a in args) + ")"
