@@ -83,6 +83,8 @@ from robotnav.core.types import LaserScan, Pose2D, Twist2D, wrap_angle
 from robotnav.maps.grid import DistanceField
 
 NO_ADMISSIBLE = "no admissible trajectory"
+_NO_FIELD = np.zeros((1, 1))
+_NO_POINTS = np.zeros((0, 2))
 EVADING = "ok (evading a moving obstacle: no collision-free trajectory)"
 
 
@@ -186,11 +188,42 @@ class DWAController:
         self._t_prev = np.concatenate([[0.0], self.times])
         # the compiled kernels of robotnav.control.fused (False: the numpy reference, same choices)
         self.fused = bool(fused)
-        self._no_obstacles = np.zeros((0, 5), dtype=np.float32)
-        self._no_coeffs = np.zeros((1, 4), dtype=np.float32)
+        self._constants = self._kernel_constants()
+        self._cs_buf = np.empty(2)
+        self._vel_buf = np.empty(3)
+        self._pose_buf = np.empty(3)
+        self._goal_buf = np.empty(2)
+        self._scalars = np.empty(6)
+        self._geom = np.empty(3)
         # the direction of travel (map frame) of the last command: the smooth term's reference;
         # None after a stop or a command that did not translate
         self._previous: float | None = None
+
+    def _kernel_constants(self) -> np.ndarray:
+        """This controller's numbers, as :func:`robotnav.control.fused.cycle` reads them."""
+        from robotnav.control import fused as F
+
+        p, lim = self.params, self.limits
+        c = np.zeros(F.N_CONSTANTS)
+        c[[F.C_AX, F.C_AY, F.C_ALPHA, F.C_MAX_WHEEL]] = (lim.max_ax_mps2, lim.max_ay_mps2, lim.max_alpha_radps2,
+                                                         lim.max_wheel_speed_radps)
+        c[[F.C_R_FP, F.C_STOB_CAP, F.C_DYOB_CAP, F.C_LOCAL_RES]] = (self.footprint_radius_m, p.stob_cap_m,
+                                                                    p.dyob_cap_m, p.local_resolution_m)
+        c[[F.C_PERIOD, F.C_HORIZON, F.C_YAW_WEIGHT, F.C_GOAL_RADIUS]] = (self.control_period_s, float(self.times[-1]),
+                                                                         p.yaw_weight, p.goal_radius_m)
+        w = p.sigma
+        c[[F.C_W_HEAD, F.C_W_STOB, F.C_W_DYOB, F.C_W_VELO, F.C_W_SMOOTH]] = (
+            w * p.alpha_head, w * p.beta_stob, w * p.delta_dyob, w * p.gamma_velo, w * p.epsilon_smooth)
+        c[[F.C_VX_LO, F.C_VX_HI, F.C_VY_LO, F.C_VY_HI, F.C_WZ_LO, F.C_WZ_HI]] = (
+            lim.min_vx_mps, lim.max_vx_mps, -lim.max_vy_mps, lim.max_vy_mps, -lim.max_wz_radps, lim.max_wz_radps)
+        c[[F.C_NVX, F.C_NVY, F.C_NWZ]] = (p.samples_vx, p.samples_vy, p.samples_wz)
+        c[F.C_MAX_ACC_XY] = min(lim.max_ax_mps2, lim.max_ay_mps2)
+        if self.holonomic:
+            # the wheel speeds of unit twists: the inverse kinematics as a (4, 3) matrix
+            self._kin = np.ascontiguousarray(self.kinematics.inverse_array(np.eye(3)).T, dtype=float)
+        else:
+            self._kin = np.array([[self.kinematics.wheel_radius_m, self.kinematics.ly_m, 0.0]])
+        return c
 
     # -- velocity space (eqs. 10, 11) -------------------------------------------------------
     def candidates(self, velocity: Twist2D, speed_limit_mps: float | None = None) -> np.ndarray:
@@ -240,6 +273,8 @@ class DWAController:
             return self._stop("invalid input: pose, velocity and local goal must be finite", stats, pose)
         points = _clean_points(scan_points_xy, stats)
         obstacles = _clean_obstacles(dynamic_obstacles, stats)
+        if self.fused and (static_field is None or static_field.origin.yaw == 0.0):
+            return self._compute_fused(pose, velocity, goal, static_field, points, obstacles, speed_limit_mps, stats)
 
         v = self.candidates(velocity, speed_limit_mps)
         k, horizon, dt32 = len(v), float(self.times[-1]), self._dtype
@@ -273,19 +308,14 @@ class DWAController:
             c_start = window.at_point(0.0, 0.0)
             # overlapping an obstacle already: only going deeper counts as a collision
             threshold = min(r_fp, c_start) if c_start <= r_fp else r_fp
-            if self.fused:
-                min_clear32, first, end_clear = self._fused_clearance(window, px, py, sx, sy, threshold)
-                min_clear = min_clear32.astype(float)
-                static_hit = first < len(self.times)
-            else:
-                clear = window.at(px, py, self._work)
-                min_clear = np.minimum(clear.min(axis=0), window.at(sx, sy, self._work_stob).min(axis=0)).astype(float)
-                hits = clear <= threshold
-                static_hit = np.asarray(hits.any(axis=0))
-                first = np.full(k, len(self.times))
-                if static_hit.any():
-                    first[static_hit] = hits[:, static_hit].argmax(axis=0)
-                end_clear = clear[-1]
+            clear = window.at(px, py, self._work)
+            min_clear = np.minimum(clear.min(axis=0), window.at(sx, sy, self._work_stob).min(axis=0)).astype(float)
+            hits = clear <= threshold
+            static_hit = np.asarray(hits.any(axis=0))
+            first = np.full(k, len(self.times))
+            if static_hit.any():
+                first[static_hit] = hits[:, static_hit].argmax(axis=0)
+            end_clear = clear[-1]
             t_free = self._t_prev[first]  # time of the last free sample
             end_margin = np.clip(end_clear.astype(float) - r_fp, 0.0, p.stob_cap_m)
             free_dist = speed * t_free + np.where(static_hit, 0.0, end_margin)
@@ -307,9 +337,7 @@ class DWAController:
             stats["relevant_obstacles"] = int(near.sum())
         else:
             near = np.zeros(0, bool)
-        if near.any() and self.fused:
-            gap = self._fused_gap(px, py, obstacles[near] - [pose.x, pose.y, 0, 0, 0], r_fp)
-        elif near.any():
+        if near.any():
             gap = critics.dynamic_gap(px, py, self._times32, obstacles[near] - [pose.x, pose.y, 0, 0, 0],
                                       r_fp, self._work).astype(float)
         else:
@@ -345,21 +373,27 @@ class DWAController:
         scores = DWAScores(s_head, s_stob, s_dyob, s_velo, total)
         terms = DWATerms(head_dev_rad=dev, stob_m=stob, dyob_m=dyob, velo_mps=velo, clearance_m=min_clear,
                          free_dist_m=free_dist, brake_dist_m=brake_dist)
-        evade = ~static_hit & eq12_ok
-        if not admissible.any() and near.any() and evade.any():
+        best = int(np.argmax(total)) if admissible.any() else -1
+        return self._decide(pose, v, px, py, obstacles, near, admissible, ~static_hit & eq12_ok, gap, best,
+                            escaping, scores, terms, stats)
+
+    def _decide(self, pose: Pose2D, v: np.ndarray, px: np.ndarray, py: np.ndarray, obstacles: np.ndarray,
+                near: np.ndarray, admissible: np.ndarray, evade: np.ndarray, gap: np.ndarray, best: int,
+                escaping: bool, scores: DWAScores, terms: DWATerms, stats: dict) -> DWAResult:
+        """The command from the evaluated candidates (``best``: the largest total, -1: none)."""
+        if best < 0 and near.any() and evade.any():
             # every motion meets a moving obstacle's prediction: standing still in its way is no
             # refuge (it runs into a stopped robot too), so take the statically safe candidate
             # that overlaps its prediction least (largest gap), then the one that meets it latest
             t_hit = critics.first_contact_s(px, py, self._times32, obstacles[near] - [pose.x, pose.y, 0, 0, 0],
-                                            r_fp)
+                                            self.footprint_radius_m)
             order = np.lexsort((np.where(evade, t_hit, -np.inf), np.where(evade, gap, -np.inf)))
             best = int(order[-1])
             twist, ok, reason = Twist2D(*v[best]), True, EVADING
             stats["evading"] = True
-        elif not admissible.any():
-            best, twist, ok, reason = -1, Twist2D(), False, NO_ADMISSIBLE
+        elif best < 0:
+            twist, ok, reason = Twist2D(), False, NO_ADMISSIBLE
         else:
-            best = int(np.argmax(total))
             twist, ok = Twist2D(*v[best]), True
             reason = "ok (backing out of an obstacle)" if escaping else "ok"
         moved = ok and best >= 0 and math.hypot(twist.vx, twist.vy) > 0.02
@@ -367,40 +401,74 @@ class DWAController:
         return DWAResult(twist=twist, ok=ok, reason=reason, candidates=v, scores=scores, terms=terms,
                          admissible=admissible, best_index=best, stats=stats, start=pose, times=self.times)
 
+    def _compute_fused(self, pose: Pose2D, velocity: Twist2D, goal: np.ndarray, static_field: DistanceField | None,
+                       points: np.ndarray | None, obstacles: np.ndarray, speed_limit_mps: float | None,
+                       stats: dict) -> DWAResult:
+        """:meth:`compute` in two compiled calls (:mod:`robotnav.control.fused`), the same choices
+        and scores as the numpy code (a field with a rotated origin takes that code instead)."""
+        from robotnav.control import fused as F
+
+        p, c = self.params, self._constants
+        allowed = math.inf
+        if speed_limit_mps is not None and math.isfinite(speed_limit_mps):
+            cur = math.hypot(velocity.vx, velocity.vy)
+            allowed = max(float(speed_limit_mps), cur - c[F.C_MAX_ACC_XY] * self.control_period_s, 0.0)
+        vel, cs = self._vel_buf, self._cs_buf
+        vel[0], vel[1], vel[2] = velocity.vx, velocity.vy, velocity.wz
+        cs[0], cs[1] = math.cos(pose.yaw), math.sin(pose.yaw)
+        v, speed, uv, two_over_w, h = F.prepare(vel, allowed, cs, self._kin, self.holonomic, c, self._times32,
+                                                self._stob_times32)
+        k = len(v)
+        get = self._work.get
+        sh = np.sin(h, out=get("fz_sin", h.shape))
+        ch = np.cos(h, out=h)
+        px, py = get("fz_px", (len(self.times), k)), get("fz_py", (len(self.times), k))
+        # the scalars of critics.head, velo and smooth
+        gx, gy = float(goal[0]), float(goal[1])
+        d0 = math.hypot(gx - pose.x, gy - pose.y)
+        bearing = math.atan2(gy - pose.y, gx - pose.x)
+        far = d0 > p.face_goal_min_dist_m
+        sc = self._scalars
+        sc[0] = self.holonomic
+        sc[1] = d0 <= p.goal_radius_m
+        sc[2] = bearing
+        sc[3] = bearing if (p.yaw_mode == "face_goal" and far) else pose.yaw
+        sc[4] = d0
+        sc[5] = math.nan if self._previous is None else self._previous
+        ps, gl, geom = self._pose_buf, self._goal_buf, self._geom
+        ps[0], ps[1], ps[2] = pose.x, pose.y, pose.yaw
+        gl[0], gl[1] = gx, gy
+        if static_field is not None:
+            o = static_field.origin
+            geom[0], geom[1], geom[2] = static_field.resolution, o.x, o.y
+            field = static_field.values
+            if field.dtype != np.float64 or not field.flags.c_contiguous:
+                field = np.ascontiguousarray(field, dtype=np.float64)
+        else:
+            geom[0], geom[1], geom[2] = p.local_resolution_m, 0.0, 0.0
+            field = _NO_FIELD
+        pts = _NO_POINTS if points is None else np.ascontiguousarray(points, dtype=np.float64)
+        obs = np.ascontiguousarray(obstacles, dtype=np.float64)
+        out, admissible, static_hit, eq12_ok, near, best, c_start, _ = F.cycle(
+            v, speed, uv, two_over_w, sh, ch, self._times32, self._t_prev, c, ps, gl, sc, field,
+            static_field is not None, geom, pts, obs, px, py)
+        gap = out[F.R_GAP]
+        dynamic_hit = gap <= 0.0
+        if len(obstacles):
+            stats["relevant_obstacles"] = int(near.sum())
+        stats.update(candidates=k, admissible=int(admissible.sum()), static_collisions=int(static_hit.sum()),
+                     dynamic_collisions=int(dynamic_hit.sum()),
+                     eq12_violations=int((~eq12_ok & ~static_hit).sum()), start_clearance_m=c_start)
+        scores = DWAScores(out[F.R_S_HEAD], out[F.R_S_STOB], out[F.R_S_DYOB], out[F.R_S_VELO], out[F.R_TOTAL])
+        terms = DWATerms(head_dev_rad=out[F.R_DEV], stob_m=out[F.R_STOB], dyob_m=out[F.R_DYOB],
+                         velo_mps=out[F.R_VELO], clearance_m=out[F.R_MIN_CLEAR], free_dist_m=out[F.R_FREE],
+                         brake_dist_m=out[F.R_BRAKE])
+        return self._decide(pose, v, px, py, obstacles, near, admissible, ~static_hit & eq12_ok, gap, int(best),
+                            c_start <= self.footprint_radius_m, scores, terms, stats)
+
     def reset(self) -> None:
         """Forget the previous command (the smooth term's reference): a new goal, a recovery."""
         self._previous = None
-
-    # -- the compiled kernels (robotnav.control.fused) ---------------------------------------
-    def _fused_clearance(self, window, px, py, sx, sy, threshold: float):
-        from robotnav.control import fused
-
-        k = px.shape[1]
-        get = self._work.get
-        min_clear, end_clear = get("fz_min", (k,)), get("fz_end", (k,))
-        first = get("fz_first", (k,), np.int64)
-        coef = get("fz_coef", (window._coeffs[0].size, 4))
-        for j, c in enumerate(window._coeffs):  # interleaved: one cache line per lookup
-            coef[:, j] = c
-        f32 = np.float32
-        fused.evaluate(px, py, sx, sy, coef, window.values.shape[1], f32(window.x0), f32(window.y0),
-                       f32(1.0 / window.resolution), f32(threshold), True, self._times32,
-                       self._no_obstacles, f32(self.footprint_radius_m), get("fz_clear", px.shape),
-                       min_clear, first, end_clear, get("fz_gap", (k,)))
-        return min_clear, first, end_clear
-
-    def _fused_gap(self, px, py, obstacles: np.ndarray, r_fp: float) -> np.ndarray:
-        from robotnav.control import fused
-
-        k = px.shape[1]
-        get = self._work.get
-        gap = get("fz_gap", (k,))
-        dummy = get("fz_dummy", (k,))
-        f32 = np.float32
-        fused.evaluate(px, py, px, py, self._no_coeffs, 1, f32(0.0), f32(0.0), f32(1.0), f32(0.0), False,
-                       self._times32, np.ascontiguousarray(obstacles, dtype=np.float32), f32(r_fp),
-                       get("fz_clear", px.shape), dummy, get("fz_dummy_i", (k,), np.int64), dummy, gap)
-        return gap.astype(float)
 
     def _stop(self, reason: str, stats: dict, pose: Pose2D) -> DWAResult:
         self._previous = None
