@@ -23,9 +23,10 @@ def test_points_at_is_point_at_for_every_arc_length_including_beyond_the_ends(se
     sel = LocalGoalSelector(_wiggly_path(rng), 1.0, 0.3)
     s = np.concatenate([rng.uniform(-1.0, sel._cum[-1] + 1.0, 200), sel._cum, [0.0, sel._cum[-1]]])
     got = sel.points_at(s)
-    want = np.array([sel.point_at(float(v)) for v in s])
+    want = np.array([sel.point_at_numpy(float(v)) for v in s])
     assert got.shape == (len(s), 2)
     assert np.array_equal(got, want)
+    assert np.array_equal(np.array([sel.point_at(float(v)) for v in s]), want)  # the compiled scalar lookup
 
 
 class _NumpyOnly:

@@ -449,16 +449,14 @@ class DWAController:
             field = _NO_FIELD
         pts = _NO_POINTS if points is None else np.ascontiguousarray(points, dtype=np.float64)
         obs = np.ascontiguousarray(obstacles, dtype=np.float64)
-        out, admissible, static_hit, eq12_ok, near, best, c_start, _ = F.cycle(
+        out, admissible, static_hit, eq12_ok, near, best, c_start, n = F.cycle(
             v, speed, uv, two_over_w, sh, ch, self._times32, self._t_prev, c, ps, gl, sc, field,
             static_field is not None, geom, pts, obs, px, py)
         gap = out[F.R_GAP]
-        dynamic_hit = gap <= 0.0
         if len(obstacles):
-            stats["relevant_obstacles"] = int(near.sum())
-        stats.update(candidates=k, admissible=int(admissible.sum()), static_collisions=int(static_hit.sum()),
-                     dynamic_collisions=int(dynamic_hit.sum()),
-                     eq12_violations=int((~eq12_ok & ~static_hit).sum()), start_clearance_m=c_start)
+            stats["relevant_obstacles"] = int(n[4])
+        stats.update(candidates=k, admissible=int(n[0]), static_collisions=int(n[1]), dynamic_collisions=int(n[2]),
+                     eq12_violations=int(n[3]), start_clearance_m=c_start)
         scores = DWAScores(out[F.R_S_HEAD], out[F.R_S_STOB], out[F.R_S_DYOB], out[F.R_S_VELO], out[F.R_TOTAL])
         terms = DWATerms(head_dev_rad=out[F.R_DEV], stob_m=out[F.R_STOB], dyob_m=out[F.R_DYOB],
                          velo_mps=out[F.R_VELO], clearance_m=out[F.R_MIN_CLEAR], free_dist_m=out[F.R_FREE],
@@ -501,9 +499,11 @@ def _clean_points(points, stats: dict) -> np.ndarray | None:
         return None
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"scan_points_xy must have shape (N, 2), got {pts.shape}")
+    if np.isfinite(pts).all():  # the usual scan: no row to drop
+        return pts
     good = np.isfinite(pts).all(axis=1)
     stats["dropped_points"] = int((~good).sum())
-    return pts if good.all() else pts[good]
+    return pts[good]
 
 
 def _obstacle_row(o) -> tuple:

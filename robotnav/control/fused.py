@@ -449,9 +449,10 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
     (N, 2) finite scan endpoints; ``obstacles`` (M, 5) finite rows; ``px, py`` (T, K) float32 get
     the rollout positions relative to the pose.
 
-    Returns ``(out, admissible, static_hit, eq12_ok, near, best, c_start, has_window)``: ``out``
+    Returns ``(out, admissible, static_hit, eq12_ok, near, best, c_start, counts)``: ``out``
     (len(ROWS), K) float64 (the rows of :data:`ROWS`), ``near`` (M,) the obstacles within reach,
-    ``best`` the largest total among the admissible (-1: none)."""
+    ``best`` the largest total among the admissible (-1: none), ``counts`` the admissible
+    candidates, static and dynamic collisions, eq. 12 violations and obstacles within reach."""
     c = constants
     t_n, k_n = px.shape
     ts_n = sh.shape[0] - t_n
@@ -600,8 +601,14 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
         for k in range(k_n):
             gap[k] = np.inf
     admissible = np.empty(k_n, np.bool_)
+    counts = np.zeros(5, np.int64)  # admissible, static and dynamic collisions, eq. 12 violations, near
+    counts[4] = n_near
     for k in range(k_n):
         admissible[k] = not static_hit[k] and not gap[k] <= 0.0 and eq12_ok[k]
+        counts[0] += admissible[k]
+        counts[1] += static_hit[k]
+        counts[2] += gap[k] <= 0.0
+        counts[3] += not eq12_ok[k] and not static_hit[k]
     # evaluation, eqs. 13-17 (robotnav.control.critics)
     holonomic, arrived, bearing, target = scalars[0] != 0.0, scalars[1] != 0.0, scalars[2], scalars[3]
     d0, previous = scalars[4], scalars[5]
@@ -666,7 +673,7 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
                 best = k
         else:
             total[k] = -np.inf
-    return out, admissible, static_hit, eq12_ok, near, best, c_start, has_window
+    return out, admissible, static_hit, eq12_ok, near, best, c_start, counts
 
 
 def warm_up() -> None:

@@ -105,6 +105,7 @@ class ScanMatcher:
     def __init__(self, grid: OccupancyGrid, params: ScanMatchParams) -> None:
         self.p = params
         self.field = LikelihoodField(grid, params.field_max_m, params.surface_offset_cells)
+        self._cov_floor = np.diag([params.min_std_m ** 2, params.min_std_m ** 2, params.min_std_rad ** 2])
         _kernels.warm_up()
 
     # ------------------------------------------------------------------------------------------
@@ -113,10 +114,11 @@ class ScanMatcher:
         """Align base-frame endpoints ``points_base`` (N, 2) to the map, starting at ``prior``."""
         p = self.p
         pts = np.asarray(points_base, dtype=float).reshape(-1, 2)
-        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if not np.isfinite(pts).all():  # (the usual scan has no bad rows: no copy then)
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) < p.min_inliers:
             return MatchResult(False, prior, np.eye(3), "few_points", n_points=len(pts))
-        if not np.isfinite(prior.as_array()).all():
+        if not (math.isfinite(prior.x) and math.isfinite(prior.y) and math.isfinite(prior.yaw)):
             return MatchResult(False, prior, np.eye(3), "bad_prior", n_points=len(pts))
         pts = pts[_stride(len(pts), p.max_points)]
         px, py = pts[:, 0].copy(), pts[:, 1].copy()
@@ -163,7 +165,7 @@ class ScanMatcher:
             return MatchResult(False, pose, np.eye(3), "degenerate", **common)
         s2 = swrr / max(sw - 3.0, 1.0)
         cov = p.cov_scale * s2 * np.linalg.inv(H)
-        cov = 0.5 * (cov + cov.T) + np.diag([p.min_std_m ** 2, p.min_std_m ** 2, p.min_std_rad ** 2])
+        cov = 0.5 * (cov + cov.T) + self._cov_floor
         oy = self.field.origin.yaw
         if oy != 0.0:
             c, s = math.cos(oy), math.sin(oy)

@@ -42,6 +42,7 @@ class LocalGoalSelector:
         self._kp_s = np.array([self._cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in self.key_points])
         self._k = 1 if len(self.key_points) > 1 else 0
         self._s = 0.0  # progress along the path (monotone)
+        self._one = np.zeros(1)  # point_at's argument for the kernel
 
     @property
     def goal(self) -> np.ndarray:
@@ -70,6 +71,14 @@ class LocalGoalSelector:
         return float(s), float(dist)
 
     def point_at(self, s: float) -> np.ndarray:
+        """The path point at arc length ``s`` (clamped to the path)."""
+        if len(self.points) > 1:  # compiled: the arithmetic of point_at_numpy without its numpy calls
+            self._one[0] = s
+            return _path_kernels.points_at(self.points, self._cum, self._seg_len, self._one)[0]
+        return self.points[0]
+
+    def point_at_numpy(self, s: float) -> np.ndarray:
+        """:meth:`point_at` in numpy (the compiled lookup's reference, tests/test_nav_kernels.py)."""
         s = min(max(s, 0.0), float(self._cum[-1]))
         i = int(np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self.points) - 2)) if len(self.points) > 1 else 0
         if len(self.points) == 1:
