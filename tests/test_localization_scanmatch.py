@@ -178,3 +178,16 @@ def test_patrol_with_default_sensor_noise_meets_the_targets(lab):
     off = _patrol(lab, False)["figures"]  # odometry + IMU only, for comparison
     assert off["loc_rmse_m"] > 2 * on["loc_rmse_m"]
     assert off["loc_max_error_m"] < 0.5  # drifts, but boundedly over 30 s
+
+
+@pytest.mark.parametrize("wz", [0.0, 3e-10, -0.7, 2.5])
+def test_compiled_deskew_is_the_numpy_deskew(wz):
+    from robotnav.localization import _kernels
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        n = int(rng.integers(0, 900))
+        pts = rng.uniform(-6.0, 6.0, (n, 2))
+        dts = rng.uniform(-0.05, 0.05, n)
+        vx, vy = rng.uniform(-0.5, 0.5, 2)
+        np.testing.assert_array_equal(_kernels.deskew(pts, dts, vx, vy, wz), deskew(pts, dts, vx, vy, wz))

@@ -161,6 +161,29 @@ def gauss_newton(px, py, x, y, th, flat, wp, hp, inv_res, w_m, h_m, offset_m, ca
     return x, y, th, it
 
 
+@njit(cache=True, nogil=True)
+def deskew(pts, dts, vx, vy, wz):
+    """:func:`robotnav.localization.scanmatch.deskew` point by point, the same operations in the
+    same order (one pass instead of a dozen numpy calls on a ~700-point scan)."""
+    n = pts.shape[0]
+    out = np.empty((n, 2))
+    straight = abs(wz) < 1e-9
+    for i in range(n):
+        t = dts[i]
+        th = wz * t
+        c = math.cos(th)
+        s = math.sin(th)
+        if straight:
+            dx = vx * t
+            dy = vy * t
+        else:
+            dx = (vx * s - vy * (1.0 - c)) / wz
+            dy = (vx * (1.0 - c) + vy * s) / wz
+        out[i, 0] = dx + c * pts[i, 0] - s * pts[i, 1]
+        out[i, 1] = dy + s * pts[i, 0] + c * pts[i, 1]
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first control cycle needs it."""
     flat = np.zeros(16)
@@ -169,3 +192,4 @@ def warm_up() -> None:
     normal_equations(pts, pts, 0.5, 0.5, 0.0, flat, 4, 4, 10.0, 0.2, 0.2, 0.05, 0.03, False, 0.4, 0.08)
     gauss_newton(pts, pts, 0.5, 0.5, 0.0, flat, 4, 4, 10.0, 0.2, 0.2, 0.05, True, 0.4, 0.08, 0.25, 0.03,
                  2, 1e-4, 1e-4)
+    deskew(np.zeros((2, 2)), pts, 0.1, 0.0, 0.5)

@@ -46,7 +46,7 @@ class HealthMonitor:
 
     def check(self, x: np.ndarray, P: np.ndarray, t: float) -> tuple[bool, str]:
         p = self.p
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
             return False, "state is not finite"
         quiet = t - self.last_odom_t
         if quiet > p.odom_timeout_s:

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.special import chdtri
 
 from robotnav.core.types import ImuSample, LaserScan, Pose2D, Twist2D, WheelState
-from robotnav.localization import _ekf_kernels
+from robotnav.localization import _ekf_kernels, _kernels
 from robotnav.localization.ekf import (
     BG,
     GYRO,
@@ -506,7 +506,9 @@ class Localizer:
         if self._matcher is None:
             return None
         if sp.deskew and len(pts):
-            pts = deskew(pts, dts, x[VX], x[VY], x[WZ])
+            # compiled, the arithmetic of scanmatch.deskew
+            pts = _kernels.deskew(np.ascontiguousarray(pts, dtype=float), np.ascontiguousarray(dts, dtype=float),
+                                  float(x[VX]), float(x[VY]), float(x[WZ]))
         res = self._matcher.match(pts, Pose2D(x[0], x[1], x[YAW]), position_std(P), yaw_std(P))
         self._last_match = res
         self._counts["scan_match_searches"] += res.searched

@@ -111,8 +111,9 @@ class PassingPolicy:
         p = self.p
         if p.narrow_width_m <= 0 or self._field is None:
             return keep
-        right = self._room(selector, s0, p.narrow_probe_m, n, -1.0, self._field)
-        left = self._room(selector, s0, p.narrow_probe_m, n, 1.0, self._field)
+        base = self._stations(selector, s0, p.narrow_probe_m)  # the same stations for both sides
+        right = self._room(selector, s0, p.narrow_probe_m, n, -1.0, self._field, base)
+        left = self._room(selector, s0, p.narrow_probe_m, n, 1.0, self._field, base)
         width = left + right + 2.0 * (self.footprint_radius_m + p.wall_clearance_m)
         if width >= p.narrow_width_m or right <= 0.0:
             return keep
@@ -129,15 +130,21 @@ class PassingPolicy:
             self._offs_key = key
         return self._offs
 
+    @staticmethod
+    def _stations(selector: Any, s0: float, ahead_m: float) -> np.ndarray:
+        """The path points probed by :meth:`_room`: every 0.25 m over the next ``ahead_m``."""
+        return selector.points_at(s0 + np.arange(0.0, max(ahead_m, 0.0) + 1e-9, 0.25))
+
     def _room(self, selector: Any, s0: float, ahead_m: float, n: np.ndarray, side: float,
-              static_field: Any) -> float:
+              static_field: Any, base: np.ndarray | None = None) -> float:
         """How far (m) to ``side`` of the path the footprint keeps ``wall_clearance_m`` from the
-        static map over the next ``ahead_m`` of path (the smallest over the stretch)."""
+        static map over the next ``ahead_m`` of path (the smallest over the stretch); ``base``:
+        :meth:`_stations` of these arguments, if already made."""
         p = self.p
         if static_field is None:
             return p.max_offset_m
-        s = s0 + np.arange(0.0, max(ahead_m, 0.0) + 1e-9, 0.25)
-        base = selector.points_at(s)                                   # (S, 2)
+        if base is None:
+            base = self._stations(selector, s0, ahead_m)                # (S, 2)
         offs = self._offsets()                                         # (L,)
         threshold = self.footprint_radius_m + p.wall_clearance_m
         if getattr(type(static_field), "distance_at", None) is DistanceField.distance_at:
@@ -149,7 +156,7 @@ class PassingPolicy:
                                                static_field.resolution, w, h, threshold)
             return 0.0 if first == 0 else float(offs[first - 1])
         pts = base[:, None, :] + side * offs[None, :, None] * n         # (S, L, 2)
-        free = static_field.distance_at(pts.reshape(-1, 2)).reshape(len(s), len(offs)) >= threshold
+        free = static_field.distance_at(pts.reshape(-1, 2)).reshape(len(base), len(offs)) >= threshold
         # contiguous from the path outwards: the first blocked offset ends the room on that probe
         blocked = ~free
         first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(offs))
