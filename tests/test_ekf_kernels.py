@@ -22,3 +22,45 @@ def test_the_compiled_prediction_equals_the_motion_model_and_its_process_noise()
         assert finite
         assert np.allclose(kx, xn, rtol=1e-12, atol=1e-12)
         assert np.allclose(kP, 0.5 * (Pn + Pn.T), rtol=1e-10, atol=1e-14)
+
+
+def _joseph_update(x, P, H, z, R, angle_index):
+    """The Kalman update in numpy (Joseph form, as filterpy's): the compiled update's reference."""
+    S = H @ P @ H.T + R
+    K = P @ H.T @ np.linalg.inv(S)
+    y = z - H @ x
+    if angle_index >= 0:
+        y[angle_index] = k.wrap(y[angle_index])
+    xn = x + K @ y
+    xn[2] = k.wrap(xn[2])
+    A = np.eye(len(x)) - K @ H
+    Pn = A @ P @ A.T + K @ R @ K.T
+    return xn, 0.5 * (Pn + Pn.T), float(y @ np.linalg.solve(S, y))
+
+
+def test_the_compiled_update_equals_the_joseph_form_for_scalar_and_vector_measurements():
+    import pytest
+
+    from robotnav.localization.ekf import GYRO, ODOM, POSE, YAW_ONLY
+
+    rng = np.random.default_rng(5)
+    for model in (GYRO, YAW_ONLY, ODOM, POSE):
+        m = model.dim
+        ai = -1 if model.angle_index is None else model.angle_index
+        for _ in range(100):
+            x = rng.normal(size=N_STATE)
+            A = rng.normal(size=(N_STATE, N_STATE)) * 0.1
+            P = A @ A.T + 1e-4 * np.eye(N_STATE)
+            z = rng.normal(size=m)
+            B = rng.normal(size=(m, m)) * 0.05
+            R = B @ B.T + 1e-4 * np.eye(m)
+            status, d2, kx, kP = k.update(x, P, model.H, z, R, ai, -1.0)
+            xn, Pn, d2_ref = _joseph_update(x, P, model.H, z, R, ai)
+            assert status == k.FUSED
+            assert np.allclose(kx, xn, rtol=1e-12, atol=1e-12)
+            assert np.allclose(kP, Pn, rtol=1e-10, atol=1e-14)
+            assert abs(d2 - d2_ref) <= 1e-10 * max(1.0, d2_ref)
+    with pytest.raises(np.linalg.LinAlgError):  # a singular innovation covariance, scalar or not
+        k.update(np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), GYRO.H, np.zeros(1), np.zeros((1, 1)), -1, -1.0)
+    with pytest.raises(np.linalg.LinAlgError):
+        k.update(np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), ODOM.H, np.zeros(3), np.zeros((3, 3)), -1, -1.0)

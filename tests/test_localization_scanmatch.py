@@ -191,3 +191,17 @@ def test_compiled_deskew_is_the_numpy_deskew(wz):
         dts = rng.uniform(-0.05, 0.05, n)
         vx, vy = rng.uniform(-0.5, 0.5, 2)
         np.testing.assert_array_equal(_kernels.deskew(pts, dts, vx, vy, wz), deskew(pts, dts, vx, vy, wz))
+
+
+def test_smallest_eigenvalue_kernel_is_eigvalsh():
+    from robotnav.localization import _kernels
+
+    rng = np.random.default_rng(12)
+    for i in range(2000):
+        J = rng.normal(size=(int(rng.integers(1, 40)), 3)) * rng.choice([1e-3, 1.0, 1e3], 3)
+        H = J.T @ J  # as J^T W J: positive semidefinite, from well to badly conditioned
+        if i % 10 == 0:
+            H = np.diag(rng.uniform(0.0, 100.0, 3))
+        want = np.linalg.eigvalsh(H)[0]
+        got = _kernels.smallest_eigenvalue(H)
+        assert abs(got - want) <= 1e-13 * np.abs(H).max() + 1e-300, (H, got, want)

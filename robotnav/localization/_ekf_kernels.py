@@ -158,7 +158,13 @@ def update(x, P, H, z, R, angle_index, threshold):
             for k in range(n):
                 acc += H[i, k] * PHT[k, j]
             S[i, j] = acc
-    SI = np.linalg.inv(S)  # raises LinAlgError when S is singular
+    if m == 1:  # LAPACK's inverse of a 1 x 1 matrix is 1 / s, without its call
+        if S[0, 0] == 0.0:
+            raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+        SI = np.empty((1, 1))
+        SI[0, 0] = 1.0 / S[0, 0]
+    else:
+        SI = np.linalg.inv(S)  # raises LinAlgError when S is singular
     K = _mm(PHT, SI)
     y = np.zeros(m)
     for i in range(m):

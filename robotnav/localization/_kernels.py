@@ -184,6 +184,36 @@ def deskew(pts, dts, vx, vy, wz):
     return out
 
 
+@njit(cache=True, nogil=True)
+def smallest_eigenvalue(H):
+    """The smallest eigenvalue of the symmetric 3 x 3 ``H`` (finite), by cyclic Jacobi rotations
+    (accurate to a few ulps of its norm, as LAPACK's ``dsyevd`` behind ``np.linalg.eigvalsh``,
+    whose cold call in the control cycle cost ~50 us for a 3 x 3 matrix)."""
+    a = H.copy()
+    for _ in range(50):
+        off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
+        if off == 0.0:
+            break
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            apq = a[p, q]
+            if apq == 0.0:
+                continue
+            theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+            t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+            c = 1.0 / math.sqrt(t * t + 1.0)
+            s = t * c
+            for r in range(3):  # columns p and q
+                arp, arq = a[r, p], a[r, q]
+                a[r, p] = c * arp - s * arq
+                a[r, q] = s * arp + c * arq
+            for r in range(3):  # rows p and q
+                apr, aqr = a[p, r], a[q, r]
+                a[p, r] = c * apr - s * aqr
+                a[q, r] = s * apr + c * aqr
+            a[p, q] = a[q, p] = 0.0
+    return min(a[0, 0], min(a[1, 1], a[2, 2]))
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first control cycle needs it."""
     flat = np.zeros(16)
@@ -193,3 +223,4 @@ def warm_up() -> None:
     gauss_newton(pts, pts, 0.5, 0.5, 0.0, flat, 4, 4, 10.0, 0.2, 0.2, 0.05, True, 0.4, 0.08, 0.25, 0.03,
                  2, 1e-4, 1e-4)
     deskew(np.zeros((2, 2)), pts, 0.1, 0.0, 0.5)
+    smallest_eigenvalue(np.eye(3))

@@ -154,7 +154,7 @@ class ScanMatcher:
         n = len(px)
         frac = n_in / n if n else 0.0
         rms = math.sqrt(sr2_in / n_in) if n_in else math.inf
-        info = float(np.linalg.eigvalsh(H)[0]) if np.isfinite(H).all() else 0.0
+        info = _kernels.smallest_eigenvalue(H) if np.isfinite(H).all() else 0.0  # eigvalsh(H)[0]
         common = dict(n_points=n, inliers=n_in, inlier_fraction=frac, rms_m=rms, iterations=iterations,
                       searched=searched, information=info)
         if n_in < p.min_inliers or frac < p.min_inlier_fraction:
