@@ -92,3 +92,29 @@ def test_the_compiled_projection_equals_the_numpy_one_with_the_lookbehind_window
             sel._s = progress
             for xy in rng.uniform(0.0, 8.0, (60, 2)):
                 assert sel._project(xy) == _project_numpy(sel, xy)
+
+
+@pytest.mark.parametrize("seed,yaw", [(4, 0.0), (5, 0.25)])
+def test_the_compiled_keep_right_probe_equals_the_numpy_one(seed, yaw):
+    rng = np.random.default_rng(seed)
+    occ = np.zeros((60, 160), bool)
+    occ[:18, :] = occ[-18:, :] = True  # a corridor 1.2 m wide, narrowed by random boxes
+    for _ in range(8):
+        x, y = rng.integers(10, 150), rng.choice([18, 19, 36, 38])
+        occ[y:y + rng.integers(1, 6), x:x + rng.integers(2, 12)] = True
+    field = OccupancyGrid(occ, 0.05, origin=Pose2D(0.0, 0.0, yaw)).distance
+    pol = PassingPolicy(PassingParams(narrow_width_m=2.5), 0.18)
+    offsets = set()
+    for _ in range(40):
+        xy = np.cumsum(rng.uniform(0.0, 0.3, (30, 2)) * [1.0, 0.05], axis=0) + [0.5, rng.uniform(1.1, 1.9)]
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        xy = xy @ np.array([[c, s_], [-s_, c]])  # along the (rotated) corridor
+        sel = LocalGoalSelector(Path(xy, key_points=xy[[0, -1]]), 1.0, 0.3)
+        sel.update(xy[int(rng.integers(0, 10))])
+        local = xy[-1]
+        got = pol.adjust(xy[0], sel, local, 0.5, (), field)
+        want = pol.adjust(xy[0], sel, local, 0.5, (), _NumpyOnly(field))
+        assert np.array_equal(got.local_goal, want.local_goal)
+        assert (got.offset_m, got.passing, got.speed_limit_mps) == (want.offset_m, want.passing, want.speed_limit_mps)
+        offsets.add(got.offset_m)
+    assert len(offsets) > 3  # free, kept-right and squeezed cases

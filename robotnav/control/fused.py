@@ -426,7 +426,8 @@ def wrap(a):
     """:func:`robotnav.core.types.wrap_angle` of one float64 as its array branch computes it:
     ``remainder(a + pi, 2 pi) - pi`` (numpy's floored remainder), then -pi to pi."""
     b = 2.0 * np.pi
-    m = np.fmod(a + np.pi, b)
+    x = a + np.pi
+    m = x if -b < x < b else np.fmod(x, b)  # fmod(x, b) is x itself there
     if m != 0.0:
         if (m < 0) != (b < 0):
             m += b

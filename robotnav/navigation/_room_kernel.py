@@ -63,7 +63,19 @@ def first_blocked(base, nx, ny, side, offs, padded, ox, oy, oyaw, res, w, h, thr
     return best
 
 
+@njit(cache=True, nogil=True)
+def room_both_sides(stations, nx, ny, offs, padded, ox, oy, oyaw, res, w, h, threshold):
+    """(right, left): the room (m) to each side of the path, as ``PassingPolicy._room`` gives it
+    for ``side`` -1 and +1 over the same ``stations`` (one call instead of two)."""
+    right = first_blocked(stations, nx, ny, -1.0, offs, padded, ox, oy, oyaw, res, w, h, threshold)
+    left = first_blocked(stations, nx, ny, 1.0, offs, padded, ox, oy, oyaw, res, w, h, threshold)
+    return (0.0 if right == 0 else offs[right - 1]), (0.0 if left == 0 else offs[left - 1])
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first control cycle needs it."""
     padded = np.zeros((4, 4))
     first_blocked(np.zeros((1, 2)), 0.0, 1.0, -1.0, np.zeros(2), padded, 0.0, 0.0, 0.0, 0.05, 2, 2, 0.1)
+    for writable in (False, True):  # a map's field is read-only
+        padded.setflags(write=writable)
+        room_both_sides(np.zeros((1, 2)), 0.0, 1.0, np.zeros(2), padded, 0.0, 0.0, 0.0, 0.05, 2, 2, 0.1)

@@ -112,8 +112,16 @@ class PassingPolicy:
         if p.narrow_width_m <= 0 or self._field is None:
             return keep
         base = self._stations(selector, s0, p.narrow_probe_m)  # the same stations for both sides
-        right = self._room(selector, s0, p.narrow_probe_m, n, -1.0, self._field, base)
-        left = self._room(selector, s0, p.narrow_probe_m, n, 1.0, self._field, base)
+        f = self._field
+        if getattr(type(f), "distance_at", None) is DistanceField.distance_at:  # both sides in one call
+            o = f.origin
+            h, w = f.values.shape
+            right, left = _room_kernel.room_both_sides(base, float(n[0]), float(n[1]), self._offsets(), f.padded,
+                                                       o.x, o.y, o.yaw, f.resolution, w, h,
+                                                       self.footprint_radius_m + p.wall_clearance_m)
+        else:
+            right = self._room(selector, s0, p.narrow_probe_m, n, -1.0, f, base)
+            left = self._room(selector, s0, p.narrow_probe_m, n, 1.0, f, base)
         width = left + right + 2.0 * (self.footprint_radius_m + p.wall_clearance_m)
         if width >= p.narrow_width_m or right <= 0.0:
             return keep
