@@ -560,7 +560,7 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
         dmin = np.float32(np.inf)
         for i in range(t_n):
             t = times[i]
-            dmin = min(dmin, math.hypot(ox0 + ovx * t, oy0 + ovy * t))
+            dmin = min(dmin, np.float32(math.hypot(ox0 + ovx * t, oy0 + ovy * t)))  # (float32 already)
         if np.float64(dmin) - obstacles[m, 4] <= reach + r_fp + c[C_DYOB_CAP]:
             near[m] = True
             rel[n_near, 0] = ox0

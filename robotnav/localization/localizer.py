@@ -469,7 +469,9 @@ class Localizer:
         threshold = None if (rec.force or not p.gating) else self._gate[rec.model.dim]
         try:
             fused, _ = ekf.gated_update(z, rec.model, R, threshold)
-            bad = not np.isfinite(ekf.x).all()  # a non-finite P raises in repair_covariance
+            # a fused state is finite (the update raises otherwise, and so does repair_covariance
+            # for a non-finite P); a gated one is the state before, checked here
+            bad = not fused and not np.isfinite(ekf.x).all()
         except (np.linalg.LinAlgError, ValueError, FloatingPointError):
             fused, bad = False, True
         if bad:
