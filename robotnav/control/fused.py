@@ -313,14 +313,21 @@ def coefficients(values):
 
 
 @njit(cache=True, nogil=True)
+def _floor(t):
+    """``math.floor`` of a float32 well inside the int64 range, without the library call."""
+    i = np.int64(t)  # towards zero
+    return i - 1 if t < i else i
+
+
+@njit(cache=True, nogil=True)
 def _lookup(coef, nx, x0, y0, inv, x, y):
     tx = (x - x0) * inv
     ty = (y - y0) * inv
-    gx = np.float32(math.floor(tx))
-    gy = np.float32(math.floor(ty))
-    tx = tx - gx
-    ty = ty - gy
-    i = int(gy) * nx + int(gx)
+    ix = _floor(tx)
+    iy = _floor(ty)
+    tx = tx - np.float32(ix)
+    ty = ty - np.float32(iy)
+    i = iy * nx + ix
     n = coef.shape[0]
     if i < 0:
         i = 0
