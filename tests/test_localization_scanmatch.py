@@ -178,3 +178,30 @@ def test_patrol_with_default_sensor_noise_meets_the_targets(lab):
     off = _patrol(lab, False)["figures"]  # odometry + IMU only, for comparison
     assert off["loc_rmse_m"] > 2 * on["loc_rmse_m"]
     assert off["loc_max_error_m"] < 0.5  # drifts, but boundedly over 30 s
+
+
+@pytest.mark.parametrize("wz", [0.0, 3e-10, -0.7, 2.5])
+def test_compiled_deskew_is_the_numpy_deskew(wz):
+    from robotnav.localization import _kernels
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        n = int(rng.integers(0, 900))
+        pts = rng.uniform(-6.0, 6.0, (n, 2))
+        dts = rng.uniform(-0.05, 0.05, n)
+        vx, vy = rng.uniform(-0.5, 0.5, 2)
+        np.testing.assert_array_equal(_kernels.deskew(pts, dts, vx, vy, wz), deskew(pts, dts, vx, vy, wz))
+
+
+def test_smallest_eigenvalue_kernel_is_eigvalsh():
+    from robotnav.localization import _kernels
+
+    rng = np.random.default_rng(12)
+    for i in range(2000):
+        J = rng.normal(size=(int(rng.integers(1, 40)), 3)) * rng.choice([1e-3, 1.0, 1e3], 3)
+        H = J.T @ J  # as J^T W J: positive semidefinite, from well to badly conditioned
+        if i % 10 == 0:
+            H = np.diag(rng.uniform(0.0, 100.0, 3))
+        want = np.linalg.eigvalsh(H)[0]
+        got = _kernels.smallest_eigenvalue(H)
+        assert abs(got - want) <= 1e-13 * np.abs(H).max() + 1e-300, (H, got, want)
