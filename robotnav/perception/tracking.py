@@ -1,7 +1,8 @@
 """Multi-target tracking of obstacle clusters: one constant-velocity Kalman filter per track.
 
-State ``[x, y, vx, vy]`` in the map frame (filterpy ``KalmanFilter``; process noise from a white
-acceleration of ``accel_std_mps2``). Each cycle every track is predicted to the scan time, clusters
+State ``[x, y, vx, vy]`` in the map frame (process noise from a white acceleration of
+``accel_std_mps2``, filterpy's ``Q_discrete_white_noise``; the filter's maths are compiled kernels,
+:mod:`robotnav.perception._track_kernels`). Each cycle every track is predicted to the scan time, clusters
 are gated by Mahalanobis distance (``gate_chi2``) and by ``gate_max_m``, and assigned to tracks by
 ``scipy.optimize.linear_sum_assignment``. A cluster is measured when the beams swept it, ``dt``
 before the scan's reference time; its measurement model is ``z = position + dt * velocity``, so the
@@ -57,24 +58,19 @@ from __future__ import annotations
 import collections
 import dataclasses
 import itertools
-import math
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 from scipy.optimize import linear_sum_assignment
 
+from robotnav.perception import _track_kernels as _k
 from robotnav.perception.clusters import Cluster
 from robotnav.perception.params import PerceptionParams
 
-_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 _INFEASIBLE = 1e9
-_LOG_2PI = math.log(2.0 * math.pi)
 _WINDOW = 3             # updates back in which a maneuver may have begun
-_UNUSUAL_CHI2 = 4.0     # below this (whitened, summed innovations) no maneuver is considered
 _CLIPPED_MOVE_FACTOR = 2.0
+_NO_Q = np.zeros((4, 4))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -114,18 +110,6 @@ def _meas_cov(c: Cluster, p: PerceptionParams) -> np.ndarray:
     return R
 
 
-def _meas_h(dt: float) -> np.ndarray:
-    H = _H.copy()
-    H[0, 2] = H[1, 3] = dt
-    return H
-
-
-def _transition(dt: float) -> np.ndarray:
-    F = np.eye(4)
-    F[0, 2] = F[1, 3] = dt
-    return F
-
-
 def _maneuver_q(dt, std: float) -> np.ndarray:
     """Covariance (..., 4, 4) of a velocity jump of ``std`` per axis at a uniform moment in ``dt``."""
     dt = np.asarray(dt, dtype=float)
@@ -137,66 +121,49 @@ def _maneuver_q(dt, std: float) -> np.ndarray:
     return Q
 
 
-_REVERSAL_TAUS = (0.125, 0.375, 0.625, 0.875)  # moments of a reversal tried, fractions of the interval
-_REVERSAL_KNOWN = 2.0   # a reversal is tried from a state whose speed is this many std's or more
+class _Window:
+    """A track's last ``_WINDOW`` updates, oldest first (arrays :func:`_track_kernels.measure`
+    reads and appends to): what was measured, its log-likelihood and whitened innovation under the
+    model it was filtered with, the state before its prediction and the process noise of its
+    interval (to filter it again)."""
 
+    __slots__ = ("n", "s", "z", "white", "R", "x0", "P0", "Q")
 
-def _reversed(x: np.ndarray, P: np.ndarray, dt: float, frac: float, q: np.ndarray,
-              speed_std: float) -> tuple[np.ndarray, np.ndarray]:
-    """``x``, ``P`` predicted over ``dt`` with the velocity turned round (to ``-v``, give or take
-    ``speed_std`` per axis) at ``frac * dt``: the position is ``p + (2 frac - 1) dt v``."""
-    a = (2.0 * frac - 1.0) * dt
-    J = np.eye(4)
-    J[0, 2] = J[1, 3] = a
-    J[2, 2] = J[3, 3] = -1.0
-    Pn = J @ P @ J.T + q
-    Pn[2, 2] += speed_std * speed_std
-    Pn[3, 3] += speed_std * speed_std
-    return J @ x, Pn
+    def __init__(self) -> None:
+        w = _WINDOW
+        self.n = 0
+        self.s = np.zeros((w, _k.N_SCALARS))   # t, dt of its cluster, ll, t0, white known
+        self.z, self.white = np.zeros((w, 2)), np.zeros((w, 2))
+        self.R, self.x0 = np.zeros((w, 2, 2)), np.zeros((w, 4))
+        self.P0, self.Q = np.zeros((w, 4, 4)), np.zeros((w, 4, 4))
 
+    def __len__(self) -> int:
+        return self.n
 
-class _Measurement:
-    """One update of a track: what was measured, its log-likelihood and whitened innovation under
-    the model it was filtered with, and the state before its prediction (to filter it again)."""
-
-    __slots__ = ("t", "z", "R", "H", "ll", "white", "x0", "P0", "t0")
-
-    def __init__(self, t, z, R, H, ll, white, x0, P0, t0) -> None:
-        self.t, self.z, self.R, self.H, self.ll, self.white = t, z, R, H, ll, white
-        self.x0, self.P0, self.t0 = x0, P0, t0
-
-
-def _loglik(y: np.ndarray, S: np.ndarray) -> tuple[float, np.ndarray]:
-    """Log-likelihood of innovation ``y`` (2,) with covariance ``S`` (2 x 2), and ``y`` whitened
-    (by the Cholesky factor of ``S``, written out: this runs at every update)."""
-    l00 = math.sqrt(S[0, 0])
-    l10 = S[1, 0] / l00
-    l11 = math.sqrt(max(S[1, 1] - l10 * l10, 1e-18))
-    w0 = y[0] / l00
-    w1 = (y[1] - l10 * w0) / l11
-    return -0.5 * (w0 * w0 + w1 * w1) - math.log(l00 * l11) - _LOG_2PI, np.array([w0, w1])
+    @property
+    def t0(self) -> float:
+        """When the state its oldest record was predicted from was filtered."""
+        return float(self.s[0, _k.T0])
 
 
 class _TrackState:
-    __slots__ = ("id", "kf", "born_t", "t", "t_upd", "hits", "misses", "confirmed", "moving",
+    __slots__ = ("id", "x", "P", "born_t", "t", "t_upd", "hits", "misses", "confirmed", "moving",
                  "radius", "history", "recent", "x_upd", "P_upd")
 
     def __init__(self, tid: int, t: float, c: Cluster, p: PerceptionParams) -> None:
-        kf = KalmanFilter(dim_x=4, dim_z=2)
-        kf.H = _H.copy()
-        kf.R = _meas_cov(c, p)
-        kf.x = np.array([c.centre[0], c.centre[1], 0.0, 0.0])
-        kf.P = np.zeros((4, 4))
-        kf.P[:2, :2] = kf.R
-        kf.P[2, 2] = kf.P[3, 3] = p.initial_speed_std_mps ** 2
-        self.id, self.kf, self.born_t, self.t, self.t_upd = tid, kf, t, t, t
+        R = _meas_cov(c, p)
+        self.x = np.array([c.centre[0], c.centre[1], 0.0, 0.0])
+        self.P = np.zeros((4, 4))
+        self.P[:2, :2] = R
+        self.P[2, 2] = self.P[3, 3] = p.initial_speed_std_mps ** 2
+        self.id, self.born_t, self.t, self.t_upd = tid, t, t, t
         self.hits, self.misses, self.confirmed, self.moving = 1, 0, p.confirm_hits <= 1, False
         self.radius = c.radius
         # (time, filtered position, measured from a clipped cluster, radius) of its updates
         self.history: collections.deque = collections.deque(
             [(t, np.array(c.centre, dtype=float), c.clipped, c.radius)])
-        self.recent: collections.deque = collections.deque(maxlen=_WINDOW)  # the last updates
-        self.x_upd, self.P_upd = kf.x.copy(), kf.P.copy()  # the state right after it
+        self.recent = _Window()  # the last updates
+        self.x_upd, self.P_upd = self.x.copy(), self.P.copy()  # the state right after it
 
 
 class Tracker:
@@ -214,6 +181,7 @@ class Tracker:
                          "assignments": 0, "maneuvers": 0, "reversals": 0,
                          "clusters_too_big": 0, "clusters_clipped": 0, "clusters_merged": 0,
                          "clusters_fragment": 0}
+        _k.warm_up()  # compiled once per machine (``robotnav warmup``), loaded from the cache after
 
     def _q(self, dt: float) -> np.ndarray:
         key = round(dt, 6)
@@ -235,7 +203,7 @@ class Tracker:
         for s in self._tracks:
             dt = t - s.t
             if dt > 0:
-                s.kf.predict(F=_transition(dt), Q=self._q(dt))
+                _k.predict(s.x, s.P, dt, self._q(dt))
                 s.t = t
         R = [_meas_cov(c, p) for c in clusters]
         pairs, outside, merged = self._associate(t, clusters, R)
@@ -247,13 +215,13 @@ class Tracker:
             # is off by up to the difference
             short = s.radius - c.radius if s.confirmed and not c.clipped else 0.0
             Rc = R[ci] + np.eye(2) * short * short if short > 0 else R[ci]
-            self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, _meas_h(c.dt),
+            self._measure(s, t, np.asarray(c.centre, dtype=float), Rc, c.dt,
                           outside=ti in outside, partial=c.clipped)
             s.hits += 1
             s.misses = 0
             if not c.clipped:
                 s.radius += p.radius_smoothing * (c.radius - s.radius)
-            s.history.append((t, s.kf.x[:2].copy(), c.clipped, s.radius if c.clipped else c.radius))
+            s.history.append((t, s.x[:2].copy(), c.clipped, s.radius if c.clipped else c.radius))
             while len(s.history) > 2 and t - s.history[1][0] >= p.moving_window_s:
                 s.history.popleft()
             done.add(ti)
@@ -290,7 +258,7 @@ class Tracker:
         conf = [s for s in tracks if s.confirmed]
         if not fresh or not conf:
             return []
-        xy = np.array([s.kf.x[:2] for s in conf])                             # (T, 2)
+        xy = np.array([s.x[:2] for s in conf])                                # (T, 2)
         rad = np.array([s.radius for s in conf])
         z = np.array([clusters[ci].centre for ci in fresh])                   # (F, 2)
         rz = np.array([clusters[ci].radius for ci in fresh])
@@ -298,149 +266,36 @@ class Tracker:
         hit = (d < rad[None, :] + rz[:, None]).any(axis=1)
         return [ci for ci, h in zip(fresh, hit.tolist(), strict=True) if h]
 
-    def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray,
+    def _measure(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, hdt: float,
                  outside: bool, partial: bool = False) -> None:
-        """Update ``s`` (already predicted to ``t``) with ``z``, deciding whether it maneuvered.
+        """Update ``s`` (already predicted to ``t``) with ``z``, seen ``hdt`` before ``t``,
+        deciding whether it maneuvered (:func:`robotnav.perception._track_kernels.measure`).
 
         Hypotheses, weighed by likelihood with a prior ``maneuver_prior`` for a maneuver: none
         (the normal model; not when only the maneuver gate took the pair, ``outside``); a
         velocity jump since the last update; a jump in the interval before one of the last
         ``_WINDOW`` updates, which the normal model then partly absorbed (those measurements are
-        filtered again from the state before it); a reversal (:meth:`_reversal`), for a moving
-        track, from a state whose velocity is known (a speed of ``_REVERSAL_KNOWN`` std's or more),
-        seen whole (``partial``: part of the cluster hidden, whose centre slides as the occluder's
-        edge sweeps across it, which a reversal would explain and amplify). The
-        maneuver hypotheses are tried only when the innovation, alone or summed with the previous
-        ones (whitened), is unusual."""
+        filtered again from the state before it); a reversal, for a moving track, from a state
+        whose velocity is known (a speed of ``_REVERSAL_KNOWN`` std's or more), seen whole
+        (``partial``: part of the cluster hidden, whose centre slides as the occluder's edge sweeps
+        across it, which a reversal would explain and amplify). A reversal turns the velocity
+        round (``v`` to about ``-v``) at one of ``_REVERSAL_TAUS`` of the interval before this
+        update or before one of the last ``_WINDOW`` (those measurements filtered again); its score
+        is the log-likelihood of the measurements (the moment marginalised, the re-filtered ones
+        against their old likelihood) plus the prior's log. The maneuver hypotheses are tried only
+        when the innovation, alone or summed with the previous ones (whitened), is unusual."""
         p = self.params
-        kf, recent = s.kf, s.recent
-        x_p, P_p, t_prev = kf.x.copy(), kf.P.copy(), s.t_upd
-        y = z - H @ x_p
-        ll0, w0 = _loglik(y, H @ P_p @ H.T + R)
-        # "none", or (hypothesis, x, P, log-likelihood of z) of a maneuver
-        best: str | tuple[str, np.ndarray, np.ndarray, float] | None
-        best_ll, best = (-np.inf, None) if outside else (ll0 + self._log_no_maneuver, "none")
-        unusual = outside or w0 @ w0 > _UNUSUAL_CHI2
-        acc = w0.copy()
-        for m, rec in enumerate(reversed(recent), start=2):
-            if unusual or rec.white is None:
-                break
-            acc += rec.white
-            unusual = float(acc @ acc) / m > _UNUSUAL_CHI2
-        if unusual:
-            std = p.maneuver_speed_change_std_mps
-            P1 = P_p + _maneuver_q(t - t_prev, std)
-            ll1, _ = _loglik(y, H @ P1 @ H.T + R)
-            if ll1 + self._log_maneuver > best_ll:
-                best_ll, best = ll1 + self._log_maneuver, ("since last", x_p, P1, ll1)
-            for j in range(1, len(recent) + 1):
-                recs = list(recent)[-j:]
-                x, P = recs[0].x0, recs[0].P0
-                ll_new = ll_old = 0.0
-                t_at = recs[0].t0
-                for i, rec in enumerate(recs):
-                    dt = rec.t - t_at
-                    Q = self._q(dt) + (_maneuver_q(dt, std) if i == 0 else 0.0)
-                    x, P = kf_predict(x, P, _transition(dt), Q)
-                    ll_i, _ = _loglik(rec.z - rec.H @ x, rec.H @ P @ rec.H.T + rec.R)
-                    x, P = kf_update(x, P, rec.z, rec.R, rec.H)
-                    ll_new += ll_i
-                    ll_old += rec.ll
-                    t_at = rec.t
-                dt = t - t_at
-                x, P = kf_predict(x, P, _transition(dt), self._q(dt))
-                llz, _ = _loglik(z - H @ x, H @ P @ H.T + R)
-                # against the others, whose likelihood of those measurements is the old one
-                total = ll_new - ll_old + llz + self._log_maneuver
-                if total > best_ll:
-                    best_ll, best = total, ("before", x, P, llz)
-        if unusual and s.moving and not partial and self._log_reversal > -np.inf:
-            rev = self._reversal(s, t, z, R, H)
-            if rev[3] > best_ll:
-                best_ll, best = rev[3], ("reversal", rev[0], rev[1], rev[2])
-        if best == "none":
-            ll = ll0
-        else:
-            assert isinstance(best, tuple)  # outside: "since last" beats -inf
-            kind, kf.x, kf.P, ll = best
+        w = s.recent
+        kind, w.n = _k.measure(
+            s.x, s.P, s.x_upd, s.P_upd, s.t_upd, t, z, np.ascontiguousarray(R), float(hdt),
+            self._q(t - s.t_upd), outside, s.moving and not partial and self._log_reversal > -np.inf,
+            self._log_no_maneuver, self._log_maneuver, self._log_reversal,
+            p.maneuver_speed_change_std_mps, p.reversal_speed_std_mps,
+            w.n, w.s, w.z, w.white, w.R, w.x0, w.P0, w.Q)
+        if kind != _k.NONE:
             self.counters["maneuvers"] += 1
-            self.counters["reversals"] += kind == "reversal"
-            recent.clear()  # filtered again: the old records no longer describe this state
-        kf.update(z, R=R, H=H)
-        recent.append(_Measurement(t, z, R, H, ll, w0 if best == "none" else None, s.x_upd,
-                                   s.P_upd, t_prev))
-        s.x_upd, s.P_upd, s.t_upd = kf.x.copy(), kf.P.copy(), t
-
-    def _reversal(self, s: _TrackState, t: float, z: np.ndarray, R: np.ndarray, H: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """The reversal hypotheses: the velocity turned round (``v`` to about ``-v``) at one of
-        ``_REVERSAL_TAUS`` of the interval before this update or before one of the last
-        ``_WINDOW`` (those measurements filtered again). A maneuver of unknown size needs several
-        scans to re-estimate the velocity; a reversal knows it from the first. Returns the state
-        predicted to ``t`` of the likeliest (``x``, ``P``), its log-likelihood of ``z`` and the
-        hypothesis' score: the log-likelihood of the measurements (the moment marginalised, the
-        re-filtered ones against their old likelihood) plus the prior's log."""
-        recent = list(s.recent)
-        best: tuple[np.ndarray, np.ndarray, float, float] = (s.kf.x, s.kf.P, -np.inf, -np.inf)
-        for j in range(len(recent) + 1):
-            recs = recent[len(recent) - j:]
-            if recs:
-                x0, P0, t0 = recs[0].x0, recs[0].P0, recs[0].t0
-            else:
-                x0, P0, t0 = s.x_upd, s.P_upd, s.t_upd
-            if x0[2:] @ x0[2:] < _REVERSAL_KNOWN ** 2 * (P0[2, 2] + P0[3, 3]):
-                continue  # the velocity it would turn round is not known
-            steps = [(rec.t, rec.z, rec.R, rec.H) for rec in recs] + [(t, z, R, H)]
-            ll_old = sum(rec.ll for rec in recs)
-            runs = [self._refilter_reversed(x0, P0, t0, steps, frac) for frac in _REVERSAL_TAUS]
-            lls = [r[2] for r in runs]
-            score = (float(np.logaddexp.reduce(lls)) - math.log(len(runs)) - ll_old
-                     + self._log_reversal)
-            if score > best[3]:
-                x, P, _, llz = runs[int(np.argmax(lls))]
-                best = (x, P, llz, score)
-        return best
-
-    def _refilter_reversed(self, x: np.ndarray, P: np.ndarray, t_at: float, steps: list,
-                           frac: float) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """``steps`` (time, z, R, H) filtered again from ``x``, ``P`` at ``t_at`` under a reversal
-        at ``frac`` of the first interval: the state predicted to the last step (not updated with
-        it), the log-likelihood of all the steps' measurements, and of the last one alone."""
-        p = self.params
-        ll_all = ll = 0.0
-        for i, (ti, zi, Ri, Hi) in enumerate(steps):
-            dt = ti - t_at
-            if i == 0:
-                x, P = _reversed(x, P, dt, frac, self._q(dt), p.reversal_speed_std_mps)
-            else:
-                x, P = kf_predict(x, P, _transition(dt), self._q(dt))
-            ll, _ = _loglik(zi - Hi @ x, Hi @ P @ Hi.T + Ri)
-            ll_all += ll
-            if i < len(steps) - 1:
-                x, P = kf_update(x, P, zi, Ri, Hi)
-            t_at = ti
-        return x, P, ll_all, ll
-
-    def _gate(self, X: np.ndarray, P: np.ndarray, Z: np.ndarray, dt: np.ndarray,
-              R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mahalanobis distances (T, C) of clusters from tracks, and which pairs pass the gate."""
-        p = self.params
-        dt4 = dt[None, :, None, None]                                      # (1, C, 1, 1)
-        # a cluster seen dt before the track's time: z = position + dt * velocity
-        zhat = X[:, None, :2] + dt4[..., 0] * X[:, None, 2:]
-        Ppp, Ppv, Pvv = P[:, None, :2, :2], P[:, None, :2, 2:], P[:, None, 2:, 2:]
-        S = (Ppp + dt4 * (Ppv + np.swapaxes(Ppv, -1, -2)) + dt4 * dt4 * Pvv
-             + R[None, :, :, :])                                          # (T, C, 2, 2)
-        y = Z[None, :, :] - zhat                                          # (T, C, 2)
-        d2 = np.einsum("tci,tcij,tcj->tc", y, np.linalg.inv(S), y)
-        feasible = (d2 <= p.gate_chi2) & (np.hypot(y[..., 0], y[..., 1]) <= p.gate_max_m)
-        return d2, feasible
-
-    @staticmethod
-    def _assign(d2: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
-        rows, cols = linear_sum_assignment(np.where(feasible, d2, _INFEASIBLE))
-        ok = feasible[rows, cols]
-        return list(zip(rows[ok].tolist(), cols[ok].tolist(), strict=True))
+            self.counters["reversals"] += kind == _k.REVERSAL
+        s.t_upd = t
 
     def _associate(self, t: float, clusters: list[Cluster], R: list[np.ndarray]
                    ) -> tuple[list[tuple[int, int]], set[int], set[int]]:
@@ -448,8 +303,8 @@ class Tracker:
         clusters that hold two or more confirmed tracks (merged: not used, see the module doc)."""
         if not self._tracks or not clusters:
             return [], set(), set()
-        X = np.array([s.kf.x for s in self._tracks])                       # (T, 4)
-        P = np.array([s.kf.P for s in self._tracks])                       # (T, 4, 4)
+        X = np.array([s.x for s in self._tracks])                          # (T, 4)
+        P = np.array([s.P for s in self._tracks])                          # (T, 4, 4)
         Z = np.array([c.centre for c in clusters])                        # (C, 2)
         dt = np.array([c.dt for c in clusters])
         Rs = np.array(R)                                                  # (C, 2, 2)
@@ -470,19 +325,34 @@ class Tracker:
         if not len(free_t) or not len(free_c):
             return pairs, set(), set(merged_c.tolist())
         # wide enough for a jump before the last update too
-        since = np.array([t - (s.recent[0].t0 if s.recent else s.t_upd)
+        since = np.array([t - (s.recent.t0 if s.recent.n else s.t_upd)
                           for s in (self._tracks[i] for i in free_t)])
         Pm = P[free_t] + _maneuver_q(since, self.params.maneuver_speed_change_std_mps)
         extra = self._assign(*self._gate(X[free_t], Pm, Z[free_c], dt[free_c], Rs[free_c]))
         pairs += [(int(free_t[a]), int(free_c[b])) for a, b in extra]
         return pairs, {int(free_t[a]) for a, _ in extra}, set(merged_c.tolist())
 
+    def _gate(self, X: np.ndarray, P: np.ndarray, Z: np.ndarray, dt: np.ndarray,
+              R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mahalanobis distances (T, C) of clusters from tracks, and which pairs pass the gate
+        (a cluster seen dt before the track's time: z = position + dt * velocity)."""
+        p = self.params
+        return _k.gate(np.ascontiguousarray(X), np.ascontiguousarray(P), np.ascontiguousarray(Z),
+                       np.ascontiguousarray(dt, dtype=float), np.ascontiguousarray(R), p.gate_chi2,
+                       p.gate_max_m)
+
+    @staticmethod
+    def _assign(d2: np.ndarray, feasible: np.ndarray) -> list[tuple[int, int]]:
+        rows, cols = linear_sum_assignment(np.where(feasible, d2, _INFEASIBLE))
+        ok = feasible[rows, cols]
+        return list(zip(rows[ok].tolist(), cols[ok].tolist(), strict=True))
+
     def _classify(self, s: _TrackState) -> None:
         p = self.params
         hist = s.history
         if len(hist) < 2:
             return
-        xy = s.kf.x[:2]
+        xy = s.x[:2]
         ages = s.t - np.array([h[0] for h in hist])
         dist = np.hypot(*(xy - np.array([h[1] for h in hist])).T)
         # how far it got from a position of the window, against what that position's age needs;
@@ -499,7 +369,7 @@ class Tracker:
             need = need * np.where([h[2] or hist[-1][2] for h in hist], _CLIPPED_MOVE_FACTOR, 1.0)
         k = int(np.argmax(dist / need))
         moved, need_k = float(dist[k]), float(need[k])
-        speed = float(np.hypot(s.kf.x[2], s.kf.x[3]))
+        speed = float(np.hypot(s.x[2], s.x[3]))
         if s.moving:  # either will do: the speed passes through zero when a walker turns round
             s.moving = moved >= 0.5 * need_k or speed >= p.moving_speed_mps
         elif s.confirmed and speed > p.moving_speed_mps:
@@ -507,13 +377,11 @@ class Tracker:
 
     # queries ---------------------------------------------------------------------------------
     def _as_track(self, s: _TrackState, t: float | None = None) -> Track:
-        x, P = s.kf.x, s.kf.P
+        x, P = s.x, s.P
         stamp = s.t
         if t is not None and t != s.t:
             dt = t - s.t
-            F = _transition(dt)
-            x = F @ x
-            P = F @ P @ F.T + (self._q(abs(dt)) if dt > 0 else 0.0)
+            x, P = _k.predicted(x, P, dt, self._q(abs(dt)) if dt > 0 else _NO_Q)
             stamp = t
         return Track(id=s.id, stamp=stamp, position=np.array(x[:2]), velocity=np.array(x[2:4]),
                      radius=float(s.radius), covariance=np.array(P), confirmed=s.confirmed,
