@@ -38,6 +38,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from robotnav.perception import _scan_kernels as _kernels
+
 _EIGHT = np.ones((3, 3), dtype=bool)
 _CLIP_WINDOW_BEAMS = 3.5   # one dropped-out beam between the cluster and its occluder still counts
 _CLIP_MARGIN_M = 0.10
@@ -82,58 +84,18 @@ def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.nda
     """
     if not unexplained.any():
         return ClusterResult([], 0, 0)
-    cell_m = 0.5 * link_m
-    up = points[unexplained]
-    lo = up.min(axis=0) - 2.5 * cell_m
-    hi = up.max(axis=0) + 2.5 * cell_m
-    inside = np.all((points >= lo) & (points <= hi), axis=1)
-    pts = points[inside]
-    unx = unexplained[inside]
-    tdt = np.zeros(np.count_nonzero(unexplained)) if dt is None else dt[unexplained]
-    cells = np.floor((pts - lo) / cell_m).astype(np.intp)
-    shape = (int(cells[:, 1].max()) + 2, int(cells[:, 0].max()) + 2)
-    raster = np.zeros(shape, dtype=bool)
-    raster[cells[:, 1], cells[:, 0]] = True
-    raster[1:, :] |= raster[:-1, :].copy()  # grow by one cell toward +y, then +x
-    raster[:, 1:] |= raster[:, :-1].copy()
-    labels, nl = ndimage.label(raster, structure=_EIGHT)
-    lp = labels[cells[:, 1], cells[:, 0]]
-    attached = np.zeros(nl + 1, dtype=bool)
-    attached[lp[~unx]] = True
-
-    lu, pu = lp[unx], pts[unx]
-    count = np.bincount(lu, minlength=nl + 1)
-    if d_map is not None and attached.any():
-        attached &= ~_stands_off(pu, lu, d_map[unexplained], nl)
-    present = count > 0
-    n_attached = int(np.count_nonzero(present & attached))
-    keep = present & ~attached & (count >= min_points)
-    n_small = int(np.count_nonzero(present & ~attached & (count < min_points)))
-    if not keep.any():
-        return ClusterResult([], n_attached, n_small)
-    sel = keep[lu]
-    lu, pu, tdt = lu[sel], pu[sel], tdt[sel]
-    cnt = np.maximum(count, 1)
-    mean: np.ndarray = np.stack([np.bincount(lu, pu[:, 0], nl + 1), np.bincount(lu, pu[:, 1], nl + 1)], axis=-1)
-    mean /= cnt[:, None]
-    los = mean - np.asarray(sensor_xy, dtype=float)
-    dist = np.maximum(np.hypot(los[:, 0], los[:, 1]), 1e-6)
-    u = los / dist[:, None]
-    nrm = np.stack([-u[:, 1], u[:, 0]], axis=-1)
-    perp = np.einsum("ij,ij->i", pu - mean[lu], nrm[lu])
-    pmax = np.full(nl + 1, -np.inf)
-    pmin = np.full(nl + 1, np.inf)
-    np.maximum.at(pmax, lu, perp)
-    np.minimum.at(pmin, lu, perp)
-    ids = np.flatnonzero(keep)
-    radius = 0.5 * ((pmax[ids] - pmin[ids]) + dist[ids] * angle_increment)
-    centre = mean[ids] + u[ids] * (radius * (math.pi / 4))[:, None]
-    mdt = np.bincount(lu, tdt, nl + 1)[ids] / cnt[ids]
-    clipped = _clipped(points, sensor_xy, pu, lu, ids, u, nl, angle_increment)
-    clusters = [Cluster(centre=centre[i], radius=float(radius[i]), count=int(count[j]),
-                        centroid=mean[j], dt=float(mdt[i]), range_m=float(dist[j]), los=u[j],
-                        clipped=bool(clipped[i])) for i, j in enumerate(ids)]
-    return ClusterResult(clusters, n_attached, n_small)
+    n = points.shape[0]
+    centre, radius, count, mean, mdt, dist, u, clipped, n_attached, n_small = _kernels.clusters(
+        np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(unexplained, dtype=bool),
+        float(sensor_xy[0]), float(sensor_xy[1]), float(angle_increment), float(link_m), int(min_points),
+        np.zeros(n) if dt is None else np.ascontiguousarray(dt, dtype=float),
+        np.zeros(n) if d_map is None else np.ascontiguousarray(d_map, dtype=float), d_map is not None,
+        _RELIEF_M, _RELIEF_SLOPE, _CLIP_WINDOW_BEAMS, _CLIP_MARGIN_M, _CLIP_MARGIN_PER_M)
+    clusters = [Cluster(centre=centre[i], radius=r, count=c, centroid=mean[i], dt=t, range_m=d, los=u[i],
+                        clipped=k) for i, (r, c, t, d, k) in enumerate(zip(
+                            radius.tolist(), count.tolist(), mdt.tolist(), dist.tolist(), clipped.tolist(),
+                            strict=True))]
+    return ClusterResult(clusters, int(n_attached), int(n_small))
 
 
 def _stands_off(pu: np.ndarray, lu: np.ndarray, du: np.ndarray, nl: int) -> np.ndarray:

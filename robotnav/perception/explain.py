@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from robotnav.maps.grid import DistanceField
+from robotnav.perception._scan_kernels import explained_turned
 
 _ALONG_M = (-0.2, -0.1, 0.1, 0.2)
 
@@ -38,12 +39,6 @@ def unexplained(field: DistanceField, points: np.ndarray, sensor_xy: np.ndarray,
     steps = min(max_steps, max(1, math.ceil(heading_tolerance_rad * r_far / threshold_m)))
     angles = np.linspace(heading_tolerance_rad / steps, heading_tolerance_rad, steps)
     angles = np.concatenate([angles, -angles])
-    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    rx = sensor_xy[0] + c * rel[:, 0] - s * rel[:, 1]          # (2 * steps, K)
-    ry = sensor_xy[1] + s * rel[:, 0] + c * rel[:, 1]
-    d = field.distance_at(np.stack([rx, ry], axis=-1)).min(axis=0)
     u = rel / np.maximum(ranges[idx], 1e-9)[:, None]
-    along = np.asarray(_ALONG_M)[:, None, None]
-    free = field.distance_at(points[idx][None, :, :] + along * u[None, :, :]).min(axis=0) > thr[idx]
-    out[idx] = free | (d > thr[idx])
+    out[idx] = explained_turned(field, points[idx], sensor_xy, angles, u, np.asarray(_ALONG_M), thr[idx])
     return out

@@ -26,6 +26,7 @@ import numpy as np
 
 from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
+from robotnav.perception import _scan_kernels as _kernels
 from robotnav.perception.params import PerceptionParams
 
 
@@ -88,32 +89,23 @@ class LocalLayer:
         pts = self.to_grid(points_map)
         sensor = self.to_grid(np.asarray(sensor_map, dtype=float).reshape(1, 2))[0]
         self.recenter(sensor)
-        n = self.n
-        L = self.log_odds.reshape(-1)  # a view
+        decay = 1.0
         if p.unseen_decay_s > 0 and self._stamp is not None and t > self._stamp:
-            L *= math.exp(-(t - self._stamp) / p.unseen_decay_s)
+            decay = math.exp(-(t - self._stamp) / p.unseen_decay_s)
         self._stamp = t
-
-        hit = np.zeros(0, dtype=np.intp)
-        if mark.any():
-            ij = np.floor(pts[mark] / self.resolution).astype(np.intp) - self.g0
-            ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < n) & (ij[:, 1] < n)
-            hit = np.unique(ij[ok, 1] * n + ij[ok, 0])
-        # free space is the default: only cells holding obstacle evidence need clearing
-        cand = np.flatnonzero(L > 0.0)
-        if cand.size:
-            if hit.size:
-                hit_mask = np.zeros(L.size, dtype=bool)
-                hit_mask[hit] = True
-                cand = cand[~hit_mask[cand]]
-            cleared = cand[self._free_cells(cand, pts, sensor, angle_increment)]
-            L[cleared] = np.maximum(L[cleared] - p.miss_log_odds, 0.0)
-        if hit.size:
-            L[hit] = np.minimum(L[hit] + p.hit_log_odds, p.max_log_odds)
-        occ = self.log_odds > p.occupied_log_odds
-        if not np.array_equal(occ, self._occ):
+        rel = pts - sensor
+        ba = np.arctan2(rel[:, 1], rel[:, 0])
+        br = np.hypot(rel[:, 0], rel[:, 1])
+        max_gap = max(math.radians(p.max_beam_gap_deg), 0.75 * angle_increment)
+        occ, changed = _kernels.layer_update(
+            self.log_odds.reshape(-1), self._occ.reshape(-1), self.n, self.resolution, int(self.g0[0]),
+            int(self.g0[1]), decay, np.ascontiguousarray(pts, dtype=float),
+            np.ascontiguousarray(mark, dtype=bool), float(sensor[0]), float(sensor[1]), ba, br,
+            np.argsort(ba), max_gap, p.clear_margin_m, p.hit_log_odds, p.miss_log_odds, p.max_log_odds,
+            p.occupied_log_odds)
+        if changed:
             self.version += 1
-        self._occ = occ
+        self._occ = occ.reshape(self.n, self.n)
 
     def _free_cells(self, cells: np.ndarray, pts: np.ndarray, sensor: np.ndarray,
                     angle_increment: float) -> np.ndarray:

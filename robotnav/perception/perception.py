@@ -28,6 +28,8 @@ import numpy as np
 from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import DistanceField, OccupancyGrid
 from robotnav.perception import explain
+from robotnav.perception import _scan_kernels
+from robotnav.perception._scan_kernels import distance_at
 from robotnav.perception.clusters import Cluster, find_clusters
 from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
@@ -57,6 +59,7 @@ class Perception:
         self.pose_at = pose_at
         self._static_field = static_grid.distance
         self._beam_trig = BeamTrig()
+        _scan_kernels.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
         self.layer = LocalLayer(params, static_grid.origin)
         self.tracker = Tracker(params)
         self._costmap = static_grid
@@ -70,7 +73,7 @@ class Perception:
         p = self.params
         sp = scan_to_points(scan, pose, twist, self.pose_at, self._beam_trig)
         pb, pm, r = sp.points_base, sp.points_map, sp.ranges
-        d_map = self._static_field.distance_at(pm)
+        d_map = distance_at(self._static_field, pm)
         real = np.hypot(pb[:, 0], pb[:, 1]) > self.footprint_radius_m
         mark = real & (d_map > p.layer_ignore_within_m + p.layer_ignore_per_m * r)
         self.layer.update(sp.t_ref, pm, mark, sp.sensor_map, sp.angle_increment)
