@@ -27,7 +27,10 @@ class DistanceField:
         self.values = values
         self.resolution = float(resolution)
         self.origin = origin
-        self._padded = np.pad(values, 1, mode="constant", constant_values=0.0)
+        # np.pad(values, 1) without its argument handling (a costmap makes one field per rebuild)
+        padded = np.zeros(tuple(n + 2 for n in values.shape), dtype=values.dtype)
+        padded[(slice(1, -1),) * values.ndim] = values
+        self._padded = padded
 
     @property
     def padded(self) -> np.ndarray:

@@ -102,17 +102,6 @@ def explained_turned(field: DistanceField, points: np.ndarray, sensor_xy: np.nda
                              np.asarray(thr, dtype=float))
 
 
-def warm_up() -> None:
-    """Compile (or load from the cache) before the first scan needs it."""
-    from robotnav.core.types import Pose2D
-
-    field = DistanceField(np.ones((3, 3)), 0.1, Pose2D())
-    pts = np.full((2, 2), 0.15)
-    distance_at(field, pts)
-    explained_turned(field, pts, np.zeros(2), np.array([0.01, -0.01]), np.ones((2, 2)), np.array([0.1]),
-                     np.zeros(2))
-
-
 @njit(cache=True, nogil=True)
 def _label8(raster):
     """Labels (1, 2, ...) of the 8-connected components of ``raster``, numbered in the order of
@@ -352,3 +341,19 @@ def layer_update(L, occ_before, n, res, g0x, g0y, decay, pts, mark, sx, sy, ba, 
         occ[c] = L[c] > occupied_log_odds
         changed = changed or occ[c] != occ_before[c]
     return occ, changed
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) before the first scan needs it."""
+    from robotnav.core.types import Pose2D
+
+    field = DistanceField(np.ones((3, 3)), 0.1, Pose2D())
+    pts = np.full((2, 2), 0.15)
+    distance_at(field, pts)
+    explained_turned(field, pts, np.zeros(2), np.array([0.01, -0.01]), np.ones((2, 2)), np.array([0.1]),
+                     np.zeros(2))
+    z = np.zeros(2)
+    clusters(pts, np.ones(2, dtype=bool), 0.0, 0.0, 0.01, 0.15, 1, z, z, True, 0.2, 0.4, 3.5, 0.1, 0.02)
+    L = np.ones(16)
+    layer_update(L, L > 0.5, 4, 0.05, 0, 0, 0.9, pts, np.ones(2, dtype=bool), 0.0, 0.0, z, z,
+                 np.arange(2), 0.03, 0.1, 0.85, 0.5, 2.0, 0.6)

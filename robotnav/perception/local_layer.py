@@ -26,6 +26,7 @@ import numpy as np
 
 from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
+from robotnav.perception import _costmap_kernels
 from robotnav.perception import _scan_kernels as _kernels
 from robotnav.perception.params import PerceptionParams
 
@@ -163,9 +164,12 @@ class LocalLayer:
         ``grid`` must share the layer's frame (the static map). A grid cell is covered if any of
         its ``k x k`` sub-samples (``k = ceil(grid res / layer res)``) falls in an obstacle cell.
         """
-        out = np.zeros(grid.shape, dtype=bool)
         if not self._occ.any():
-            return out
+            return np.zeros(grid.shape, dtype=bool)
+        x0, y0 = self.corner
+        ny, nx = grid.shape
+        return _costmap_kernels.overlay(self._occ, int(self.g0[0]), int(self.g0[1]), self.resolution,
+                                        float(grid.resolution), float(x0), float(y0), ny, nx)
         sres, res, n = grid.resolution, self.resolution, self.n
         x0, y0 = self.corner
         ny, nx = grid.shape

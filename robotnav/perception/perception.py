@@ -28,7 +28,7 @@ import numpy as np
 from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import DistanceField, OccupancyGrid
 from robotnav.perception import explain
-from robotnav.perception import _scan_kernels
+from robotnav.perception import _costmap_kernels, _scan_kernels
 from robotnav.perception._scan_kernels import distance_at
 from robotnav.perception.clusters import Cluster, find_clusters
 from robotnav.perception.local_layer import LocalLayer
@@ -58,8 +58,10 @@ class Perception:
         self.footprint_radius_m = float(footprint_radius_m)
         self.pose_at = pose_at
         self._static_field = static_grid.distance
+        self._static_max = float(self._static_field.values.max())
         self._beam_trig = BeamTrig()
         _scan_kernels.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
+        _costmap_kernels.warm_up()
         self.layer = LocalLayer(params, static_grid.origin)
         self.tracker = Tracker(params)
         self._costmap = static_grid
@@ -110,7 +112,7 @@ class Perception:
                 if np.array_equal(occ, self.static_grid.occupied):
                     self._costmap = self.static_grid
                 else:  # its clearance field from the static one, updated near the layer only
-                    self._costmap = with_union_distance(self.static_grid, occ)
+                    self._costmap = with_union_distance(self.static_grid, occ, self._static_max)
                 self._counters["costmap_rebuilds"] += 1
         return self._costmap
 
