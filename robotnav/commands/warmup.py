@@ -21,6 +21,9 @@ KERNELS = {
     "robotnav.control.fused": "robotnav.control.fused:warm_up",
     "robotnav.navigation._room_kernel": "robotnav.navigation._room_kernel:warm_up",
     "robotnav.navigation._path_kernels": "robotnav.navigation._path_kernels:warm_up",
+    "robotnav.perception._scan_kernels": "robotnav.perception._scan_kernels:warm_up",
+    "robotnav.perception._costmap_kernels": "robotnav.perception._costmap_kernels:warm_up",
+    "robotnav.perception._track_kernels": "robotnav.perception._track_kernels:warm_up",
 }
 
 

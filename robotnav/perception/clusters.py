@@ -1,7 +1,7 @@
 """Clusters of scan points that the static map does not explain.
 
 Points are rasterised on a fine grid of cells ``link_m / 2`` and grouped by connected components
-(``scipy.ndimage.label``, 8-connected, after growing every cell by one cell toward +x and +y, so
+(8-connected, numbered as ``scipy.ndimage.label`` numbers them, after growing every cell by one cell toward +x and +y, so
 that cells up to two apart each way connect): points closer
 than ``link_m`` always share a cluster, points farther than ``1.5 * sqrt(2) * link_m`` never do.
 Explained points (on mapped walls) take part in the labelling: a component that touches one is a
@@ -28,19 +28,18 @@ by more than ``_CLIP_MARGIN_M`` (+ ``_CLIP_MARGIN_PER_M`` per metre: range noise
 then shrinks or grows as the occluder's edge sweeps across it, which moves the centre across the
 line of sight although the object may stand still; the tracker trusts such a cluster only along
 the line of sight (its near face is still measured).
+
+The work is one compiled kernel, :func:`robotnav.perception._scan_kernels.clusters`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
-from scipy import ndimage
 
 from robotnav.perception import _scan_kernels as _kernels
 
-_EIGHT = np.ones((3, 3), dtype=bool)
 _CLIP_WINDOW_BEAMS = 3.5   # one dropped-out beam between the cluster and its occluder still counts
 _CLIP_MARGIN_M = 0.10
 _CLIP_MARGIN_PER_M = 0.02
@@ -96,50 +95,3 @@ def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.nda
                             radius.tolist(), count.tolist(), mdt.tolist(), dist.tolist(), clipped.tolist(),
                             strict=True))]
     return ClusterResult(clusters, int(n_attached), int(n_small))
-
-
-def _stands_off(pu: np.ndarray, lu: np.ndarray, du: np.ndarray, nl: int) -> np.ndarray:
-    """Per label: do its points rise off the map by at least ``_RELIEF_M`` at a slope of at least
-    ``_RELIEF_SLOPE`` (the spread of their map distances over the diagonal of their bounding box)?"""
-    dmin = np.full(nl + 1, np.inf)
-    dmax = np.full(nl + 1, -np.inf)
-    np.minimum.at(dmin, lu, du)
-    np.maximum.at(dmax, lu, du)
-    lo = np.full((nl + 1, 2), np.inf)
-    hi = np.full((nl + 1, 2), -np.inf)
-    np.minimum.at(lo, lu, pu)
-    np.maximum.at(hi, lu, pu)
-    with np.errstate(invalid="ignore"):  # labels without unexplained points: inf - inf
-        span = dmax - dmin
-        diag = np.hypot(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
-        return (span >= _RELIEF_M) & (span >= _RELIEF_SLOPE * np.maximum(diag, 1e-6))
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _clipped(points: np.ndarray, sensor_xy, pu: np.ndarray, lu: np.ndarray, ids: np.ndarray,
-             u: np.ndarray, nl: int, angle_increment: float) -> np.ndarray:
-    """For each kept cluster ``ids``: is a closer return just beyond either end of its bearings?"""
-    s = np.asarray(sensor_xy, dtype=float)
-    centre_bearing = np.arctan2(u[:, 1], u[:, 0])                      # per label
-    rel_m = pu - s
-    member_rel = _wrap(np.arctan2(rel_m[:, 1], rel_m[:, 0]) - centre_bearing[lu])
-    member_r = np.hypot(rel_m[:, 0], rel_m[:, 1])
-    amin = np.full(nl + 1, np.inf)
-    amax = np.full(nl + 1, -np.inf)
-    rmin = np.full(nl + 1, np.inf)
-    np.minimum.at(amin, lu, member_rel)
-    np.maximum.at(amax, lu, member_rel)
-    np.minimum.at(rmin, lu, member_r)
-    rel = points - s
-    r_all = np.hypot(rel[:, 0], rel[:, 1])
-    b_all = np.arctan2(rel[:, 1], rel[:, 0])
-    a = _wrap(b_all[None, :] - centre_bearing[ids][:, None])            # (K, N)
-    w = _CLIP_WINDOW_BEAMS * angle_increment
-    lo, hi = amin[ids][:, None], amax[ids][:, None]
-    beside = ((a > hi) & (a <= hi + w)) | ((a < lo) & (a >= lo - w))
-    r0 = rmin[ids][:, None]
-    closer = r_all[None, :] < r0 - (_CLIP_MARGIN_M + _CLIP_MARGIN_PER_M * r0)
-    return np.any(beside & closer, axis=1)

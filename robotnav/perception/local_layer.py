@@ -108,35 +108,6 @@ class LocalLayer:
             self.version += 1
         self._occ = occ.reshape(self.n, self.n)
 
-    def _free_cells(self, cells: np.ndarray, pts: np.ndarray, sensor: np.ndarray,
-                    angle_increment: float) -> np.ndarray:
-        """Which of the flat ``cells`` lie on a beam short of its endpoint (vectorised)."""
-        if pts.shape[0] == 0:
-            return np.zeros(cells.shape, dtype=bool)
-        rel = pts - sensor
-        ba = np.arctan2(rel[:, 1], rel[:, 0])
-        br = np.hypot(rel[:, 0], rel[:, 1])
-        order = np.argsort(ba)
-        ba, br = ba[order], br[order]
-        # bearings padded by one beam each side so every cell has a neighbour below and above
-        A = np.concatenate(([ba[-1] - 2 * math.pi], ba, [ba[0] + 2 * math.pi]))
-        R = np.concatenate(([br[-1]], br, [br[0]]))
-        ox, oy = self.corner - sensor
-        iy, ix = np.divmod(cells, self.n)
-        cx = (ix + 0.5) * self.resolution + ox
-        cy = (iy + 0.5) * self.resolution + oy
-        ca = np.arctan2(cy, cx)
-        cr = np.hypot(cx, cy)
-        k = np.searchsorted(A, ca)
-        np.clip(k, 1, A.size - 1, out=k)
-        d_lo = ca - A[k - 1]
-        d_hi = A[k] - ca
-        lo = d_lo < d_hi
-        rng = np.where(lo, R[k - 1], R[k])
-        gap = np.where(lo, d_lo, d_hi)
-        max_gap = max(math.radians(self.params.max_beam_gap_deg), 0.75 * angle_increment)
-        return (gap <= max_gap) & (cr < rng - self.params.clear_margin_m)
-
     # queries ---------------------------------------------------------------------------------
     def occupied(self) -> np.ndarray:
         """Obstacle cells of the window, ``[iy, ix]`` (read-only view)."""
@@ -170,25 +141,3 @@ class LocalLayer:
         ny, nx = grid.shape
         return _costmap_kernels.overlay(self._occ, int(self.g0[0]), int(self.g0[1]), self.resolution,
                                         float(grid.resolution), float(x0), float(y0), ny, nx)
-        sres, res, n = grid.resolution, self.resolution, self.n
-        x0, y0 = self.corner
-        ny, nx = grid.shape
-        ix_lo, ix_hi = max(0, int(math.floor(x0 / sres))), min(nx, int(math.ceil((x0 + n * res) / sres)))
-        iy_lo, iy_hi = max(0, int(math.floor(y0 / sres))), min(ny, int(math.ceil((y0 + n * res) / sres)))
-        if ix_lo >= ix_hi or iy_lo >= iy_hi:
-            return out
-        k = max(1, int(math.ceil(sres / res - 1e-9)))
-        sub = (np.arange(k) + 0.5) / k
-        xs = ((np.arange(ix_lo, ix_hi)[:, None] + sub[None, :]) * sres).ravel()
-        ys = ((np.arange(iy_lo, iy_hi)[:, None] + sub[None, :]) * sres).ravel()
-        jx = np.floor(xs / res + 1e-9).astype(np.intp) - self.g0[0]
-        jy = np.floor(ys / res + 1e-9).astype(np.intp) - self.g0[1]
-        okx, oky = (jx >= 0) & (jx < n), (jy >= 0) & (jy < n)
-        padded = np.zeros((n + 1, n + 1), dtype=bool)
-        padded[:n, :n] = self._occ
-        jx = np.where(okx, jx, n)
-        jy = np.where(oky, jy, n)
-        samples = padded[jy[:, None], jx[None, :]]  # [sub-row, sub-col]
-        h, w = iy_hi - iy_lo, ix_hi - ix_lo
-        out[iy_lo:iy_hi, ix_lo:ix_hi] = samples.reshape(h, k, w, k).any(axis=(1, 3))
-        return out

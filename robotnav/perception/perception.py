@@ -27,8 +27,7 @@ import numpy as np
 
 from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import DistanceField, OccupancyGrid
-from robotnav.perception import explain
-from robotnav.perception import _costmap_kernels, _scan_kernels
+from robotnav.perception import _costmap_kernels, _scan_kernels, explain
 from robotnav.perception._scan_kernels import distance_at
 from robotnav.perception.clusters import Cluster, find_clusters
 from robotnav.perception.local_layer import LocalLayer
