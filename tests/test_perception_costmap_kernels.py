@@ -1,0 +1,36 @@
+"""The costmap's compiled kernels give the numpy formulations' results bit for bit (the union field
+as a whole is checked against the whole-map EDT in test_perception_union_field.py)."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from robotnav.core.types import Pose2D
+from robotnav.maps.grid import OccupancyGrid
+from robotnav.perception import _costmap_kernels as k
+from robotnav.perception.local_layer import LocalLayer
+from robotnav.perception.params import PerceptionParams
+from tests import perception_reference as ref
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_squared_edt_is_scipys_exact_edt(seed):
+    rng = np.random.default_rng(seed)
+    zero = rng.random(tuple(rng.integers(1, 70, size=2))) < rng.choice([0.001, 0.01, 0.1, 0.5])
+    zero.flat[rng.integers(zero.size)] = True
+    assert np.array_equal(np.sqrt(k.squared_edt(zero)), ndimage.distance_transform_edt(~zero))
+
+
+def test_squared_edt_without_any_zero_cell_is_infinite():
+    assert np.isinf(k.squared_edt(np.zeros((3, 4), bool))).all()
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("layer_res", [0.05, 0.02, 0.03])
+def test_overlay_is_the_numpy_formulation(seed, layer_res):
+    rng = np.random.default_rng(seed)
+    grid = OccupancyGrid(np.zeros((rng.integers(30, 90), rng.integers(30, 90)), bool), 0.05, Pose2D())
+    layer = LocalLayer(PerceptionParams(local_size_m=1.5, local_resolution_m=layer_res))
+    layer.recenter(rng.uniform(-0.5, 5.0, 2))  # partly or wholly off the map too
+    layer._occ = rng.random((layer.n, layer.n)) < rng.choice([0.01, 0.2])
+    assert np.array_equal(layer.overlay(grid), ref.overlay(layer, grid))
