@@ -34,3 +34,26 @@ def test_overlay_is_the_numpy_formulation(seed, layer_res):
     layer.recenter(rng.uniform(-0.5, 5.0, 2))  # partly or wholly off the map too
     layer._occ = rng.random((layer.n, layer.n)) < rng.choice([0.01, 0.2])
     assert np.array_equal(layer.overlay(grid), ref.overlay(layer, grid))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_costmap_is_the_static_map_and_the_layer_with_a_whole_map_edt(seed):
+    from robotnav.perception.perception import Perception
+
+    rng = np.random.default_rng(seed)
+    occ = np.zeros((80, 70), bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ |= rng.random(occ.shape) < 0.003
+    unk = np.zeros_like(occ)
+    unk[30:40, 20:35] = seed % 2 == 1  # the layer may cover unknown cells, which are blocked already
+    static = OccupancyGrid(occ, 0.05, Pose2D(), unknown=unk)
+    perc = Perception(PerceptionParams(local_size_m=2.0), static, 0.2)
+    for _ in range(3):
+        perc.layer.recenter(rng.uniform(0.5, 3.0, 2))
+        perc.layer._occ = rng.random((perc.layer.n, perc.layer.n)) < rng.choice([0.0, 0.01, 0.1])
+        perc.layer.version += 1
+        want = static.occupied | ref.overlay(perc.layer, static)
+        cm = perc.costmap()
+        assert np.array_equal(cm.occupied, want)
+        assert np.array_equal(cm.distance.values, static.with_occupied(want).distance.values)
+        assert (cm is static) == np.array_equal(want, static.occupied)

@@ -8,6 +8,7 @@ pass each, with results bit for bit those of the numpy formulation
 (``tests/test_perception_costmap_kernels.py``):
 
 - :func:`overlay`: :meth:`robotnav.perception.local_layer.LocalLayer.overlay`'s sub-sampling;
+- :func:`union_cells`: the costmap's cells, whether they changed, and the cells the layer adds;
 - :func:`union_values`: the static field updated near the extra cells. Its distance transform is
   exact (Felzenszwalb and Huttenlocher's lower envelope of parabolas over integer squared
   distances), so every value is ``resolution * sqrt(integer)``, as ``scipy.ndimage``'s exact EDT
@@ -208,6 +209,31 @@ def union_values(d0, d0_max, extra, y0, y1, x0, x1, res):
     return values
 
 
+@njit(cache=True, nogil=True)
+def union_cells(occupied, covered, blocked, previous):
+    """The costmap's cells: ``occ = occupied | covered``; whether ``occ`` differs from
+    ``previous``; whether it adds any cell to ``occupied``; the cells it blocks that ``blocked``
+    (the static map's blocked cells) does not, and their bounding box ``(y0, y1, x0, x1)``
+    (``y1 < y0`` when there are none)."""
+    ny, nx = occupied.shape
+    occ = np.empty((ny, nx), dtype=np.bool_)
+    extra = np.zeros((ny, nx), dtype=np.bool_)
+    differs, added = False, False
+    y0, y1, x0, x1 = ny, -1, nx, -1
+    for y in range(ny):
+        for x in range(nx):
+            o = occupied[y, x] or covered[y, x]
+            occ[y, x] = o
+            differs = differs or o != previous[y, x]
+            if o and not occupied[y, x]:
+                added = True
+                if not blocked[y, x]:
+                    extra[y, x] = True
+                    y0, y1 = min(y0, y), max(y1, y)
+                    x0, x1 = min(x0, x), max(x1, x)
+    return occ, differs, added, extra, y0, y1, x0, x1
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first costmap needs it."""
     occ = np.zeros((4, 4), dtype=bool)
@@ -215,3 +241,4 @@ def warm_up() -> None:
     overlay(occ, 0, 0, 0.05, 0.05, 0.0, 0.0, 4, 4)
     d0 = np.ones((4, 4))
     union_values(d0, 1.0, occ, 1, 1, 1, 1, 0.05)
+    union_cells(occ, occ, occ, occ)

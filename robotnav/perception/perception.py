@@ -34,7 +34,7 @@ from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.scan_points import BeamTrig, scan_to_points
 from robotnav.perception.tracking import Track, Tracker
-from robotnav.perception.union_field import with_union_distance
+from robotnav.perception.union_field import with_extra_cells
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -106,12 +106,14 @@ class Perception:
         whole-map distance transform."""
         if self._costmap_version != self.layer.version:
             self._costmap_version = self.layer.version
-            occ = self.static_grid.occupied | self.layer.overlay(self.static_grid)
-            if not np.array_equal(occ, self._costmap.occupied):
-                if np.array_equal(occ, self.static_grid.occupied):
-                    self._costmap = self.static_grid
+            static = self.static_grid
+            occ, differs, added, extra, *box = _costmap_kernels.union_cells(
+                static.occupied, self.layer.overlay(static), static.blocked, self._costmap.occupied)
+            if differs:
+                if not added:
+                    self._costmap = static
                 else:  # its clearance field from the static one, updated near the layer only
-                    self._costmap = with_union_distance(self.static_grid, occ, self._static_max)
+                    self._costmap = with_extra_cells(static, occ, extra, tuple(box), self._static_max)
                 self._counters["costmap_rebuilds"] += 1
         return self._costmap
 

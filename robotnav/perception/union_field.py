@@ -31,14 +31,39 @@ def union_distance(base: OccupancyGrid, grid: OccupancyGrid, base_max: float | N
     extra = blocked & ~base_blocked
     if not extra.any():
         return base.distance
-    d0 = base.distance.values
     rows = np.flatnonzero(extra.any(axis=1))
     y0, y1 = int(rows[0]), int(rows[-1])
     cols = np.flatnonzero(extra[y0:y1 + 1].any(axis=0))
+    return _with_extra(base, extra, (y0, y1, int(cols[0]), int(cols[-1])), base_max)
+
+
+def _with_extra(base: OccupancyGrid, extra: np.ndarray, box: tuple[int, int, int, int],
+                base_max: float | None) -> DistanceField:
+    """``base.distance`` with the ``extra`` cells (at least one, within ``box`` = rows ``y0..y1``,
+    columns ``x0..x1``) blocked too; ``base`` has blocked cells."""
+    d0 = base.distance.values
     values = _costmap_kernels.union_values(d0, float(d0.max()) if base_max is None else base_max, extra,
-                                           y0, y1, int(cols[0]), int(cols[-1]), base.resolution)
+                                           *box, base.resolution)
     values.setflags(write=False)
     return DistanceField(values, base.resolution, base.origin)
+
+
+def with_extra_cells(base: OccupancyGrid, occupied: np.ndarray, extra: np.ndarray,
+                     box: tuple[int, int, int, int], base_max: float | None = None) -> OccupancyGrid:
+    """``base.with_occupied(occupied)`` for an ``occupied`` that includes ``base.occupied`` and
+    blocks exactly the ``extra`` cells (bounding box ``box``, ``(y0, y1, x0, x1)``, empty when
+    ``y1 < y0``) more than ``base`` does, its ``distance`` filled in as :func:`union_distance`
+    would (what :func:`robotnav.perception._costmap_kernels.union_cells` finds)."""
+    grid = base.with_occupied(occupied)
+    if box[1] < box[0]:
+        field = base.distance
+    elif not base.blocked.any():
+        field = grid.distance
+    else:
+        field = _with_extra(base, extra, box, base_max)
+    # OccupancyGrid.distance is a functools.cached_property: its value lives in the instance dict
+    grid.__dict__["distance"] = field
+    return grid
 
 
 def with_union_distance(base: OccupancyGrid, occupied: np.ndarray, base_max: float | None = None
