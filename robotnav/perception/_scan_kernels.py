@@ -54,7 +54,7 @@ def _distance_at(pad, ox, oy, c, s, rotated, res, h, w, xy):
     return out
 
 
-def _geometry(field: DistanceField) -> tuple:
+def _geometry(field: DistanceField) -> tuple[np.ndarray, float, float, float, float, bool, float, int, int]:
     o = field.origin
     h, w = field.values.shape
     return (field.padded, float(o.x), float(o.y), math.cos(o.yaw), math.sin(o.yaw), o.yaw != 0.0,
@@ -65,7 +65,8 @@ def distance_at(field: DistanceField, xy: np.ndarray) -> np.ndarray:
     """``field.distance_at(xy)`` for points ``xy[..., 2]``."""
     xy = np.asarray(xy, dtype=float)
     flat = np.ascontiguousarray(xy.reshape(-1, 2))
-    return _distance_at(*_geometry(field), flat).reshape(xy.shape[:-1])
+    pad, ox, oy, c, s, rotated, res, h, w = _geometry(field)
+    return _distance_at(pad, ox, oy, c, s, rotated, res, h, w, flat).reshape(xy.shape[:-1])
 
 
 @njit(cache=True, nogil=True)
@@ -95,7 +96,8 @@ def explained_turned(field: DistanceField, points: np.ndarray, sensor_xy: np.nda
     the sensor by every one of ``angles``, or free all along its beam (``points + along * u``,
     ``u`` its beam's unit vector)? See :func:`robotnav.perception.explain.unexplained`."""
     pts = np.asarray(points, dtype=float)
-    return _explained_turned(*_geometry(field), np.ascontiguousarray(pts[:, 0]),
+    pad, ox, oy, c, s, rotated, res, h, w = _geometry(field)
+    return _explained_turned(pad, ox, oy, c, s, rotated, res, h, w, np.ascontiguousarray(pts[:, 0]),
                              np.ascontiguousarray(pts[:, 1]), float(sensor_xy[0]), float(sensor_xy[1]),
                              np.cos(angles), np.sin(angles), np.ascontiguousarray(u[:, 0]),
                              np.ascontiguousarray(u[:, 1]), np.asarray(along, dtype=float),
