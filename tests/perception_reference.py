@@ -21,20 +21,14 @@ from robotnav.perception.clusters import (
     Cluster,
     ClusterResult,
 )
+from robotnav.perception.tracking import _maneuver_q
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
 
 # clustering (robotnav.perception.clusters.find_clusters) ------------------------------------------
-def find_clusters(points: np.ndarray, unexplained: np.ndarray, sensor_xy: np.ndarray,
-                  angle_increment: float, link_m: float, min_points: int,
-                  dt: np.ndarray | None = None, d_map: np.ndarray | None = None) -> ClusterResult:
-    """Cluster the ``unexplained`` subset of ``points`` (N, 2); see the module doc.
-
-    ``dt`` (N,) are the points' measurement times relative to the scan reference time; ``d_map``
-    (N,) their distances from the map's obstacles: with it, a component that stands up off the map
-    is kept although it touches mapped structure (see the module doc).
-    """
+def find_clusters(points, unexplained, sensor_xy, angle_increment, link_m, min_points, dt=None, d_map=None):
+    """``find_clusters`` as it was (scipy's labelling, numpy's reductions)."""
     if not unexplained.any():
         return ClusterResult([], 0, 0)
     cell_m = 0.5 * link_m
@@ -139,32 +133,16 @@ def _clipped(points: np.ndarray, sensor_xy, pu: np.ndarray, lu: np.ndarray, ids:
 
 
 # the map's explanation (robotnav.perception.explain.unexplained) -----------------------------------
-_ALONG_M = (-0.2, -0.1, 0.1, 0.2)
-
-
-def unexplained(field, points: np.ndarray, sensor_xy: np.ndarray, ranges: np.ndarray,
-                d_map: np.ndarray, threshold_m: float, per_m: float,
-                heading_tolerance_rad: float, max_steps: int = 8) -> np.ndarray:
-    """Mask of ``points`` (N, 2, map frame) the map does not explain; ``d_map`` = their distances."""
-    thr = threshold_m + per_m * ranges
-    out = d_map > thr
-    if heading_tolerance_rad <= 0 or not out.any():
-        return out
-    idx = np.flatnonzero(out)
-    rel = points[idx] - sensor_xy
-    r_far = float(ranges[idx].max())
-    steps = min(max_steps, max(1, math.ceil(heading_tolerance_rad * r_far / threshold_m)))
-    angles = np.linspace(heading_tolerance_rad / steps, heading_tolerance_rad, steps)
-    angles = np.concatenate([angles, -angles])
+def explained_turned(field, points, sensor_xy, angles, u, along, thr):
+    """The second test of ``explain.unexplained`` as it was (numpy over all turns at once)."""
+    rel = points - sensor_xy
     c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
     rx = sensor_xy[0] + c * rel[:, 0] - s * rel[:, 1]          # (2 * steps, K)
     ry = sensor_xy[1] + s * rel[:, 0] + c * rel[:, 1]
     d = field.distance_at(np.stack([rx, ry], axis=-1)).min(axis=0)
-    u = rel / np.maximum(ranges[idx], 1e-9)[:, None]
-    along = np.asarray(_ALONG_M)[:, None, None]
-    free = field.distance_at(points[idx][None, :, :] + along * u[None, :, :]).min(axis=0) > thr[idx]
-    out[idx] = free | (d > thr[idx])
-    return out
+    along = np.asarray(along)[:, None, None]
+    free = field.distance_at(points[None, :, :] + along * u[None, :, :]).min(axis=0) > thr
+    return free | (d > thr)
 
 
 # the local layer (robotnav.perception.local_layer.LocalLayer) --------------------------------------
@@ -297,16 +275,6 @@ def transition(dt: float) -> np.ndarray:
     return F
 
 
-def maneuver_q(dt, std: float) -> np.ndarray:
-    dt = np.asarray(dt, dtype=float)
-    v = std * std
-    Q = np.zeros(dt.shape + (4, 4))
-    Q[..., 0, 0] = Q[..., 1, 1] = v * dt * dt / 3.0
-    Q[..., 0, 2] = Q[..., 2, 0] = Q[..., 1, 3] = Q[..., 3, 1] = v * dt / 2.0
-    Q[..., 2, 2] = Q[..., 3, 3] = v
-    return Q
-
-
 def loglik(y: np.ndarray, S: np.ndarray) -> tuple[float, np.ndarray]:
     l00 = math.sqrt(S[0, 0])
     l10 = S[1, 0] / l00
@@ -363,7 +331,7 @@ class Maths:
             unusual = float(acc @ acc) / m > _UNUSUAL_CHI2
         if unusual:
             std = p.maneuver_speed_change_std_mps
-            P1 = P_p + maneuver_q(t - t_prev, std)
+            P1 = P_p + _maneuver_q(t - t_prev, std)
             ll1, _ = loglik(y, H @ P1 @ H.T + R)
             if ll1 + self._log_maneuver > best_ll:
                 best_ll, best = ll1 + self._log_maneuver, ("since last", x_p, P1, ll1)
@@ -374,7 +342,7 @@ class Maths:
                 t_at = recs[0].t0
                 for i, rec in enumerate(recs):
                     dt = rec.t - t_at
-                    Q = self._q(dt) + (maneuver_q(dt, std) if i == 0 else 0.0)
+                    Q = self._q(dt) + (_maneuver_q(dt, std) if i == 0 else 0.0)
                     x, P = kf_predict(x, P, transition(dt), Q)
                     ll_i, _ = loglik(rec.z - rec.H @ x, rec.H @ P @ rec.H.T + rec.R)
                     x, P = kf_update(x, P, rec.z, rec.R, rec.H)

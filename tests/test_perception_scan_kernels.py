@@ -44,16 +44,21 @@ def test_distance_at_is_the_fields_lookup(seed):
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_unexplained_is_the_numpy_formulation(seed):
+def test_explained_turned_is_the_numpy_formulation(seed):
     rng = np.random.default_rng(seed)
     field = _field(rng, yaw=0.0 if seed % 3 else None)
     pts = _points_over(rng, field, 400)
     sensor = pts[rng.integers(len(pts))] + rng.normal(0, 0.3, 2)
-    ranges = np.hypot(*(pts - sensor).T)
-    d_map = field.distance_at(pts)
-    args = (pts, sensor, ranges, d_map, rng.uniform(0.02, 0.2), rng.uniform(0, 0.02), math.radians(rng.uniform(0.5, 5)))
-    new = explain.unexplained(field, *args)
-    assert np.array_equal(new, ref.unexplained(field, *args))
+    rel = pts - sensor
+    u = rel / np.maximum(np.hypot(*rel.T), 1e-9)[:, None]
+    tol = math.radians(rng.uniform(0.5, 5))
+    steps = int(rng.integers(1, 9))
+    angles = np.linspace(tol / steps, tol, steps)
+    angles = np.concatenate([angles, -angles])
+    thr = rng.uniform(0.02, 0.2) + rng.uniform(0, 0.02) * np.hypot(*rel.T)
+    along = np.asarray(explain._ALONG_M)
+    new = k.explained_turned(field, pts, sensor, angles, u, along, thr)
+    assert np.array_equal(new, ref.explained_turned(field, pts, sensor, angles, u, along, thr))
     assert 0 < new.sum() < new.size  # both outcomes were tested
 
 
