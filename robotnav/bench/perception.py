@@ -4,7 +4,8 @@ Scene: a 10 m x 8 m room, two boxes the map does not know (one 0.18 m from a wal
 circles (0.3 and 1.2 m/s), the robot driving and turning, 1 % range noise; scans are cast beforehand (not timed). Timed: the full
 ``Perception.update`` (points, de-skew, layer update, explanation, clustering, tracking), its
 stages (clustering also without the test that keeps objects close to a wall apart from it, for
-its cost), and the costmap rebuild (merge + EDT, which runs only when the layer changed). Baseline,
+its cost), and the costmap rebuild (merge + EDT, which runs only when the layer changed; and the
+windowed update of the static field the stack uses instead). Baseline,
 measured in the same run: the same layer update done the simple way, a Python loop over beams
 walking each beam's cells (Bresenham).
 """
@@ -27,6 +28,7 @@ from robotnav.perception.params import PerceptionParams
 from robotnav.perception.perception import Perception
 from robotnav.perception.scan_points import scan_to_points
 from robotnav.perception.tracking import Tracker
+from robotnav.perception.union_field import with_union_distance
 from robotnav.sim import scene as sim
 from robotnav.sim.synthetic_scans import scan_from
 
@@ -149,6 +151,9 @@ def run(quick: bool) -> dict:
     track_ms = median_ms(track_step, repeat)
     rebuild_ms = median_ms(lambda: static.with_occupied(static.occupied | layer.overlay(static)).distance,
                            max(10, repeat // 5))
+    # what the stack does instead: the static field updated near the layer only (union_field)
+    union_ms = median_ms(lambda: with_union_distance(static, static.occupied | layer.overlay(static)).distance,
+                         max(10, repeat // 5))
 
     out = {
         "beams": len(scan),
@@ -167,6 +172,7 @@ def run(quick: bool) -> dict:
         "tracking_ms": track_ms,
         "tracks": len(tracker),
         "costmap_rebuild_ms": rebuild_ms,
+        "costmap_union_rebuild_ms": union_ms,
         "costmap_cells": int(static.occupied.size),
         "repeat": repeat,
     }
@@ -180,5 +186,6 @@ def run(quick: bool) -> dict:
           f"{cluster_plain_ms:.3f} ms   ratio x{out['wall_relief_cost_ratio']:.2f}")
     print(f"  tracking ({len(tracker)} tracks)           {track_ms:.3f} ms")
     print(f"  costmap rebuild (merge + EDT, only when the layer changed, "
-          f"{out['costmap_cells']} cells) {rebuild_ms:.3f} ms")
+          f"{out['costmap_cells']} cells) {rebuild_ms:.3f} ms; as the stack does it (the static "
+          f"field updated near the layer) {union_ms:.3f} ms")
     return out
