@@ -50,19 +50,6 @@ def _mm(X, Y):
 
 
 @njit(cache=True, nogil=True)
-def _mmt(X, Y):
-    """``X @ Y.T``."""
-    out = np.zeros((X.shape[0], Y.shape[0]))
-    for i in range(X.shape[0]):
-        for j in range(Y.shape[0]):
-            acc = 0.0
-            for k in range(X.shape[1]):
-                acc += X[i, k] * Y[j, k]
-            out[i, j] = acc
-    return out
-
-
-@njit(cache=True, nogil=True)
 def predicted(x, P, dt, Q):
     """``(F x, F P F^T + Q)`` of the constant-velocity model over ``dt`` (new arrays)."""
     xn = np.empty(4)
@@ -109,7 +96,7 @@ def _innovation(x, P, z, R, hdt):
     y[0] = z[0] - (x[0] + hdt * x[2])
     y[1] = z[1] - (x[1] + hdt * x[3])
     H = _h(hdt)
-    S = _mmt(_mm(H, P), H)
+    S = _mm(_mm(H, P), H.T)
     for i in range(2):
         for j in range(2):
             S[i, j] += R[i, j]
@@ -136,7 +123,7 @@ def _updated(x, P, z, R, hdt):
     """The Kalman update with ``z`` (Joseph form), new arrays."""
     y, S = _innovation(x, P, z, R, hdt)
     H = _h(hdt)
-    PHT = _mmt(P, H)                                                 # (4, 2)
+    PHT = _mm(P, H.T)                                                 # (4, 2)
     det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
     SI = np.empty((2, 2))
     SI[0, 0] = S[1, 1] / det
@@ -150,8 +137,8 @@ def _updated(x, P, z, R, hdt):
     IKH = -_mm(K, H)
     for i in range(4):
         IKH[i, i] += 1.0
-    A = _mmt(_mm(IKH, P), IKH)
-    B = _mmt(_mm(K, R), K)
+    A = _mm(_mm(IKH, P), IKH.T)
+    B = _mm(_mm(K, R), K.T)
     return xn, A + B
 
 
@@ -173,7 +160,7 @@ def _reversed(x, P, dt, frac, Q, speed_std):
     J = np.eye(4)
     J[0, 2] = J[1, 3] = a
     J[2, 2] = J[3, 3] = -1.0
-    Pn = _mmt(_mm(J, P), J) + Q
+    Pn = _mm(_mm(J, P), J.T) + Q
     Pn[2, 2] += speed_std * speed_std
     Pn[3, 3] += speed_std * speed_std
     xn = np.empty(4)
