@@ -49,6 +49,9 @@ KERNEL_MODULES: dict[str, str] = {
     "robotnav.control.fused": "robotnav.control.fused:warm_up",
     "robotnav.navigation._room_kernel": "robotnav.navigation._room_kernel:warm_up",
     "robotnav.navigation._path_kernels": "robotnav.navigation._path_kernels:warm_up",
+    "robotnav.perception._scan_kernels": "robotnav.perception._scan_kernels:warm_up",
+    "robotnav.perception._costmap_kernels": "robotnav.perception._costmap_kernels:warm_up",
+    "robotnav.perception._track_kernels": "robotnav.perception._track_kernels:warm_up",
 }
 MODE_ENV = "ROBOTNAV_KERNELS"  # "auto" (default), "jit", or "aot" (the extension or an error)
 _PACKAGE = pathlib.Path(__file__).resolve().parents[1]
@@ -59,6 +62,7 @@ class _Registry:
 
     def __init__(self) -> None:
         self.originals: dict[tuple[str, str], Callable] = {}
+        self.options: dict[tuple[str, str], dict] = {}  # njit's options beyond cache and nogil
         self.bound: dict[int, tuple[str, str]] = {}  # id(what a module holds) -> (module, name)
         self.jit: dict[tuple[str, str], Any] = {}
         self.extension: Any = None
@@ -162,11 +166,15 @@ def using_extension() -> bool:
     return _REG.extension is not None and not _REG.demoted
 
 
-def kernel(fn: Callable) -> Any:
-    """Decorate a kernel: the extension's compiled function (behind its argument check) when
-    there is one, else numba's ``njit(cache=True, nogil=True)``."""
+def kernel(fn: Callable | None = None, **options: Any) -> Any:
+    """Decorate a kernel (``@kernel``, or ``@kernel(inline="always")`` with more of njit's options):
+    the extension's compiled function (behind its argument check) when there is one, else
+    numba's ``njit(cache=True, nogil=True, **options)``."""
+    if fn is None:
+        return lambda f: kernel(f, **options)
     key = (fn.__module__, fn.__name__)
     _REG.originals[key] = fn
+    _REG.options[key] = options
     if using_extension():
         entry = _REG.manifest.get(export_name(*key))  # [[exported name, argument types], ...]
         bound: Any = (_Checked(key, [(getattr(_REG.extension, e), specs) for e, specs in entry]) if entry
@@ -181,7 +189,7 @@ def _jit(key: tuple[str, str]) -> Any:
     if key not in _REG.jit:
         from numba import njit
 
-        _REG.jit[key] = njit(cache=True, nogil=True)(_REG.originals[key])
+        _REG.jit[key] = njit(cache=True, nogil=True, **_REG.options[key])(_REG.originals[key])
     return _REG.jit[key]
 
 

@@ -26,6 +26,8 @@ import numpy as np
 
 from robotnav.core.types import Pose2D
 from robotnav.maps.grid import OccupancyGrid
+from robotnav.perception import _costmap_kernels
+from robotnav.perception import _scan_kernels as _kernels
 from robotnav.perception.params import PerceptionParams
 
 
@@ -88,61 +90,23 @@ class LocalLayer:
         pts = self.to_grid(points_map)
         sensor = self.to_grid(np.asarray(sensor_map, dtype=float).reshape(1, 2))[0]
         self.recenter(sensor)
-        n = self.n
-        L = self.log_odds.reshape(-1)  # a view
+        decay = 1.0
         if p.unseen_decay_s > 0 and self._stamp is not None and t > self._stamp:
-            L *= math.exp(-(t - self._stamp) / p.unseen_decay_s)
+            decay = math.exp(-(t - self._stamp) / p.unseen_decay_s)
         self._stamp = t
-
-        hit = np.zeros(0, dtype=np.intp)
-        if mark.any():
-            ij = np.floor(pts[mark] / self.resolution).astype(np.intp) - self.g0
-            ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < n) & (ij[:, 1] < n)
-            hit = np.unique(ij[ok, 1] * n + ij[ok, 0])
-        # free space is the default: only cells holding obstacle evidence need clearing
-        cand = np.flatnonzero(L > 0.0)
-        if cand.size:
-            if hit.size:
-                hit_mask = np.zeros(L.size, dtype=bool)
-                hit_mask[hit] = True
-                cand = cand[~hit_mask[cand]]
-            cleared = cand[self._free_cells(cand, pts, sensor, angle_increment)]
-            L[cleared] = np.maximum(L[cleared] - p.miss_log_odds, 0.0)
-        if hit.size:
-            L[hit] = np.minimum(L[hit] + p.hit_log_odds, p.max_log_odds)
-        occ = self.log_odds > p.occupied_log_odds
-        if not np.array_equal(occ, self._occ):
-            self.version += 1
-        self._occ = occ
-
-    def _free_cells(self, cells: np.ndarray, pts: np.ndarray, sensor: np.ndarray,
-                    angle_increment: float) -> np.ndarray:
-        """Which of the flat ``cells`` lie on a beam short of its endpoint (vectorised)."""
-        if pts.shape[0] == 0:
-            return np.zeros(cells.shape, dtype=bool)
         rel = pts - sensor
         ba = np.arctan2(rel[:, 1], rel[:, 0])
         br = np.hypot(rel[:, 0], rel[:, 1])
-        order = np.argsort(ba)
-        ba, br = ba[order], br[order]
-        # bearings padded by one beam each side so every cell has a neighbour below and above
-        A = np.concatenate(([ba[-1] - 2 * math.pi], ba, [ba[0] + 2 * math.pi]))
-        R = np.concatenate(([br[-1]], br, [br[0]]))
-        ox, oy = self.corner - sensor
-        iy, ix = np.divmod(cells, self.n)
-        cx = (ix + 0.5) * self.resolution + ox
-        cy = (iy + 0.5) * self.resolution + oy
-        ca = np.arctan2(cy, cx)
-        cr = np.hypot(cx, cy)
-        k = np.searchsorted(A, ca)
-        np.clip(k, 1, A.size - 1, out=k)
-        d_lo = ca - A[k - 1]
-        d_hi = A[k] - ca
-        lo = d_lo < d_hi
-        rng = np.where(lo, R[k - 1], R[k])
-        gap = np.where(lo, d_lo, d_hi)
-        max_gap = max(math.radians(self.params.max_beam_gap_deg), 0.75 * angle_increment)
-        return (gap <= max_gap) & (cr < rng - self.params.clear_margin_m)
+        max_gap = max(math.radians(p.max_beam_gap_deg), 0.75 * angle_increment)
+        occ, changed = _kernels.layer_update(
+            self.log_odds.reshape(-1), self._occ.reshape(-1), self.n, self.resolution, int(self.g0[0]),
+            int(self.g0[1]), decay, np.ascontiguousarray(pts, dtype=float),
+            np.ascontiguousarray(mark, dtype=bool), float(sensor[0]), float(sensor[1]), ba, br,
+            np.argsort(ba), max_gap, p.clear_margin_m, p.hit_log_odds, p.miss_log_odds, p.max_log_odds,
+            p.occupied_log_odds)
+        if changed:
+            self.version += 1
+        self._occ = occ.reshape(self.n, self.n)
 
     # queries ---------------------------------------------------------------------------------
     def occupied(self) -> np.ndarray:
@@ -171,28 +135,9 @@ class LocalLayer:
         ``grid`` must share the layer's frame (the static map). A grid cell is covered if any of
         its ``k x k`` sub-samples (``k = ceil(grid res / layer res)``) falls in an obstacle cell.
         """
-        out = np.zeros(grid.shape, dtype=bool)
         if not self._occ.any():
-            return out
-        sres, res, n = grid.resolution, self.resolution, self.n
+            return np.zeros(grid.shape, dtype=bool)
         x0, y0 = self.corner
         ny, nx = grid.shape
-        ix_lo, ix_hi = max(0, int(math.floor(x0 / sres))), min(nx, int(math.ceil((x0 + n * res) / sres)))
-        iy_lo, iy_hi = max(0, int(math.floor(y0 / sres))), min(ny, int(math.ceil((y0 + n * res) / sres)))
-        if ix_lo >= ix_hi or iy_lo >= iy_hi:
-            return out
-        k = max(1, int(math.ceil(sres / res - 1e-9)))
-        sub = (np.arange(k) + 0.5) / k
-        xs = ((np.arange(ix_lo, ix_hi)[:, None] + sub[None, :]) * sres).ravel()
-        ys = ((np.arange(iy_lo, iy_hi)[:, None] + sub[None, :]) * sres).ravel()
-        jx = np.floor(xs / res + 1e-9).astype(np.intp) - self.g0[0]
-        jy = np.floor(ys / res + 1e-9).astype(np.intp) - self.g0[1]
-        okx, oky = (jx >= 0) & (jx < n), (jy >= 0) & (jy < n)
-        padded = np.zeros((n + 1, n + 1), dtype=bool)
-        padded[:n, :n] = self._occ
-        jx = np.where(okx, jx, n)
-        jy = np.where(oky, jy, n)
-        samples = padded[jy[:, None], jx[None, :]]  # [sub-row, sub-col]
-        h, w = iy_hi - iy_lo, ix_hi - ix_lo
-        out[iy_lo:iy_hi, ix_lo:ix_hi] = samples.reshape(h, k, w, k).any(axis=(1, 3))
-        return out
+        return _costmap_kernels.overlay(self._occ, int(self.g0[0]), int(self.g0[1]), self.resolution,
+                                        float(grid.resolution), float(x0), float(y0), ny, nx)

@@ -27,13 +27,14 @@ import numpy as np
 
 from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import DistanceField, OccupancyGrid
-from robotnav.perception import explain
+from robotnav.perception import _costmap_kernels, _scan_kernels, explain
+from robotnav.perception._scan_kernels import distance_at
 from robotnav.perception.clusters import Cluster, find_clusters
 from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.scan_points import BeamTrig, scan_to_points
 from robotnav.perception.tracking import Track, Tracker
-from robotnav.perception.union_field import with_union_distance
+from robotnav.perception.union_field import with_extra_cells
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -56,7 +57,10 @@ class Perception:
         self.footprint_radius_m = float(footprint_radius_m)
         self.pose_at = pose_at
         self._static_field = static_grid.distance
+        self._static_max = float(self._static_field.values.max())
         self._beam_trig = BeamTrig()
+        _scan_kernels.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
+        _costmap_kernels.warm_up()
         self.layer = LocalLayer(params, static_grid.origin)
         self.tracker = Tracker(params)
         self._costmap = static_grid
@@ -70,7 +74,7 @@ class Perception:
         p = self.params
         sp = scan_to_points(scan, pose, twist, self.pose_at, self._beam_trig)
         pb, pm, r = sp.points_base, sp.points_map, sp.ranges
-        d_map = self._static_field.distance_at(pm)
+        d_map = distance_at(self._static_field, pm)
         real = np.hypot(pb[:, 0], pb[:, 1]) > self.footprint_radius_m
         mark = real & (d_map > p.layer_ignore_within_m + p.layer_ignore_per_m * r)
         self.layer.update(sp.t_ref, pm, mark, sp.sensor_map, sp.angle_increment)
@@ -102,12 +106,14 @@ class Perception:
         whole-map distance transform."""
         if self._costmap_version != self.layer.version:
             self._costmap_version = self.layer.version
-            occ = self.static_grid.occupied | self.layer.overlay(self.static_grid)
-            if not np.array_equal(occ, self._costmap.occupied):
-                if np.array_equal(occ, self.static_grid.occupied):
-                    self._costmap = self.static_grid
+            static = self.static_grid
+            occ, differs, added, extra, *box = _costmap_kernels.union_cells(
+                static.occupied, self.layer.overlay(static), static.blocked, self._costmap.occupied)
+            if differs:
+                if not added:
+                    self._costmap = static
                 else:  # its clearance field from the static one, updated near the layer only
-                    self._costmap = with_union_distance(self.static_grid, occ)
+                    self._costmap = with_extra_cells(static, occ, extra, tuple(box), self._static_max)
                 self._counters["costmap_rebuilds"] += 1
         return self._costmap
 
