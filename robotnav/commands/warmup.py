@@ -63,7 +63,7 @@ def _build() -> int:
     from robotnav.core.compiled_build import build_in_child
 
     path = compiled.extension_path()
-    if path.exists() and path.with_suffix(".json").exists():
+    if path.exists():
         print(f"compiled kernels up to date: {path}")
         return 0
     t0 = time.perf_counter()

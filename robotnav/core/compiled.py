@@ -65,7 +65,7 @@ class _Registry:
         self.options: dict[tuple[str, str], dict] = {}  # njit's options beyond cache and nogil
         self.bound: dict[int, tuple[str, str]] = {}  # id(what a module holds) -> (module, name)
         self.jit: dict[tuple[str, str], Any] = {}
-        self.extension: Any = None
+        self.extension: list | None = None  # the build's extension modules
         self.manifest: dict[str, list] = {}
         self.loaded = False
         self.demoted = False
@@ -75,9 +75,9 @@ _REG = _Registry()  # one per process, as numba's own dispatchers are
 
 
 def digest() -> str:
-    """A digest of the kernels' sources and of what their machine code depends on."""
+    """A digest of the kernels' sources, of the build's and of what their machine code depends on."""
     h = hashlib.sha256()
-    for name in sorted(KERNEL_MODULES) + [__name__]:
+    for name in sorted(KERNEL_MODULES) + [__name__ + "_build"]:  # the kernels and how they are built
         h.update(name.encode() + b"\0" + _source_path(name).read_bytes() + b"\0")
     import numpy
 
@@ -114,12 +114,20 @@ def cache_dir() -> pathlib.Path:
     return pathlib.Path(configured) if configured else _PACKAGE / "__pycache__"
 
 
-def extension_name(d: str | None = None) -> str:
-    return f"robotnav_kernels_{d or digest()}"
+def extension_name(d: str | None = None, part: int | None = None) -> str:
+    """The name of the build for these sources; with ``part``, of its ``part``-th extension."""
+    base = f"robotnav_kernels_{d or digest()}"
+    return base if part is None else f"{base}_{part}"
 
 
 def extension_path(d: str | None = None) -> pathlib.Path:
-    return cache_dir() / (extension_name(d) + (sysconfig.get_config_var("EXT_SUFFIX") or ".so"))
+    """The build's manifest: which kernels each of its extensions holds, for which argument types
+    (written last: a build is complete when it is there)."""
+    return cache_dir() / (extension_name(d) + ".json")
+
+
+def part_path(d: str, part: int) -> pathlib.Path:
+    return cache_dir() / (extension_name(d, part) + (sysconfig.get_config_var("EXT_SUFFIX") or ".so"))
 
 
 def export_name(module: str, name: str) -> str:
@@ -145,19 +153,24 @@ def _load() -> None:
         if m == "aot":
             raise RuntimeError(f"{MODE_ENV}=aot: no compiled kernels at {path} (run robotnav warmup)")
         return
+    d = digest()
     try:
-        manifest = json.loads(path.with_suffix(".json").read_text())
-        loader = importlib.machinery.ExtensionFileLoader(extension_name(), str(path))
-        spec = importlib.util.spec_from_loader(extension_name(), loader)
-        assert spec is not None
-        ext = importlib.util.module_from_spec(spec)
-        loader.exec_module(ext)
-    except (OSError, ImportError, ValueError, AssertionError) as e:
+        manifest = json.loads(path.read_text())
+        parts = []
+        for k in range(int(manifest["parts"])):
+            name, where = extension_name(d, k), str(part_path(d, k))
+            loader = importlib.machinery.ExtensionFileLoader(name, where)
+            spec = importlib.util.spec_from_loader(name, loader)
+            assert spec is not None
+            ext = importlib.util.module_from_spec(spec)
+            loader.exec_module(ext)
+            parts.append(ext)
+    except (OSError, ImportError, ValueError, KeyError, AssertionError) as e:
         if m == "aot":
             raise
         log.warning("compiled kernels at %s unusable (%s): compiling them just in time", path, e)
         return
-    _REG.extension, _REG.manifest = ext, manifest
+    _REG.extension, _REG.manifest = parts, manifest["kernels"]
 
 
 def using_extension() -> bool:
@@ -176,8 +189,9 @@ def kernel(fn: Callable | None = None, **options: Any) -> Any:
     _REG.originals[key] = fn
     _REG.options[key] = options
     if using_extension():
-        entry = _REG.manifest.get(export_name(*key))  # [[exported name, argument types], ...]
-        bound: Any = (_Checked(key, [(getattr(_REG.extension, e), specs) for e, specs in entry]) if entry
+        parts = _REG.extension or []
+        entry = _REG.manifest.get(export_name(*key))  # [[part, exported name, argument types], ...]
+        bound: Any = (_Checked(key, [(getattr(parts[k], e), specs) for k, e, specs in entry]) if entry
                       else _Unbuilt(key))
     else:
         bound = _jit(key)

@@ -64,11 +64,26 @@ def collect(progress: Callable[[str], None] = lambda s: None) -> dict[tuple[str,
         mod_name, _, fn_name = target.partition(":")
         t0 = time.perf_counter()
         getattr(importlib.import_module(mod_name), fn_name)()
-        progress(f"  {module:34s} {time.perf_counter() - t0:7.2f} s (just in time)")
+        progress(f"  {module:38s} {time.perf_counter() - t0:7.2f} s (just in time)")
+    t0 = time.perf_counter()
+    _mission()
+    progress(f"  {'a simulated mission (lab_dynamic)':38s} {time.perf_counter() - t0:7.2f} s (just in time)")
     out: dict[tuple[str, str], list] = {}
     for key, dispatcher in compiled._REG.jit.items():
         out[key] = [cres.signature for cres in dispatcher.overloads.values()]
     return out
+
+
+def _mission() -> None:
+    """A short simulated mission with people: the types the stack really calls each kernel with
+    (a warm-up that misses a kernel or a type would leave it to the JIT at run time)."""
+    import contextlib
+    import io
+
+    from robotnav.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()):  # the build's own output is its progress lines
+        main(["--log-level", "error", "sim", "lab_dynamic", "--seed", "1"])
 
 
 def build(progress: Callable[[str], None] = lambda s: print(s, file=sys.stderr)) -> pathlib.Path:
@@ -86,35 +101,42 @@ def build(progress: Callable[[str], None] = lambda s: print(s, file=sys.stderr))
     digest = compiled.digest()
     target = compiled.extension_path(digest)
     target.parent.mkdir(parents=True, exist_ok=True)
-    manifest: dict[str, list] = {}
+    kernels: dict[str, list] = {}
+    modules = sorted({module for (module, _), sigs in signatures.items() if sigs})
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
-        cc = CC(compiled.extension_name(digest))
-        cc.output_dir = tmp
-        cc.target_cpu = "host"  # as the JIT does: this machine's instruction set (the digest names it)
-        cc.verbose = False
-        for (module, name), sigs in sorted(signatures.items()):
-            variants: list[list] = []
-            seen: list = []
-            for sig in sigs:
-                specs = [_spec(t) for t in sig.args]
-                if any(s is None for s in specs) or specs in seen:  # read-only twins collapse
+        # one extension per kernel module: pycc typing several modules' kernels in one library
+        # failed on a literal constant that each module's own build types fine
+        for part, module in enumerate(modules):
+            cc = CC(compiled.extension_name(digest, part))
+            cc.output_dir = tmp
+            cc.target_cpu = "host"  # as the JIT does: this machine's instruction set (the digest names it)
+            cc.verbose = False
+            for (mod, name), sigs in sorted(signatures.items()):
+                if mod != module:
                     continue
-                seen.append(specs)
-                export = f"{compiled.export_name(module, name)}__{len(variants)}"
-                cc.export(export, sig)(compiled._REG.originals[(module, name)])
-                variants.append([export, specs])
-            if variants:
-                manifest[compiled.export_name(module, name)] = variants
-        t0 = time.perf_counter()
-        cc.compile()
-        progress(f"  ahead-of-time extension: {len(manifest)} kernels in {time.perf_counter() - t0:.1f} s")
-        built = pathlib.Path(tmp) / target.name
-        meta = target.with_suffix(".json")
-        tmp_meta = pathlib.Path(tmp) / meta.name
-        tmp_meta.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-        os.replace(tmp_meta, meta)
-        os.replace(built, target)
+                variants: list[list] = []
+                seen: list = []
+                for sig in sigs:
+                    specs = [_spec(t) for t in sig.args]
+                    if any(s is None for s in specs) or specs in seen:  # read-only twins collapse
+                        continue
+                    seen.append(specs)
+                    export = f"{name}__{len(variants)}"
+                    cc.export(export, sig)(compiled._REG.originals[(mod, name)])
+                    variants.append([part, export, specs])
+                if variants:
+                    kernels[compiled.export_name(mod, name)] = variants
+            cc.compile()
+        progress(f"  ahead-of-time extensions: {len(kernels)} kernels of {len(modules)} modules in "
+                 f"{time.perf_counter() - t0:.1f} s")
+        for part in range(len(modules)):
+            built = compiled.part_path(digest, part)
+            os.replace(pathlib.Path(tmp) / built.name, built)
+        tmp_meta = pathlib.Path(tmp) / target.name
+        tmp_meta.write_text(json.dumps({"parts": len(modules), "kernels": kernels}, indent=1, sort_keys=True))
+        os.replace(tmp_meta, target)  # last: the build is complete
     for old in target.parent.glob("robotnav_kernels_*"):  # builds of earlier sources
-        if not old.name.startswith(target.name.split(".")[0] + "."):
+        if not old.name.startswith(compiled.extension_name(digest)):
             old.unlink(missing_ok=True)
     return target

@@ -159,10 +159,10 @@ def clusters(points, unexplained, sx, sy, angle_increment, link_m, min_points, d
     cy = np.full(n, -1, dtype=np.int64)
     mx, my = 0, 0
     for i in range(n):
-        x, y = points[i, 0], points[i, 1]
-        if x >= lox and y >= loy and x <= hix and y <= hiy:
-            cx[i] = int(math.floor((x - lox) / cell))
-            cy[i] = int(math.floor((y - loy) / cell))
+        qx, qy = points[i, 0], points[i, 1]  # not x, y: the loops below index with those (pycc types
+        if qx >= lox and qy >= loy and qx <= hix and qy <= hiy:  # a name once, JIT per definition)
+            cx[i] = int(math.floor((qx - lox) / cell))
+            cy[i] = int(math.floor((qy - loy) / cell))
             mx, my = max(mx, cx[i]), max(my, cy[i])
     raster = np.zeros((my + 2, mx + 2), dtype=np.bool_)
     for i in range(n):

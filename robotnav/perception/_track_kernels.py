@@ -361,6 +361,7 @@ def warm_up() -> None:
     x, P = np.zeros(4), np.eye(4)
     Q = np.eye(4) * 1e-3
     predict(x, P, 0.1, Q)
+    predicted(x, P, 0.1, Q)  # the tracker's re-filtering calls it too
     w = 3
     rs, rz, rw = np.zeros((w, N_SCALARS)), np.zeros((w, 2)), np.zeros((w, 2))
     rR, rx0, rP0, rQ = np.zeros((w, 2, 2)), np.zeros((w, 4)), np.zeros((w, 4, 4)), np.zeros((w, 4, 4))
