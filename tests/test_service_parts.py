@@ -425,7 +425,9 @@ def test_status_watch_repeats_until_ctrl_c(tmp_path):
     try:
         lines = [json.loads(p.stdout.readline()) for _ in range(3)]  # it keeps asking
         p.send_signal(signal.SIGINT)
-        assert p.wait(timeout=30) == 0
+        # read what it printed meanwhile: a full pipe would hold its exit (seen once in CI)
+        _, err = p.communicate(timeout=30)
+        assert p.returncode == 0, err
     finally:
         if p.poll() is None:
             p.kill()
