@@ -421,12 +421,14 @@ def test_status_watch_repeats_until_ctrl_c(tmp_path):
     srv.start()
     p = subprocess.Popen([sys.executable, "-c", "import sys; from robotnav.cli import main; sys.exit(main(sys.argv[1:]))",
                           "status", "--watch", "--interval", "0.1", "--json", "--socket", str(srv.path)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # Ctrl-C as a terminal delivers it: a suite run in the background of a
+                         # shell inherits SIGINT ignored, and so would this child (seen as a hang)
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         lines = [json.loads(p.stdout.readline()) for _ in range(3)]  # it keeps asking
         p.send_signal(signal.SIGINT)
-        # read what it printed meanwhile: a full pipe would hold its exit (seen once in CI)
-        _, err = p.communicate(timeout=30)
+        _, err = p.communicate(timeout=30)  # what it printed meanwhile is read: no full pipe
         assert p.returncode == 0, err
     finally:
         if p.poll() is None:
