@@ -26,7 +26,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def extension() -> pathlib.Path:
     path = compiled.extension_path()
     if not path.exists():
-        from robotnav.core.compiled_build import build_in_child
+        from robotnav.commands._kernel_build import build_in_child
 
         try:
             path, _ = build_in_child()

@@ -59,8 +59,8 @@ def run(args) -> int:
 
 
 def _build() -> int:
+    from robotnav.commands._kernel_build import build_in_child
     from robotnav.core import compiled
-    from robotnav.core.compiled_build import build_in_child
 
     path = compiled.extension_path()
     if path.exists():

@@ -53,6 +53,7 @@ KERNEL_MODULES: dict[str, str] = {
     "robotnav.perception._costmap_kernels": "robotnav.perception._costmap_kernels:warm_up",
     "robotnav.perception._track_kernels": "robotnav.perception._track_kernels:warm_up",
 }
+BUILD_MODULE = "robotnav.commands._kernel_build"  # the build (an application: it runs a mission)
 MODE_ENV = "ROBOTNAV_KERNELS"  # "auto" (default), "jit", or "aot" (the extension or an error)
 _PACKAGE = pathlib.Path(__file__).resolve().parents[1]
 
@@ -77,7 +78,7 @@ _REG = _Registry()  # one per process, as numba's own dispatchers are
 def digest() -> str:
     """A digest of the kernels' sources, of the build's and of what their machine code depends on."""
     h = hashlib.sha256()
-    for name in sorted(KERNEL_MODULES) + [__name__ + "_build"]:  # the kernels and how they are built
+    for name in sorted(KERNEL_MODULES) + [BUILD_MODULE]:  # the kernels and how they are built
         h.update(name.encode() + b"\0" + _source_path(name).read_bytes() + b"\0")
     import numpy
 

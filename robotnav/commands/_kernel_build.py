@@ -28,7 +28,7 @@ def build_in_child(timeout_s: float = 1800.0) -> tuple[pathlib.Path, str]:
     """Build in a fresh interpreter (its kernels JIT whatever this process uses): the extension's
     path and the build's progress lines. RuntimeError (one line: the build's last) if it fails."""
     env = dict(os.environ, **{compiled.MODE_ENV: "jit"})
-    code = "from robotnav.core.compiled_build import build; print(build(progress=print))"
+    code = "from robotnav.commands._kernel_build import build; print(build(progress=print))"
     try:
         proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                               timeout=timeout_s)
