@@ -8,7 +8,7 @@ import re
 import subprocess
 import sys
 
-from robotnav.commands.warmup import KERNELS
+from robotnav.core.compiled import KERNEL_MODULES as KERNELS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

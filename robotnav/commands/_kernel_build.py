@@ -11,7 +11,6 @@ name and renamed into place, so a process starting meanwhile finds the old state
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import pathlib
@@ -60,11 +59,7 @@ def collect(progress: Callable[[str], None] = lambda s: None) -> dict[tuple[str,
     """Run every warm-up; the signatures (with return types) each kernel was compiled for."""
     if compiled.using_extension():
         raise RuntimeError("collect() needs the JIT kernels (ROBOTNAV_KERNELS=jit)")
-    for module, target in compiled.KERNEL_MODULES.items():
-        mod_name, _, fn_name = target.partition(":")
-        t0 = time.perf_counter()
-        getattr(importlib.import_module(mod_name), fn_name)()
-        progress(f"  {module:38s} {time.perf_counter() - t0:7.2f} s (just in time)")
+    compiled.warm_up_all(lambda module, dt: progress(f"  {module:38s} {dt:7.2f} s (just in time)"))
     t0 = time.perf_counter()
     _mission()
     progress(f"  {'a simulated mission (lab_dynamic)':38s} {time.perf_counter() - t0:7.2f} s (just in time)")

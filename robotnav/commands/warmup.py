@@ -17,8 +17,7 @@ from __future__ import annotations
 import os
 import time
 
-from robotnav.core.compiled import KERNEL_MODULES as KERNELS  # module -> its warm_up
-from robotnav.core.compiled import MODE_ENV
+from robotnav.core.compiled import MODE_ENV, warm_up_all
 
 
 def add_parser(sub):
@@ -31,8 +30,6 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    import importlib
-
     if args.cache_dir:
         os.environ["NUMBA_CACHE_DIR"] = args.cache_dir  # read by numba when it is first imported
     where = os.environ.get("NUMBA_CACHE_DIR") or "__pycache__ beside the sources"
@@ -40,20 +37,7 @@ def run(args) -> int:
     if not args.jit_only:
         return _build()
     os.environ[MODE_ENV] = "jit"  # read when the first kernel module is imported
-    total = 0.0
-    for module_name, target in KERNELS.items():
-        mod_name, _, fn_name = target.partition(":")
-        try:
-            fn = getattr(importlib.import_module(mod_name), fn_name)
-        except ModuleNotFoundError as e:
-            if e.name == mod_name:
-                continue  # kernel module not in this build
-            raise
-        t0 = time.perf_counter()
-        fn()
-        dt = time.perf_counter() - t0
-        total += dt
-        print(f"  {module_name:34s} {dt:7.2f} s")
+    total = warm_up_all(lambda module, dt: print(f"  {module:38s} {dt:7.2f} s"))
     print(f"warm: {total:.2f} s in all")
     return 0
 

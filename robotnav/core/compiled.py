@@ -135,6 +135,29 @@ def export_name(module: str, name: str) -> str:
     return f"{module.replace('.', '_')}__{name}"
 
 
+def warm_up_all(done: Callable[[str, float], None] = lambda module, seconds: None) -> float:
+    """Run every kernel module's ``warm_up()`` (compiles, loads from the cache, or touches the
+    extension); ``done(module, seconds)`` after each. A kernel module missing from this install is
+    skipped. Returns the seconds in all."""
+    import time
+
+    total = 0.0
+    for module, target in KERNEL_MODULES.items():
+        mod_name, _, fn_name = target.partition(":")
+        try:
+            fn = getattr(importlib.import_module(mod_name), fn_name)
+        except ModuleNotFoundError as e:
+            if e.name == mod_name:
+                continue
+            raise
+        t0 = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t0
+        total += dt
+        done(module, dt)
+    return total
+
+
 def mode() -> str:
     m = os.environ.get(MODE_ENV, "auto") or "auto"
     if m not in ("auto", "jit", "aot"):

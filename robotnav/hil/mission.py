@@ -255,13 +255,9 @@ def _warm_up() -> None:
     """Load (or compile) every numba kernel before any device opens: it holds the interpreter for
     seconds, starving the drivers' threads (on the robot ``robotnav warmup`` runs before the
     service opens its drivers, for the same reason)."""
-    import importlib
+    from robotnav.core.compiled import warm_up_all
 
-    from robotnav.commands.warmup import KERNELS
-
-    for target in KERNELS.values():
-        mod_name, _, fn_name = target.partition(":")
-        getattr(importlib.import_module(mod_name), fn_name)()
+    warm_up_all()
 
 
 def _with_can_interface(cfg, interface: str):
