@@ -418,3 +418,38 @@ def gate(X, P, Z, dt, R, gate_chi2, gate_max_m):
     d2 = np.einsum("tci,tcij,tcj->tc", y, np.linalg.inv(S), y)
     feasible = (d2 <= gate_chi2) & (np.hypot(y[..., 0], y[..., 1]) <= gate_max_m)
     return d2, feasible
+
+
+# moving or static (robotnav.perception.tracking.Tracker._classify) ------------------------------
+def classify(hist, x, t, moving, confirmed, p, clipped_factor=2.0):
+    """``Tracker._classify`` as it was, on a list of (time, position, clipped, radius) updates:
+    whether the track is moving now."""
+    if len(hist) < 2:
+        return moving
+    xy = x[:2]
+    ages = t - np.array([h[0] for h in hist])
+    dist = np.hypot(*(xy - np.array([h[1] for h in hist])).T)
+    radii = np.array([h[3] for h in hist])
+    r_max = float(radii.max())
+    extent = p.moving_min_displacement_per_radius * r_max + (r_max - radii)
+    need = np.maximum(np.maximum(p.moving_min_displacement_m, extent), p.moving_speed_mps * ages)
+    if not moving:
+        need = need * np.where([h[2] or hist[-1][2] for h in hist], clipped_factor, 1.0)
+    k = int(np.argmax(dist / need))
+    moved, need_k = float(dist[k]), float(need[k])
+    speed = float(np.hypot(x[2], x[3]))
+    if moving:
+        return moved >= 0.5 * need_k or speed >= p.moving_speed_mps
+    if confirmed and speed > p.moving_speed_mps:
+        return moved >= need_k
+    return moving
+
+
+def meas_cov(c, p):
+    """``tracking._meas_cov`` as it was (numpy outer products)."""
+    R = np.eye(2) * (p.measurement_std_m + p.measurement_std_per_m * c.range_m) ** 2
+    if c.clipped and c.los is not None and p.clipped_extra_std_m > 0:
+        u = np.asarray(c.los, dtype=float)
+        n = np.array([-u[1], u[0]])
+        R += p.clipped_extra_std_m ** 2 * np.outer(n, n) + p.clipped_extra_radial_std_m ** 2 * np.outer(u, u)
+    return R

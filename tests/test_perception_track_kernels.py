@@ -131,3 +131,65 @@ def test_a_reversal_is_found_from_the_first_scan_that_shows_it():
             (track,) = tracker.tracks()
             assert track.velocity[0] < -0.5 and math.isclose(track.position[0], pos[0], abs_tol=0.1)
     assert tracker.counters["reversals"] >= 1
+
+
+def _updates(seed):
+    """A random track's updates (time, state, clipped, radius): a walker who stops, starts and
+    turns, with jitter, clipped views and radii that change."""
+    rng = np.random.default_rng(seed)
+    pos, vel = rng.uniform(-3, 3, 2), rng.normal(0, 0.6, 2)
+    for i in range(120):
+        if rng.random() < 0.05:
+            vel = rng.normal(0, 0.6, 2) * rng.integers(0, 2)
+        pos = pos + 0.1 * vel + rng.normal(0, 0.03, 2)
+        x = np.array([pos[0], pos[1], vel[0] + rng.normal(0, 0.05), vel[1] + rng.normal(0, 0.05)])
+        yield 0.1 * i + rng.uniform(-0.01, 0.01), x, bool(rng.random() < 0.2), float(rng.uniform(0.1, 0.4))
+
+
+def _classified(seed):
+    """(reference, kernel) decisions after each update of ``_updates(seed)``: the numpy rule on
+    the list of updates, the compiled one through the tracker's ring of arrays (small, so it
+    fills, compacts and grows), both windows pruned as the tracker prunes them."""
+    from robotnav.perception.tracking import _CLIPPED_MOVE_FACTOR, _History
+
+    p = PerceptionParams()
+    hist, ring = collections.deque(), _History(capacity=4)
+    moving_ref = moving = False
+    out = []
+    for i, (t, x, clipped, radius) in enumerate(_updates(seed)):
+        hist.append((t, x[:2].copy(), clipped, radius))
+        while len(hist) > 2 and t - hist[1][0] >= p.moving_window_s:
+            hist.popleft()
+        ring.append(t, float(x[0]), float(x[1]), clipped, radius)
+        ring.prune(t, p.moving_window_s)
+        assert len(ring) == len(hist) and len(ring.t) <= 32  # pruned rows reclaimed, not grown per update
+        moving_ref = ref.classify(list(hist), x, t, moving_ref, i >= 2, p, _CLIPPED_MOVE_FACTOR)
+        moving = bool(k.classify(ring.t, ring.x, ring.y, ring.clip, ring.r, ring.lo, ring.hi, x, t,
+                                 moving, i >= 2, p.moving_min_displacement_m,
+                                 p.moving_min_displacement_per_radius, p.moving_speed_mps,
+                                 _CLIPPED_MOVE_FACTOR))
+        out.append((moving_ref, moving))
+    return out
+
+
+def test_classify_is_the_numpy_rule_bit_for_bit():
+    """Moving or static after every update of eight random tracks: the compiled rule decides as
+    the numpy one, and the histories reach both classes (so the comparison means something)."""
+    decisions = [d for seed in range(8) for d in _classified(seed)]
+    assert [kern for _, kern in decisions] == [want for want, _ in decisions]
+    assert {want for want, _ in decisions} == {True, False}
+
+
+@pytest.mark.parametrize("clipped", [False, True])
+def test_measurement_covariance_is_the_numpy_formulation_bit_for_bit(clipped):
+    from robotnav.perception.clusters import Cluster
+    from robotnav.perception.tracking import _meas_cov
+
+    rng = np.random.default_rng(3)
+    p = PerceptionParams()
+    for _ in range(50):
+        a = rng.uniform(-math.pi, math.pi)
+        c = Cluster(centre=rng.uniform(-3, 3, 2), radius=0.2, count=8, centroid=np.zeros(2), dt=-0.05,
+                    range_m=float(rng.uniform(0.2, 8.0)), los=np.array([math.cos(a), math.sin(a)]),
+                    clipped=clipped)
+        assert np.array_equal(_meas_cov(c, p), ref.meas_cov(c, p))

@@ -9,7 +9,9 @@ development machine. Each kernel here does the same maths in plain loops in one 
 - :func:`measure`: a track's update with one cluster, deciding whether it maneuvered (the
   hypotheses of the tracking module's doc), then the Kalman update and the record of it kept in
   the track's window of recent updates (arrays of :class:`robotnav.perception.tracking._Window`);
-- :func:`gate`: Mahalanobis distances of clusters from tracks and which pairs pass the gate.
+- :func:`gate`: Mahalanobis distances of clusters from tracks and which pairs pass the gate;
+- :func:`classify`: whether a track is moving, from the positions of its recent updates (the
+  rule of the tracking module's doc; the same arithmetic as its numpy formulation, bit for bit).
 
 The sums run in a different order from BLAS and a 2 x 2 inverse is written out, so results agree
 with the numpy formulation (``tests/test_perception_track_kernels.py`` keeps one) to rounding
@@ -356,6 +358,42 @@ def gate(X, P, Z, dt, R, gate_chi2, gate_max_m):
     return d2, ok
 
 
+@kernel
+def classify(ht, hx, hy, hclip, hr, lo, hi, x, t, moving, confirmed, min_disp_m, disp_per_radius,
+             speed_mps, clipped_factor):
+    """Whether a track at ``x`` (time ``t``) is moving, from the rows ``lo:hi`` of its update
+    history (time, filtered position, clipped 1/0, radius); ``moving`` is what it was.
+
+    The farthest a history position lies, against what that position's age needs (at least
+    ``min_disp_m``, a multiple of the largest radius seen plus how much the radius grew since, and
+    ``speed_mps`` times the age; ``clipped_factor`` times that to become moving from or to a
+    clipped view); the first of the largest ratios decides, as ``np.argmax`` picks it."""
+    if hi - lo < 2:
+        return moving
+    r_max = hr[lo]
+    for i in range(lo + 1, hi):
+        if hr[i] > r_max:
+            r_max = hr[i]
+    last_clipped = hclip[hi - 1] != 0.0
+    k = -1
+    best = 0.0
+    moved = need_k = 0.0
+    for i in range(lo, hi):
+        d = np.hypot(x[0] - hx[i], x[1] - hy[i])
+        need = max(max(min_disp_m, disp_per_radius * r_max + (r_max - hr[i])), speed_mps * (t - ht[i]))
+        if not moving and (hclip[i] != 0.0 or last_clipped):
+            need = need * clipped_factor
+        ratio = d / need
+        if k < 0 or ratio > best or (ratio != ratio and best == best):
+            k, best, moved, need_k = i, ratio, d, need
+    speed = np.hypot(x[2], x[3])
+    if moving:  # either will do: the speed passes through zero when a walker turns round
+        return moved >= 0.5 * need_k or speed >= speed_mps
+    if confirmed and speed > speed_mps:
+        return moved >= need_k
+    return moving
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first scan needs it."""
     x, P = np.zeros(4), np.eye(4)
@@ -368,3 +406,5 @@ def warm_up() -> None:
     measure(x, P, x.copy(), P.copy(), 0.0, 0.1, np.zeros(2), np.eye(2), 0.0, Q, True, True,
             -0.2, -3.0, -2.3, 1.5, 0.08, 0, rs, rz, rw, rR, rx0, rP0, rQ)
     gate(np.zeros((1, 4)), np.eye(4)[None], np.zeros((1, 2)), np.zeros(1), np.eye(2)[None], 9.21, 0.8)
+    h = np.zeros(4)
+    classify(h, h, h, h, h, 0, 2, x, 0.1, False, True, 0.3, 1.0, 0.25, 2.0)

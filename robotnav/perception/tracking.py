@@ -55,7 +55,6 @@ change, and so stays static.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import itertools
 
@@ -100,14 +99,17 @@ def _meas_var(c: Cluster, p: PerceptionParams) -> float:
 
 def _meas_cov(c: Cluster, p: PerceptionParams) -> np.ndarray:
     """Measurement covariance of a cluster centre (2 x 2): isotropic, plus across the line of
-    sight when the cluster is clipped."""
-    R = np.eye(2) * _meas_var(c, p)
+    sight when the cluster is clipped (written out on floats: numpy's overhead on a 2 x 2 was
+    its whole cost)."""
+    v = _meas_var(c, p)
     if c.clipped and c.los is not None and p.clipped_extra_std_m > 0:
-        u = np.asarray(c.los, dtype=float)
-        n = np.array([-u[1], u[0]])
-        e = p.clipped_extra_std_m ** 2
-        R += e * np.outer(n, n) + p.clipped_extra_radial_std_m ** 2 * np.outer(u, u)
-    return R
+        u0, u1 = (float(a) for a in c.los)
+        n0, n1 = -u1, u0  # across the line of sight
+        e, er = p.clipped_extra_std_m ** 2, p.clipped_extra_radial_std_m ** 2
+        off = 0.0 + (e * (n0 * n1) + er * (u0 * u1))
+        return np.array([[v + (e * (n0 * n0) + er * (u0 * u0)), off],
+                         [off, v + (e * (n1 * n1) + er * (u1 * u1))]])
+    return np.array([[v, 0.0], [0.0, v]])
 
 
 def _maneuver_q(dt, std: float) -> np.ndarray:
@@ -146,6 +148,41 @@ class _Window:
         return float(self.s[0, _k.T0])
 
 
+class _History:
+    """A track's updates in the last ``moving_window_s`` (and at least two): time, filtered
+    position, clipped (1/0) and radius, rows ``lo:hi`` of arrays that :func:`_track_kernels.classify`
+    reads. Rows dropped at the front are reclaimed when the arrays fill up."""
+
+    __slots__ = ("t", "x", "y", "clip", "r", "lo", "hi")
+
+    def __init__(self, capacity: int = 16) -> None:
+        self.t, self.x, self.y = np.zeros(capacity), np.zeros(capacity), np.zeros(capacity)
+        self.clip, self.r = np.zeros(capacity), np.zeros(capacity)
+        self.lo = self.hi = 0
+
+    def __len__(self) -> int:
+        return self.hi - self.lo
+
+    def append(self, t: float, x: float, y: float, clipped: bool, radius: float) -> None:
+        if self.hi == self.t.size:
+            n, lo = self.hi - self.lo, self.lo
+            cap = self.t.size * (2 if 2 * n > self.t.size else 1)
+            for name in ("t", "x", "y", "clip", "r"):
+                old = getattr(self, name)
+                new = old if cap == old.size else np.zeros(cap)
+                new[:n] = old[lo:lo + n]
+                setattr(self, name, new)
+            self.lo, self.hi = 0, n
+        i = self.hi
+        self.t[i], self.x[i], self.y[i], self.clip[i], self.r[i] = t, x, y, 1.0 if clipped else 0.0, radius
+        self.hi = i + 1
+
+    def prune(self, t: float, window_s: float) -> None:
+        """Drop the oldest while the second oldest is ``window_s`` or more before ``t``."""
+        while self.hi - self.lo > 2 and t - self.t[self.lo + 1] >= window_s:
+            self.lo += 1
+
+
 class _TrackState:
     __slots__ = ("id", "x", "P", "born_t", "t", "t_upd", "hits", "misses", "confirmed", "moving",
                  "radius", "history", "recent", "x_upd", "P_upd")
@@ -159,9 +196,8 @@ class _TrackState:
         self.id, self.born_t, self.t, self.t_upd = tid, t, t, t
         self.hits, self.misses, self.confirmed, self.moving = 1, 0, p.confirm_hits <= 1, False
         self.radius = c.radius
-        # (time, filtered position, measured from a clipped cluster, radius) of its updates
-        self.history: collections.deque = collections.deque(
-            [(t, np.array(c.centre, dtype=float), c.clipped, c.radius)])
+        self.history = _History()  # its updates' times, positions, clipped views and radii
+        self.history.append(t, float(c.centre[0]), float(c.centre[1]), c.clipped, c.radius)
         self.recent = _Window()  # the last updates
         self.x_upd, self.P_upd = self.x.copy(), self.P.copy()  # the state right after it
 
@@ -221,9 +257,8 @@ class Tracker:
             s.misses = 0
             if not c.clipped:
                 s.radius += p.radius_smoothing * (c.radius - s.radius)
-            s.history.append((t, s.x[:2].copy(), c.clipped, s.radius if c.clipped else c.radius))
-            while len(s.history) > 2 and t - s.history[1][0] >= p.moving_window_s:
-                s.history.popleft()
+            s.history.append(t, float(s.x[0]), float(s.x[1]), c.clipped, s.radius if c.clipped else c.radius)
+            s.history.prune(t, p.moving_window_s)
             done.add(ti)
         self.counters["assignments"] += len(pairs)
         survivors = []
@@ -348,32 +383,18 @@ class Tracker:
         return list(zip(rows[ok].tolist(), cols[ok].tolist(), strict=True))
 
     def _classify(self, s: _TrackState) -> None:
+        """Moving or static (the rule of the module doc): how far the track got from a position
+        of its window against what that position's age needs, twice that to become moving from or
+        to a clipped view (its centre drifts as the occluder's edge sweeps across the object), and
+        at least a multiple of its size (the centre of what the lidar sees of a standing object
+        slides by up to about its radius as the robot walks round it, and by as much as its seen
+        radius grew since: coming out from behind something). One compiled call
+        (:func:`robotnav.perception._track_kernels.classify`)."""
         p = self.params
-        hist = s.history
-        if len(hist) < 2:
-            return
-        xy = s.x[:2]
-        ages = s.t - np.array([h[0] for h in hist])
-        dist = np.hypot(*(xy - np.array([h[1] for h in hist])).T)
-        # how far it got from a position of the window, against what that position's age needs;
-        # twice that to become moving from or to a clipped view (its centre drifts as the
-        # occluder's edge sweeps across the object)
-        # and at least a multiple of its size: the centre of what the lidar sees of a standing
-        # object slides by up to about its radius as the robot walks round it (faces come and go),
-        # and by as much as its seen radius grew since (coming out from behind something)
-        radii = np.array([h[3] for h in hist])
-        r_max = float(radii.max())
-        extent = p.moving_min_displacement_per_radius * r_max + (r_max - radii)
-        need = np.maximum(np.maximum(p.moving_min_displacement_m, extent), p.moving_speed_mps * ages)
-        if not s.moving:
-            need = need * np.where([h[2] or hist[-1][2] for h in hist], _CLIPPED_MOVE_FACTOR, 1.0)
-        k = int(np.argmax(dist / need))
-        moved, need_k = float(dist[k]), float(need[k])
-        speed = float(np.hypot(s.x[2], s.x[3]))
-        if s.moving:  # either will do: the speed passes through zero when a walker turns round
-            s.moving = moved >= 0.5 * need_k or speed >= p.moving_speed_mps
-        elif s.confirmed and speed > p.moving_speed_mps:
-            s.moving = moved >= need_k
+        h = s.history
+        s.moving = bool(_k.classify(h.t, h.x, h.y, h.clip, h.r, h.lo, h.hi, s.x, s.t, s.moving, s.confirmed,
+                                    p.moving_min_displacement_m, p.moving_min_displacement_per_radius,
+                                    p.moving_speed_mps, _CLIPPED_MOVE_FACTOR))
 
     # queries ---------------------------------------------------------------------------------
     def _as_track(self, s: _TrackState, t: float | None = None) -> Track:
