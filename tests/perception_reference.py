@@ -453,3 +453,11 @@ def meas_cov(c, p):
         n = np.array([-u[1], u[0]])
         R += p.clipped_extra_std_m ** 2 * np.outer(n, n) + p.clipped_extra_radial_std_m ** 2 * np.outer(u, u)
     return R
+
+
+def merged(X, Z, radius, confirmed):
+    """``Tracker._associate``'s merged clusters and free tracks as they were (numpy)."""
+    inside = (np.hypot(X[:, None, 0] - Z[None, :, 0], X[:, None, 1] - Z[None, :, 1])
+              <= radius[None, :]) & confirmed[:, None]
+    merged_c = np.flatnonzero(inside.sum(axis=0) >= 2)
+    return inside.sum(axis=0) >= 2, ~inside[:, merged_c].any(axis=1)

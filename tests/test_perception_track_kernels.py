@@ -193,3 +193,21 @@ def test_measurement_covariance_is_the_numpy_formulation_bit_for_bit(clipped):
                     range_m=float(rng.uniform(0.2, 8.0)), los=np.array([math.cos(a), math.sin(a)]),
                     clipped=clipped)
         assert np.array_equal(_meas_cov(c, p), ref.meas_cov(c, p))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_merged_clusters_and_free_tracks_are_the_numpy_formulation(seed):
+    """Clusters holding two or more confirmed tracks' centres (two walkers seen as one) and the
+    tracks outside them, on crowded random scenes where such clusters occur."""
+    rng = np.random.default_rng(seed)
+    found = 0
+    for _ in range(40):
+        T, C = rng.integers(1, 7), rng.integers(1, 6)
+        X = np.column_stack([rng.uniform(0, 1.5, (T, 2)), rng.normal(size=(T, 2))])
+        Z, radius = rng.uniform(0, 1.5, (C, 2)), rng.uniform(0.1, 0.6, C)
+        confirmed = rng.random(T) < 0.7
+        many, free = k.merged(X, Z, radius, confirmed)
+        want_many, want_free = ref.merged(X, Z, radius, confirmed)
+        assert np.array_equal(many, want_many) and np.array_equal(free, want_free)
+        found += int(many.any())
+    assert found > 0

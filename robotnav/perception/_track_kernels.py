@@ -10,6 +10,7 @@ development machine. Each kernel here does the same maths in plain loops in one 
   hypotheses of the tracking module's doc), then the Kalman update and the record of it kept in
   the track's window of recent updates (arrays of :class:`robotnav.perception.tracking._Window`);
 - :func:`gate`: Mahalanobis distances of clusters from tracks and which pairs pass the gate;
+- :func:`merged`: the clusters that hold two or more confirmed tracks, and the tracks outside them;
 - :func:`classify`: whether a track is moving, from the positions of its recent updates (the
   rule of the tracking module's doc; the same arithmetic as its numpy formulation, bit for bit).
 
@@ -359,6 +360,29 @@ def gate(X, P, Z, dt, R, gate_chi2, gate_max_m):
 
 
 @kernel
+def merged(X, Z, radius, confirmed):
+    """Clusters (centres ``Z``, radii ``radius``) holding the predicted centres of two or more
+    confirmed tracks (``X``, ``confirmed``), and the tracks none of those clusters holds: two
+    masks, (C,) and (T,)."""
+    nt, nc = X.shape[0], Z.shape[0]
+    inside = np.zeros((nt, nc), dtype=np.bool_)
+    count = np.zeros(nc, dtype=np.int64)
+    for a in range(nt):
+        if confirmed[a]:
+            for b in range(nc):
+                if np.hypot(X[a, 0] - Z[b, 0], X[a, 1] - Z[b, 1]) <= radius[b]:
+                    inside[a, b] = True
+                    count[b] += 1
+    many = count >= 2
+    free_t = np.ones(nt, dtype=np.bool_)
+    for a in range(nt):
+        for b in range(nc):
+            if inside[a, b] and many[b]:
+                free_t[a] = False
+    return many, free_t
+
+
+@kernel
 def classify(ht, hx, hy, hclip, hr, lo, hi, x, t, moving, confirmed, min_disp_m, disp_per_radius,
              speed_mps, clipped_factor):
     """Whether a track at ``x`` (time ``t``) is moving, from the rows ``lo:hi`` of its update
@@ -406,5 +430,6 @@ def warm_up() -> None:
     measure(x, P, x.copy(), P.copy(), 0.0, 0.1, np.zeros(2), np.eye(2), 0.0, Q, True, True,
             -0.2, -3.0, -2.3, 1.5, 0.08, 0, rs, rz, rw, rR, rx0, rP0, rQ)
     gate(np.zeros((1, 4)), np.eye(4)[None], np.zeros((1, 2)), np.zeros(1), np.eye(2)[None], 9.21, 0.8)
+    merged(np.zeros((2, 4)), np.zeros((1, 2)), np.ones(1), np.ones(2, dtype=np.bool_))
     h = np.zeros(4)
     classify(h, h, h, h, h, 0, 2, x, 0.1, False, True, 0.3, 1.0, 0.25, 2.0)

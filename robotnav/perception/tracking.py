@@ -344,12 +344,11 @@ class Tracker:
         dt = np.array([c.dt for c in clusters])
         Rs = np.array(R)                                                  # (C, 2, 2)
         # two objects close together, seen as one cluster: its centre is neither's
-        confirmed = np.array([s.confirmed for s in self._tracks])
-        inside = (np.hypot(X[:, None, 0] - Z[None, :, 0], X[:, None, 1] - Z[None, :, 1])
-                  <= np.array([c.radius for c in clusters])[None, :]) & confirmed[:, None]
-        merged_c = np.flatnonzero(inside.sum(axis=0) >= 2)
-        use_t = np.flatnonzero(~inside[:, merged_c].any(axis=1))
-        use_c = np.flatnonzero(inside.sum(axis=0) < 2)
+        many, free = _k.merged(X, Z, np.array([c.radius for c in clusters]),
+                               np.array([s.confirmed for s in self._tracks]))
+        merged_c = np.flatnonzero(many)
+        use_t = np.flatnonzero(free)
+        use_c = np.flatnonzero(~many)
         if not len(use_t) or not len(use_c):
             return [], set(), set(merged_c.tolist())
         first = self._assign(*self._gate(X[use_t], P[use_t], Z[use_c], dt[use_c], Rs[use_c]))
@@ -398,14 +397,14 @@ class Tracker:
 
     # queries ---------------------------------------------------------------------------------
     def _as_track(self, s: _TrackState, t: float | None = None) -> Track:
-        x, P = s.x, s.P
-        stamp = s.t
-        if t is not None and t != s.t:
+        if t is not None and t != s.t:  # predicted: new arrays, the track's own
             dt = t - s.t
-            x, P = _k.predicted(x, P, dt, self._q(abs(dt)) if dt > 0 else _NO_Q)
+            x, P = _k.predicted(s.x, s.P, dt, self._q(abs(dt)) if dt > 0 else _NO_Q)
             stamp = t
-        return Track(id=s.id, stamp=stamp, position=np.array(x[:2]), velocity=np.array(x[2:4]),
-                     radius=float(s.radius), covariance=np.array(P), confirmed=s.confirmed,
+        else:  # copies: the filter's state changes in place
+            x, P, stamp = s.x.copy(), s.P.copy(), s.t
+        return Track(id=s.id, stamp=stamp, position=x[:2], velocity=x[2:4],
+                     radius=float(s.radius), covariance=P, confirmed=s.confirmed,
                      moving=s.moving, hits=s.hits, misses=s.misses, age_s=s.t - s.born_t)
 
     def tracks(self) -> list[Track]:
