@@ -106,3 +106,19 @@ def test_deskew_with_pose_at_start():
     assert sp.t_ref == scan.stamp
     wall = sp.points_map[(sp.points_map[:, 0] > 9.0) & (np.abs(sp.points_map[:, 1] - 4.0) < 3.0)]
     assert np.max(np.abs(wall[:, 0] - 9.9)) < 0.04
+
+
+def test_kept_beam_trig_gives_the_points_of_a_fresh_computation_when_the_angles_change():
+    """A BeamTrig kept across scans (the localiser's and perception's) recomputes when a scan's
+    beam angles differ from the last one's: the endpoints are those computed from scratch."""
+    from robotnav.core.types import BeamTrig, LaserScan, Pose2D
+
+    trig = BeamTrig()
+    rng = np.random.default_rng(5)
+    for n, shift in ((360, 0.0), (360, 0.0), (360, 0.01), (720, 0.0), (360, 0.0)):
+        angles = np.linspace(-np.pi, np.pi, n, endpoint=False) + shift
+        ranges = rng.uniform(0.2, 8.0, n)
+        ranges[::17] = np.nan
+        scan = LaserScan(1.0, angles, ranges, np.linspace(0.0, 0.1, n), mount=Pose2D(0.1, 0.02, 0.3))
+        m = scan.valid_mask()
+        assert np.array_equal(scan.points_base(m, trig), scan.points_base(m))

@@ -95,6 +95,22 @@ class Twist2D:
 ZERO_TWIST = Twist2D()
 
 
+class BeamTrig:
+    """cos and sin of a scan's beam angles, computed again only when the angles change (a lidar's
+    beam angles are usually the same from one revolution to the next)."""
+
+    def __init__(self) -> None:
+        self._angles: np.ndarray | None = None
+        self._cs: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+
+    def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = self._angles
+        if a is None or a.shape != angles.shape or not np.array_equal(a, angles):
+            self._angles = np.array(angles, dtype=float)
+            self._cs = (np.cos(self._angles), np.sin(self._angles))
+        return self._cs
+
+
 @dataclass(frozen=True, eq=False)
 class LaserScan:
     """One full revolution of a 2-D lidar, in the ``laser`` frame.
@@ -127,11 +143,18 @@ class LaserScan:
     def __len__(self) -> int:
         return int(self.angles.shape[0])
 
-    def points_base(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """Beam endpoints (N, 2) in base_link, ignoring motion during the revolution."""
+    def points_base(self, mask: np.ndarray | None = None, trig: BeamTrig | None = None) -> np.ndarray:
+        """Beam endpoints (N, 2) in base_link, ignoring motion during the revolution. ``trig``
+        (optional) keeps the beams' cos and sin from one scan to the next."""
         m = self.valid_mask() if mask is None else mask
-        r, a = self.ranges[m], self.angles[m]
-        return self.mount.transform_points(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
+        r = self.ranges[m]
+        if trig is None:
+            a = self.angles[m]
+            lx, ly = r * np.cos(a), r * np.sin(a)
+        else:
+            ca, sa = trig(self.angles)
+            lx, ly = r * ca[m], r * sa[m]
+        return self.mount.transform_points(np.stack([lx, ly], axis=-1))
 
     def valid_mask(self) -> np.ndarray:
         """Beams with a finite range inside [range_min, range_max]."""

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import chdtri
 
-from robotnav.core.types import ImuSample, LaserScan, Pose2D, Twist2D, WheelState
+from robotnav.core.types import BeamTrig, ImuSample, LaserScan, Pose2D, Twist2D, WheelState
 from robotnav.localization import _ekf_kernels, _kernels
 from robotnav.localization.ekf import (
     BG,
@@ -132,6 +132,7 @@ class Localizer:
         self._odom = WheelOdometry(kinematics, counts_per_rev, p.encoder_wrap_counts,
                                    p.max_odom_interval_s, p.max_speed_mps, p.max_yaw_rate_radps)
         self._matcher = ScanMatcher(static_grid, p.scan_match) if (p.scan_matching and static_grid is not None) else None
+        self._trig = BeamTrig()  # the beams' cos and sin, kept from one scan to the next
         self._mag_cal = MagCalibration.from_params(p.magnetometer)
         self._gate = {d: float(chdtri(d, 1.0 - p.gate_probability)) for d in (1, 2, 3)}  # chi-square quantiles
         self._batcher = GyroBatcher(p.gyro_batch_s, p.gyro_z_std_radps ** 2)
@@ -243,7 +244,7 @@ class Localizer:
                 ref = 0.5 * (float(offs.min()) + float(offs.max()))
             else:
                 ref = 0.0
-            pts = scan.points_base(mask)
+            pts = scan.points_base(mask, self._trig)
             dts = offs[mask] - ref
 
             def match() -> tuple[np.ndarray, np.ndarray] | None:

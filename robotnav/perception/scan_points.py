@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
+from robotnav.core.types import ZERO_TWIST, BeamTrig, LaserScan, Pose2D, Twist2D
 
 
 def arc_deltas(twist: Twist2D, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -37,22 +37,6 @@ def _arc(twist: Twist2D, dt: np.ndarray):
         return vx * dt, vy * dt, dth, c, s
     c1 = 1.0 - c
     return (vx * s - vy * c1) / wz, (vx * c1 + vy * s) / wz, dth, c, s
-
-
-class BeamTrig:
-    """cos and sin of a scan's beam angles, computed again only when the angles change (a lidar's
-    beam angles are usually the same from one revolution to the next)."""
-
-    def __init__(self) -> None:
-        self._angles: np.ndarray | None = None
-        self._cs: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
-
-    def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = self._angles
-        if a is None or a.shape != angles.shape or not np.array_equal(a, angles):
-            self._angles = np.array(angles, dtype=float)
-            self._cs = (np.cos(self._angles), np.sin(self._angles))
-        return self._cs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
