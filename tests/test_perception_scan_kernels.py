@@ -158,3 +158,40 @@ def test_layer_update_is_the_numpy_formulation(seed):
         assert np.array_equal(new.log_odds, old.log_odds)
         assert np.array_equal(new.occupied(), old.occupied()) and new.version == old.version
     assert 0 < new.version
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_map_points_are_scan_to_points_and_the_numpy_masks_bit_for_bit(seed):
+    """One compiled pass (``scan_to_map_points``) against ``scan_to_points`` (numpy), the field's
+    lookup and the masks perception took of them: turning and straight, a rotated mount and map,
+    invalid beams, self-hits, points off the map."""
+    from robotnav.core.types import BeamTrig, LaserScan, Twist2D
+    from robotnav.perception.scan_points import scan_to_map_points, scan_to_points
+
+    rng = np.random.default_rng(seed)
+    field = _field(rng, yaw=0.0 if seed % 2 else None)
+    n = int(rng.integers(200, 720))
+    ranges = rng.uniform(0.05, 6.0, n)
+    ranges[rng.random(n) < 0.1] = np.nan
+    ranges[:5] = 0.06  # self-hits, whichever way they point
+    scan = LaserScan(float(rng.uniform(0, 100)), np.linspace(-math.pi, math.pi, n, endpoint=False),
+                     ranges, np.linspace(0.0, 0.1, n), mount=Pose2D(0.1, -0.02, float(rng.uniform(-3, 3))))
+    o = field.origin
+    pose = Pose2D(o.x + rng.uniform(0, 3), o.y + rng.uniform(0, 3), float(rng.uniform(-math.pi, math.pi)))
+    trig, seen = BeamTrig(), set()
+    for twist in (Twist2D(0.3, -0.1, 0.8), Twist2D(0.4, 0.1, 0.0), Twist2D(0.3, 0.2, -2e-10)):
+        for pose_at in ("end", "start"):
+            mp = scan_to_map_points(scan, pose, twist, field, pose_at, trig, 0.2, 0.1, 0.02, 3.0)
+            sp = scan_to_points(scan, pose, twist, pose_at)
+            d_map = field.distance_at(sp.points_map)
+            real = np.hypot(sp.points_base[:, 0], sp.points_base[:, 1]) > 0.2
+            for name in ("points_base", "points_map", "ranges", "beam_index", "dt", "sensor_map"):
+                assert np.array_equal(getattr(mp.points, name), getattr(sp, name)), name
+            assert (mp.points.t_ref, mp.points.invalid_count, mp.points.angle_increment) == (
+                sp.t_ref, sp.invalid_count, sp.angle_increment)
+            assert np.array_equal(mp.d_map, d_map)
+            assert np.array_equal(mp.real, real)
+            assert np.array_equal(mp.mark, real & (d_map > 0.1 + 0.02 * sp.ranges))
+            assert np.array_equal(mp.near, real & (sp.ranges <= 3.0))
+            seen.update({("real", bool(v)) for v in mp.real} | {("mark", bool(v)) for v in mp.mark})
+    assert len(seen) == 4  # both values of both masks occur

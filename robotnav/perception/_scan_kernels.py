@@ -6,6 +6,9 @@ arithmetic, operation for operation, so its results are the numpy formulation's 
 (``tests/test_perception_scan_kernels.py`` compares them on random inputs):
 
 - :func:`distance_at`: :meth:`robotnav.maps.grid.DistanceField.distance_at` (bilinear, 0 outside);
+- :func:`scan_points`: :func:`robotnav.perception.scan_points.scan_to_points` after its trig
+  (the beams through the mount, de-skewed, into the map), the points' map distances and the
+  masks :meth:`robotnav.perception.perception.Perception.update` takes of them;
 - :func:`explained_turned`: the second test of :func:`robotnav.perception.explain.unexplained`
   (the point turned about the sensor, and the map along its beam).
 
@@ -67,6 +70,53 @@ def distance_at(field: DistanceField, xy: np.ndarray) -> np.ndarray:
     flat = np.ascontiguousarray(xy.reshape(-1, 2))
     pad, ox, oy, c, s, rotated, res, h, w = _geometry(field)
     return _distance_at(pad, ox, oy, c, s, rotated, res, h, w, flat).reshape(xy.shape[:-1])
+
+
+@kernel
+def scan_points(r, ca, sa, idx, dt, c, s, mx, my, cm, sm, vx, vy, wz, px, py, cp, sp, pad, ox, oy, c0, s0,
+                rotated, res, h, w, self_m, ignore_m, ignore_per_m, tracking_m):
+    """Per valid beam (range ``r``, beam cos/sin ``ca[idx]``/``sa[idx]``, time ``dt`` from the reference
+    and the cos/sin ``c``/``s`` of ``wz * dt``): its endpoint in base_link at the reference time
+    (through the mount ``mx, my, cm, sm``, along the arc of the body twist ``vx, vy, wz``), in the
+    map (the pose ``px, py, cp, sp``), its distance from the map's obstacles (the field's
+    geometry), and whether it is real (beyond ``self_m`` of the base), marks the layer (and more
+    than ``ignore_m + ignore_per_m * r`` off the map) and is near enough to track
+    (``tracking_m``). The arithmetic of the numpy formulation, operation for operation."""
+    n = r.shape[0]
+    pb = np.empty((n, 2))
+    pm = np.empty((n, 2))
+    d_map = np.empty(n)
+    real = np.empty(n, dtype=np.bool_)
+    mark = np.empty(n, dtype=np.bool_)
+    near = np.empty(n, dtype=np.bool_)
+    straight = abs(wz) < 1e-9
+    for i in range(n):
+        lx = r[i] * ca[idx[i]]
+        ly = r[i] * sa[idx[i]]
+        bx = mx + cm * lx - sm * ly
+        by = my + sm * lx + cm * ly
+        if straight:
+            dx = vx * dt[i]
+            dy = vy * dt[i]
+        else:
+            c1 = 1.0 - c[i]
+            dx = (vx * s[i] - vy * c1) / wz
+            dy = (vx * c1 + vy * s[i]) / wz
+        b0 = dx + c[i] * bx - s[i] * by
+        b1 = dy + s[i] * bx + c[i] * by
+        pb[i, 0] = b0
+        pb[i, 1] = b1
+        m0 = px + cp * b0 - sp * b1
+        m1 = py + sp * b0 + cp * b1
+        pm[i, 0] = m0
+        pm[i, 1] = m1
+        d = _at(pad, ox, oy, c0, s0, rotated, res, h, w, m0, m1)
+        d_map[i] = d
+        ok = np.hypot(b0, b1) > self_m
+        real[i] = ok
+        mark[i] = ok and d > ignore_m + ignore_per_m * r[i]
+        near[i] = ok and r[i] <= tracking_m
+    return pb, pm, d_map, real, mark, near
 
 
 @kernel
@@ -356,6 +406,11 @@ def warm_up() -> None:
                      np.zeros(2))
     z = np.zeros(2)
     clusters(pts, np.ones(2, dtype=bool), 0.0, 0.0, 0.01, 0.15, 1, z, z, True, 0.2, 0.4, 3.5, 0.1, 0.02)
+    o = np.ones(2)
+    i2 = np.arange(2)
+    for wz in (0.5, 0.0):
+        scan_points(o, o, z, i2, z, o, z, 0.1, 0.0, 1.0, 0.0, 0.2, 0.0, wz, 0.0, 0.0, 1.0, 0.0,
+                    *_geometry(field), 0.2, 0.1, 0.02, 4.0)
     L = np.ones(16)
     layer_update(L, L > 0.5, 4, 0.05, 0, 0, 0.9, pts, np.ones(2, dtype=bool), 0.0, 0.0, z, z,
                  np.arange(2), 0.03, 0.1, 0.85, 0.5, 2.0, 0.6)

@@ -28,11 +28,10 @@ import numpy as np
 from robotnav.core.types import ZERO_TWIST, LaserScan, Pose2D, Twist2D
 from robotnav.maps.grid import DistanceField, OccupancyGrid
 from robotnav.perception import _costmap_kernels, _scan_kernels, explain
-from robotnav.perception._scan_kernels import distance_at
 from robotnav.perception.clusters import Cluster, find_clusters
 from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
-from robotnav.perception.scan_points import BeamTrig, scan_to_points
+from robotnav.perception.scan_points import BeamTrig, scan_to_map_points
 from robotnav.perception.tracking import Track, Tracker
 from robotnav.perception.union_field import with_extra_cells
 
@@ -72,13 +71,12 @@ class Perception:
     # per scan --------------------------------------------------------------------------------
     def update(self, scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST) -> PerceptionOutput:
         p = self.params
-        sp = scan_to_points(scan, pose, twist, self.pose_at, self._beam_trig)
+        mp = scan_to_map_points(scan, pose, twist, self._static_field, self.pose_at, self._beam_trig,
+                                self.footprint_radius_m, p.layer_ignore_within_m, p.layer_ignore_per_m,
+                                p.tracking_range_m)
+        sp, d_map, real, mark, near = mp.points, mp.d_map, mp.real, mp.mark, mp.near
         pb, pm, r = sp.points_base, sp.points_map, sp.ranges
-        d_map = distance_at(self._static_field, pm)
-        real = np.hypot(pb[:, 0], pb[:, 1]) > self.footprint_radius_m
-        mark = real & (d_map > p.layer_ignore_within_m + p.layer_ignore_per_m * r)
         self.layer.update(sp.t_ref, pm, mark, sp.sensor_map, sp.angle_increment)
-        near = real & (r <= p.tracking_range_m)
         unexplained = near & explain.unexplained(
             self._static_field, pm, sp.sensor_map, r, np.where(near, d_map, 0.0),
             p.dynamic_threshold_m, p.dynamic_threshold_per_m, math.radians(p.heading_tolerance_deg))

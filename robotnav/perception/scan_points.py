@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 
 from robotnav.core.types import ZERO_TWIST, BeamTrig, LaserScan, Pose2D, Twist2D
+from robotnav.perception import _scan_kernels
 
 
 def arc_deltas(twist: Twist2D, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -108,3 +109,45 @@ def scan_to_points(scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST,
         invalid_count=int(n - idx.size),
         angle_increment=abs(inc),
     )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MapPoints:
+    """A scan's :class:`ScanPoints` with their distances from the map's obstacles (``d_map``) and
+    three masks of them: ``real`` (farther than the footprint from the base: not a self-hit),
+    ``mark`` (real and far enough off the map to mark the local layer), ``near`` (real and within
+    tracking range)."""
+
+    points: ScanPoints
+    d_map: np.ndarray
+    real: np.ndarray
+    mark: np.ndarray
+    near: np.ndarray
+
+
+def scan_to_map_points(scan: LaserScan, pose: Pose2D, twist: Twist2D, field, pose_at: Literal["end", "start"],
+                       beam_trig: BeamTrig, self_m: float, ignore_m: float, ignore_per_m: float,
+                       tracking_m: float) -> MapPoints:
+    """:func:`scan_to_points`, the points' distances in ``field`` (a ``DistanceField``) and the
+    masks of :class:`MapPoints`, in one compiled pass after the trig
+    (:func:`robotnav.perception._scan_kernels.scan_points`; the same arithmetic, bit for bit)."""
+    mask = scan.valid_mask()
+    idx = np.flatnonzero(mask)
+    r = scan.ranges[idx]
+    t_ref = reference_time(scan, pose_at)
+    ca, sa = beam_trig(scan.angles)
+    dt = (scan.stamp + scan.time_offsets[idx]) - t_ref
+    dth = twist.wz * dt
+    s, c = np.sin(dth), np.cos(dth)
+    m = scan.mount
+    pb, pm, d_map, real, mark, near = _scan_kernels.scan_points(
+        np.ascontiguousarray(r, dtype=float), ca, sa, idx, dt, c, s, float(m.x), float(m.y), math.cos(m.yaw),
+        math.sin(m.yaw), float(twist.vx), float(twist.vy), float(twist.wz), float(pose.x), float(pose.y),
+        math.cos(pose.yaw), math.sin(pose.yaw), *_scan_kernels._geometry(field), float(self_m), float(ignore_m),
+        float(ignore_per_m), float(tracking_m))
+    n = len(scan)
+    inc = float((scan.angles.max() - scan.angles.min()) / (n - 1)) if n > 1 else 2 * math.pi
+    points = ScanPoints(t_ref=t_ref, points_base=pb, points_map=pm, ranges=r, beam_index=idx, dt=dt,
+                        sensor_map=np.array(pose.transform_points(np.array([[m.x, m.y]]))[0]),
+                        invalid_count=int(n - idx.size), angle_increment=abs(inc))
+    return MapPoints(points, d_map, real, mark, near)
