@@ -140,14 +140,15 @@ def scan_to_map_points(scan: LaserScan, pose: Pose2D, twist: Twist2D, field, pos
     dth = twist.wz * dt
     s, c = np.sin(dth), np.cos(dth)
     m = scan.mount
+    px, py, cp, sp = float(pose.x), float(pose.y), math.cos(pose.yaw), math.sin(pose.yaw)
     pb, pm, d_map, real, mark, near = _scan_kernels.scan_points(
         np.ascontiguousarray(r, dtype=float), ca, sa, idx, dt, c, s, float(m.x), float(m.y), math.cos(m.yaw),
-        math.sin(m.yaw), float(twist.vx), float(twist.vy), float(twist.wz), float(pose.x), float(pose.y),
-        math.cos(pose.yaw), math.sin(pose.yaw), *_scan_kernels._geometry(field), float(self_m), float(ignore_m),
-        float(ignore_per_m), float(tracking_m))
+        math.sin(m.yaw), float(twist.vx), float(twist.vy), float(twist.wz), px, py, cp, sp,
+        *_scan_kernels._geometry(field), float(self_m), float(ignore_m), float(ignore_per_m), float(tracking_m))
     n = len(scan)
     inc = float((scan.angles.max() - scan.angles.min()) / (n - 1)) if n > 1 else 2 * math.pi
+    sensor = np.array([px + cp * m.x - sp * m.y, py + sp * m.x + cp * m.y])  # (Pose2D.transform_points' arithmetic)
     points = ScanPoints(t_ref=t_ref, points_base=pb, points_map=pm, ranges=r, beam_index=idx, dt=dt,
-                        sensor_map=np.array(pose.transform_points(np.array([[m.x, m.y]]))[0]),
+                        sensor_map=sensor,
                         invalid_count=int(n - idx.size), angle_increment=abs(inc))
     return MapPoints(points, d_map, real, mark, near)
