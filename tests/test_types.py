@@ -51,3 +51,14 @@ def test_wheel_state_and_path():
     path = Path([[0, 0], [3, 4]])
     assert path.length_m() == pytest.approx(5.0)
     assert Twist2D().is_zero() and not Twist2D(vx=0.1).is_zero()
+
+
+def test_a_scans_valid_mask_is_shared_and_no_consumer_can_change_it():
+    """The localiser, perception and the safety layer each ask for the mask of one scan: it is
+    computed once, and a consumer writing into it fails instead of changing the others' view."""
+    s = LaserScan(0.0, np.array([0.0, 0.1, 0.2]), np.array([1.0, np.nan, 20.0]), np.zeros(3), range_max=12.0)
+    m = s.valid_mask()
+    assert m.tolist() == [True, False, False] and s.valid_mask() is m
+    with pytest.raises(ValueError):
+        m[1] = True
+    assert s.valid_mask().tolist() == [True, False, False]

@@ -157,10 +157,16 @@ class LaserScan:
         return self.mount.transform_points(np.stack([lx, ly], axis=-1))
 
     def valid_mask(self) -> np.ndarray:
-        """Beams with a finite range inside [range_min, range_max]."""
-        r = self.ranges
-        with np.errstate(invalid="ignore"):
-            return np.isfinite(r) & (r >= self.range_min) & (r <= self.range_max)
+        """Beams with a finite range inside [range_min, range_max] (read-only; computed once per
+        scan: the localiser, perception and the safety layer each ask)."""
+        m = self.__dict__.get("_valid_mask")
+        if m is None:
+            r = self.ranges
+            with np.errstate(invalid="ignore"):
+                m = np.isfinite(r) & (r >= self.range_min) & (r <= self.range_max)
+            m.setflags(write=False)
+            object.__setattr__(self, "_valid_mask", m)  # the scan is frozen, its arrays read-only
+        return m
 
 
 @dataclass(frozen=True, eq=False)
