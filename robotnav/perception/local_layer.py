@@ -102,7 +102,7 @@ class LocalLayer:
             self.log_odds.reshape(-1), self._occ.reshape(-1), self.n, self.resolution, int(self.g0[0]),
             int(self.g0[1]), decay, np.ascontiguousarray(pts, dtype=float),
             np.ascontiguousarray(mark, dtype=bool), float(sensor[0]), float(sensor[1]), ba, br,
-            np.argsort(ba), max_gap, p.clear_margin_m, p.hit_log_odds, p.miss_log_odds, p.max_log_odds,
+            np.argsort(ba, kind="stable"), max_gap, p.clear_margin_m, p.hit_log_odds, p.miss_log_odds, p.max_log_odds,
             p.occupied_log_odds)
         if changed:
             self.version += 1
