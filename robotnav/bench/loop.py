@@ -3,7 +3,9 @@
 One run of ``config/scenarios/lab_dynamic.yaml`` with the default simulation config
 (``config/sim.yaml``) at 20 Hz, as fast as the CPU allows: the stack's cycle time (what the robot
 runs: sensors, localisation, perception, navigation, safety, motors), each stage's p50/p99, the
-overruns of the 50 ms period, and the simulator's speed (simulated time / wall time, physics and
+overruns of the 50 ms period, the stack's CPU time per cycle (the thread's, so a cycle another
+process preempted counts what it cost, not how long it waited: the figure to compare under
+load), and the simulator's speed (simulated time / wall time, physics and
 ground-truth recorder included). The reference workload (the heapq A* baseline of
 ``bench planning``) is timed before and after the run; every time is also given normalised to a
 machine where the reference takes 64 ms (``figure * 64 / reference_ms``; speeds the other way).
@@ -52,14 +54,26 @@ def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CO
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
     mission = Mission(cfg, scenario)
 
+    cpu_s: list[float] = []  # one mission's cycles (bounded by its time limit)
+
     def factory(ctx):
         stack = build_sim_stack(ctx)
         stack.navigator.controller.fused = fused_dwa
+        cycle = stack.cycle
+
+        def timed(now, stages):  # the thread's CPU time: what the cycle costs, preemption aside
+            t = time.thread_time()
+            keep_going = cycle(now, stages)
+            cpu_s.append(time.thread_time() - t)
+            return keep_going
+
+        stack.cycle = timed
         return stack
 
     result = mission.run(factory, mode=cfg.navigation.mode)
     samples = {k: v.values() * 1e3 for k, v in mission.loop.stages.samples.items()}
     samples["loop_cycle"] = mission.loop.cycle_s.values() * 1e3
+    samples["stack_cpu"] = np.array(cpu_s) * 1e3
     return result, samples
 
 
@@ -129,8 +143,10 @@ def run(quick: bool = False) -> dict:
         "overruns": int((stack > period_ms).sum()),
         "loop_cycle_ms_p50": round(_pct(loop, 50), 4), "loop_cycle_ms_p99": round(_pct(loop, 99), 4),
         "loop_overruns": int((loop > period_ms).sum()),
+        "cycle_cpu_ms_p50": round(_pct(samples["stack_cpu"], 50), 4),
+        "cycle_cpu_ms_p99": round(_pct(samples["stack_cpu"], 99), 4),
         "stage_ms": {k: {"p50": round(_pct(v, 50), 4), "p99": round(_pct(v, 99), 4)}
-                     for k, v in samples.items() if k != "loop_cycle"},
+                     for k, v in samples.items() if k not in ("loop_cycle", "stack_cpu")},
         "realtime_factor": round(rtf, 2),
         "sim_time_s": sim_s, "mission_wall_s": mission_wall, "bench_wall_s": round(wall, 3),
         "reached": result["reached"], "collisions": result["collisions"],
@@ -138,6 +154,8 @@ def run(quick: bool = False) -> dict:
     }
     out["cycle_ms_p50_normalised"] = round(normalised(out["cycle_ms_p50"], ref), 4)
     out["cycle_ms_p99_normalised"] = round(normalised(out["cycle_ms_p99"], ref), 4)
+    out["cycle_cpu_ms_p50_normalised"] = round(normalised(out["cycle_cpu_ms_p50"], ref), 4)
+    out["cycle_cpu_ms_p99_normalised"] = round(normalised(out["cycle_cpu_ms_p99"], ref), 4)
     out["loop_cycle_ms_p50_normalised"] = round(normalised(out["loop_cycle_ms_p50"], ref), 4)
     out["loop_cycle_ms_p99_normalised"] = round(normalised(out["loop_cycle_ms_p99"], ref), 4)
     out["realtime_factor_normalised"] = round(rtf * ref / 64.0, 2)
@@ -156,6 +174,8 @@ def _print(o: dict) -> None:
     print("|---|---|---|")
     print(f"| stack cycle p50 (ms) | {o['cycle_ms_p50']:.3f} | {o['cycle_ms_p50_normalised']:.3f} |")
     print(f"| stack cycle p99 (ms) | {o['cycle_ms_p99']:.3f} | {o['cycle_ms_p99_normalised']:.3f} |")
+    print(f"| stack cycle CPU time p50 / p99 (ms; not preempted) | {o['cycle_cpu_ms_p50']:.3f} / "
+          f"{o['cycle_cpu_ms_p99']:.3f} | {o['cycle_cpu_ms_p50_normalised']:.3f} / {o['cycle_cpu_ms_p99_normalised']:.3f} |")
     print(f"| loop cycle p50 (ms, + recorder) | {o['loop_cycle_ms_p50']:.3f} | {o['loop_cycle_ms_p50_normalised']:.3f} |")
     print(f"| loop cycle p99 (ms, + recorder) | {o['loop_cycle_ms_p99']:.3f} | {o['loop_cycle_ms_p99_normalised']:.3f} |")
     for k, d in o["stage_ms"].items():
