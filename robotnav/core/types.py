@@ -147,14 +147,17 @@ class LaserScan:
         """Beam endpoints (N, 2) in base_link, ignoring motion during the revolution. ``trig``
         (optional) keeps the beams' cos and sin from one scan to the next."""
         m = self.valid_mask() if mask is None else mask
-        r = self.ranges[m]
+        return self.mount.transform_points(np.stack(self.laser_xy(m, trig), axis=-1))
+
+    def laser_xy(self, sel: np.ndarray, trig: BeamTrig | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Endpoints ``(x, y)`` in the laser frame of the beams ``sel`` (a mask or indices);
+        ``trig`` as for :meth:`points_base`."""
+        r = self.ranges[sel]
         if trig is None:
-            a = self.angles[m]
-            lx, ly = r * np.cos(a), r * np.sin(a)
-        else:
-            ca, sa = trig(self.angles)
-            lx, ly = r * ca[m], r * sa[m]
-        return self.mount.transform_points(np.stack([lx, ly], axis=-1))
+            a = self.angles[sel]
+            return r * np.cos(a), r * np.sin(a)
+        ca, sa = trig(self.angles)
+        return r * ca[sel], r * sa[sel]
 
     def valid_mask(self) -> np.ndarray:
         """Beams with a finite range inside [range_min, range_max] (read-only; computed once per

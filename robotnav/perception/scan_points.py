@@ -82,12 +82,7 @@ def scan_to_points(scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST,
     # beam endpoint in the laser frame, then base_link at the beam's own time
     m = scan.mount
     cm, sm = math.cos(m.yaw), math.sin(m.yaw)
-    if beam_trig is None:
-        a = scan.angles[idx]
-        lx, ly = r * np.cos(a), r * np.sin(a)
-    else:
-        ca, sa = beam_trig(scan.angles)
-        lx, ly = r * ca[idx], r * sa[idx]
+    lx, ly = scan.laser_xy(idx, beam_trig)
     bx = m.x + cm * lx - sm * ly
     by = m.y + sm * lx + cm * ly
     # base pose at the beam time, relative to the reference base pose
