@@ -67,7 +67,7 @@ def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CO
             cpu_s.append(time.thread_time() - t)
             return keep_going
 
-        stack.cycle = timed
+        setattr(stack, "cycle", timed)  # (the instance's, for this bench run only)
         return stack
 
     result = mission.run(factory, mode=cfg.navigation.mode)
