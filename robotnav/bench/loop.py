@@ -67,7 +67,7 @@ def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CO
             cpu_s.append(time.thread_time() - t)
             return keep_going
 
-        setattr(stack, "cycle", timed)  # (the instance's, for this bench run only)
+        stack.cycle = timed  # type: ignore[method-assign]  # this instance, this bench run
         return stack
 
     result = mission.run(factory, mode=cfg.navigation.mode)
