@@ -120,7 +120,8 @@ class ScanMatcher:
             return MatchResult(False, prior, np.eye(3), "few_points", n_points=len(pts))
         if not (math.isfinite(prior.x) and math.isfinite(prior.y) and math.isfinite(prior.yaw)):
             return MatchResult(False, prior, np.eye(3), "bad_prior", n_points=len(pts))
-        pts = pts[_stride(len(pts), p.max_points)]
+        if len(pts) > p.max_points:  # (else every row: no index array, no copy)
+            pts = pts[_stride(len(pts), p.max_points)]
         px, py = pts[:, 0].copy(), pts[:, 1].copy()
 
         local = self.field.origin_inv.compose(prior)
