@@ -191,10 +191,9 @@ class DWAController:
         self._constants = self._kernel_constants()
         self._cs_buf = np.empty(2)
         self._vel_buf = np.empty(3)
-        self._pose_buf = np.empty(3)
-        self._goal_buf = np.empty(2)
-        self._scalars = np.empty(6)
-        self._geom = np.empty(3)
+        from robotnav.control.fused import N_STATE
+
+        self._state = np.empty(N_STATE)  # fused.cycle's pose, goal, scalars and field geometry
         # the direction of travel (map frame) of the last command: the smooth term's reference;
         # None after a stop or a command that did not translate
         self._previous: float | None = None
@@ -269,7 +268,7 @@ class DWAController:
         p, r_fp = self.params, self.footprint_radius_m
         stats: dict[str, Any] = {"dropped_points": 0, "dropped_obstacles": 0}
         goal = np.asarray(local_goal_xy, dtype=float).reshape(-1)
-        if goal.shape != (2,) or not np.isfinite(goal).all() or not _finite_pose(pose, velocity):
+        if goal.shape != (2,) or not all(map(math.isfinite, goal.tolist())) or not _finite_pose(pose, velocity):
             return self._stop("invalid input: pose, velocity and local goal must be finite", stats, pose)
         points = _clean_points(scan_points_xy, stats)
         obstacles = _clean_obstacles(dynamic_obstacles, stats)
@@ -416,8 +415,8 @@ class DWAController:
         vel, cs = self._vel_buf, self._cs_buf
         vel[0], vel[1], vel[2] = velocity.vx, velocity.vy, velocity.wz
         cs[0], cs[1] = math.cos(pose.yaw), math.sin(pose.yaw)
-        v, speed, uv, two_over_w, h = F.prepare(vel, allowed, cs, self._kin, self.holonomic, c, self._times32,
-                                                self._stob_times32)
+        v, speed, uvw, col, h = F.prepare(vel, allowed, cs, self._kin, self.holonomic, c, self._times32,
+                                          self._stob_times32)
         k = len(v)
         get = self._work.get
         sh = np.sin(h, out=get("fz_sin", h.shape))
@@ -428,30 +427,29 @@ class DWAController:
         d0 = math.hypot(gx - pose.x, gy - pose.y)
         bearing = math.atan2(gy - pose.y, gx - pose.x)
         far = d0 > p.face_goal_min_dist_m
-        sc = self._scalars
-        sc[0] = self.holonomic
-        sc[1] = d0 <= p.goal_radius_m
-        sc[2] = bearing
-        sc[3] = bearing if (p.yaw_mode == "face_goal" and far) else pose.yaw
-        sc[4] = d0
-        sc[5] = math.nan if self._previous is None else self._previous
-        ps, gl, geom = self._pose_buf, self._goal_buf, self._geom
-        ps[0], ps[1], ps[2] = pose.x, pose.y, pose.yaw
-        gl[0], gl[1] = gx, gy
+        st = self._state
+        st[F.S_POSE], st[F.S_POSE + 1], st[F.S_POSE + 2] = pose.x, pose.y, pose.yaw
+        st[F.S_GOAL], st[F.S_GOAL + 1] = gx, gy
+        sc = F.S_SCALARS
+        st[sc] = self.holonomic
+        st[sc + 1] = d0 <= p.goal_radius_m
+        st[sc + 2] = bearing
+        st[sc + 3] = bearing if (p.yaw_mode == "face_goal" and far) else pose.yaw
+        st[sc + 4] = d0
+        st[sc + 5] = math.nan if self._previous is None else self._previous
         if static_field is not None:
             o = static_field.origin
-            geom[0], geom[1], geom[2] = static_field.resolution, o.x, o.y
+            st[F.S_GEOM], st[F.S_GEOM + 1], st[F.S_GEOM + 2] = static_field.resolution, o.x, o.y
             field = static_field.values
             if field.dtype != np.float64 or not field.flags.c_contiguous:
                 field = np.ascontiguousarray(field, dtype=np.float64)
         else:
-            geom[0], geom[1], geom[2] = p.local_resolution_m, 0.0, 0.0
+            st[F.S_GEOM], st[F.S_GEOM + 1], st[F.S_GEOM + 2] = p.local_resolution_m, 0.0, 0.0
             field = _NO_FIELD
         pts = _NO_POINTS if points is None else np.ascontiguousarray(points, dtype=np.float64)
         obs = np.ascontiguousarray(obstacles, dtype=np.float64)
-        out, admissible, static_hit, eq12_ok, near, best, c_start, n = F.cycle(
-            v, speed, uv, two_over_w, sh, ch, self._times32, self._t_prev, c, ps, gl, sc, field,
-            static_field is not None, geom, pts, obs, px, py)
+        out, flags, near, best, c_start, n = F.cycle(v, speed, uvw, col, sh, ch, self._times32, self._t_prev, c, st,
+                                                     field, static_field is not None, pts, obs, px, py)
         gap = out[F.R_GAP]
         if len(obstacles):
             stats["relevant_obstacles"] = int(n[4])
@@ -461,7 +459,7 @@ class DWAController:
         terms = DWATerms(head_dev_rad=out[F.R_DEV], stob_m=out[F.R_STOB], dyob_m=out[F.R_DYOB],
                          velo_mps=out[F.R_VELO], clearance_m=out[F.R_MIN_CLEAR], free_dist_m=out[F.R_FREE],
                          brake_dist_m=out[F.R_BRAKE])
-        return self._decide(pose, v, px, py, obstacles, near, admissible, ~static_hit & eq12_ok, gap, int(best),
+        return self._decide(pose, v, px, py, obstacles, near, flags[0], flags[3], gap, int(best),
                             c_start <= self.footprint_radius_m, scores, terms, stats)
 
     def reset(self) -> None:
@@ -517,8 +515,8 @@ def _obstacle_row(o) -> tuple:
 def _clean_obstacles(obstacles, stats: dict) -> np.ndarray:
     if isinstance(obstacles, np.ndarray):
         obs = np.asarray(obstacles, dtype=float)
-    else:
-        obs = np.array([_obstacle_row(o) for o in obstacles], dtype=float)
+    else:  # a tuple is its own row (the perceived world's rows): no attribute lookups for it
+        obs = np.array([o if type(o) is tuple else _obstacle_row(o) for o in obstacles], dtype=float)
     if obs.size == 0:
         return np.zeros((0, 5))
     if obs.ndim != 2 or obs.shape[1] != 5:

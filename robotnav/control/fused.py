@@ -7,7 +7,9 @@ reproduce bit for bit):
 
 * :func:`prepare`: the sampled dynamic window (eqs. 10-11, the wheel and speed limits), each
   candidate's speed, its stob path's scaled twist, and the rollouts' half angles ``h = wz t / 2``
-  for the time-based rollout and the stob path stacked in one array;
+  for the time-based rollout and the stob path stacked in one array, one column per sampled wz
+  (the candidates that share a wz share their angles: the sines and cosines of a few columns, not
+  of every candidate; numpy's are elementwise, so each value is the one a full array would get);
 * :func:`cycle`: everything after the sines and cosines: the rollout positions of
   :func:`robotnav.control.rollout.rollout_xy`, the clearance window of
   :func:`robotnav.control.clearance.build_window` (the crop of the static field, the scan
@@ -47,6 +49,10 @@ ROWS = ("dev", "stob", "dyob", "velo", "min_clear", "free_dist", "brake_dist",
  C_VY_LO, C_VY_HI, C_WZ_LO, C_WZ_HI, C_NVX, C_NVY, C_NWZ, C_MAX_ACC_XY) = range(27)
 N_CONSTANTS = 27
 
+# where :func:`cycle`'s ``state`` holds the pose, the goal, the critics' scalars and the field's geometry
+S_POSE, S_GOAL, S_SCALARS, S_GEOM = 0, 3, 5, 11
+N_STATE = 14
+
 
 @kernel
 def _pmin(a, b):
@@ -77,15 +83,24 @@ def _axis(out, current, step, lo_lim, hi_lim, n):
 
 
 @kernel
+def _nudged(wz):
+    """wz, or +-1e-9 rad/s where it is smaller (:func:`robotnav.control.rollout.rollout_xy`)."""
+    if abs(wz) < _SMALL_WZ:
+        return -_SMALL_WZ if wz < 0 else _SMALL_WZ
+    return wz
+
+
+@kernel
 def prepare(vel, allowed, cs, kin, holonomic, constants, times, stob_times):
     """The dynamic window and what the rollouts need before their sines and cosines.
 
     ``vel`` (vx, vy, wz) now; ``allowed``: the translational speed cap (inf: none); ``cs``:
     (cos, sin) of the start yaw; ``kin``: the mecanum inverse matrix (4, 3), or for a differential
-    base one row (radius, half track, 0). Returns ``v`` (K, 3) float64, ``speed`` (K,), ``uv``
-    (4, K) float32 (the map-frame initial velocity of the rollout and of the stob path),
-    ``two_over_w`` (K,) float32 and ``h`` (T + Ts, K) float32 (the rollout's rows, then the stob
-    path's)."""
+    base one row (radius, half track, 0). Returns ``v`` (K, 3) float64, ``speed`` (K,), ``uvw``
+    (5, K) float32 (rows 0-3 the map-frame initial velocity of the rollout and of the stob path,
+    row 4 ``2 / wz``), ``col`` (K,) each candidate's wz sample and ``h`` (T + Ts, kw) float32, the
+    half angles of each wz sample (the rollout's rows, then the stob path's): they depend on wz
+    alone, so the sines and cosines are taken of kw columns, not of K (numpy's are elementwise)."""
     c = constants
     n_vx, n_vy, n_wz = int(c[C_NVX]), int(c[C_NVY]), int(c[C_NWZ])
     ax = np.empty(n_vx)
@@ -100,6 +115,7 @@ def prepare(vel, allowed, cs, kin, holonomic, constants, times, stob_times):
         ky = 1
     n = kx * ky * kw
     g = np.empty((n, 3))
+    gcol = np.empty(n, np.int64)
     wheels = np.empty(n)
     speed = np.empty(n)
     i = 0
@@ -109,6 +125,7 @@ def prepare(vel, allowed, cs, kin, holonomic, constants, times, stob_times):
                 g[i, 0] = ax[a]
                 g[i, 1] = ay[b]
                 g[i, 2] = aw[d]
+                gcol[i] = d
                 if holonomic:
                     m = 0.0
                     for r in range(4):
@@ -133,6 +150,7 @@ def prepare(vel, allowed, cs, kin, holonomic, constants, times, stob_times):
             k += keep[i]
     v = np.empty((k, 3))
     sp = np.empty(k)
+    col = np.empty(k, np.int64)
     j = 0
     for i in range(n):
         if keep[i]:
@@ -140,31 +158,29 @@ def prepare(vel, allowed, cs, kin, holonomic, constants, times, stob_times):
             v[j, 1] = g[i, 1]
             v[j, 2] = g[i, 2]
             sp[j] = speed[i]
+            col[j] = gcol[i]
             j += 1
     s_ref = sp.max()
     c0, s0 = cs[0], cs[1]
-    uv = np.empty((4, k), np.float32)
-    two_over_w = np.empty(k, np.float32)
-    t_n, ts_n = times.shape[0], stob_times.shape[0]
-    h = np.empty((t_n + ts_n, k), np.float32)
+    uvw = np.empty((5, k), np.float32)
     for j in range(k):
         vx, vy, wz = v[j, 0], v[j, 1], v[j, 2]
         scale = s_ref / sp[j] if sp[j] > 1e-9 else 1.0
         vsx, vsy = vx * scale, vy * scale
-        uv[0, j] = np.float32(c0 * vx - s0 * vy)
-        uv[1, j] = np.float32(s0 * vx + c0 * vy)
-        uv[2, j] = np.float32(c0 * vsx - s0 * vsy)
-        uv[3, j] = np.float32(s0 * vsx + c0 * vsy)
-        w = wz
-        if abs(wz) < _SMALL_WZ:
-            w = -_SMALL_WZ if wz < 0 else _SMALL_WZ
-        two_over_w[j] = np.float32(2.0 / w)
-        hw = np.float32(0.5 * w)
+        uvw[0, j] = np.float32(c0 * vx - s0 * vy)
+        uvw[1, j] = np.float32(s0 * vx + c0 * vy)
+        uvw[2, j] = np.float32(c0 * vsx - s0 * vsy)
+        uvw[3, j] = np.float32(s0 * vsx + c0 * vsy)
+        uvw[4, j] = np.float32(2.0 / _nudged(wz))
+    t_n, ts_n = times.shape[0], stob_times.shape[0]
+    h = np.empty((t_n + ts_n, kw), np.float32)
+    for d in range(kw):
+        hw = np.float32(0.5 * _nudged(aw[d]))
         for i in range(t_n):
-            h[i, j] = times[i] * hw
+            h[i, d] = times[i] * hw
         for i in range(ts_n):
-            h[t_n + i, j] = stob_times[i] * hw
-    return v, sp, uv, two_over_w, h
+            h[t_n + i, d] = stob_times[i] * hw
+    return v, sp, uvw, col, h
 
 
 @kernel
@@ -446,23 +462,29 @@ def wrap(a):
 
 
 @kernel
-def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal, scalars,
-          field, has_field, field_geom, points, obstacles, px, py):
+def cycle(v, speed, uvw, col, sh, ch, times, t_prev, constants, state, field, has_field, points, obstacles,
+          px, py):
     """One control cycle after the rollouts' sines and cosines (``sh``, ``ch`` of
-    :func:`prepare`'s ``h``). See the module docstring; the reference is the numpy branch of
-    :meth:`robotnav.control.dwa.DWAController.compute`.
+    :func:`prepare`'s ``h``, one column per wz sample; ``col``: each candidate's). See the module
+    docstring; the reference is the numpy branch of :meth:`robotnav.control.dwa.DWAController.compute`.
 
-    ``pose`` (x, y, yaw); ``goal`` (x, y); ``scalars``: (holonomic, arrived, bearing, yaw target,
-    d0, previous direction (nan: none)); ``field_geom``: (resolution, origin x, origin y) of
-    ``field`` (the static clearance, float64), or the scan raster without a field; ``points``
-    (N, 2) finite scan endpoints; ``obstacles`` (M, 5) finite rows; ``px, py`` (T, K) float32 get
-    the rollout positions relative to the pose.
+    ``state`` (float64, :data:`N_STATE`): at :data:`S_POSE` the pose (x, y, yaw); at :data:`S_GOAL`
+    the goal (x, y); at :data:`S_SCALARS` (holonomic, arrived, bearing, yaw target, d0, previous
+    direction (nan: none)); at :data:`S_GEOM` (resolution, origin x, origin y) of ``field`` (the
+    static clearance, float64), or of the scan raster without a field. ``points`` (N, 2) finite
+    scan endpoints; ``obstacles`` (M, 5) finite rows; ``px, py`` (T, K) float32 get the rollout
+    positions relative to the pose.
 
-    Returns ``(out, admissible, static_hit, eq12_ok, near, best, c_start, counts)``: ``out``
-    (len(ROWS), K) float64 (the rows of :data:`ROWS`), ``near`` (M,) the obstacles within reach,
-    ``best`` the largest total among the admissible (-1: none), ``counts`` the admissible
+    Returns ``(out, flags, near, best, c_start, counts)``: ``out`` (len(ROWS), K) float64 (the rows
+    of :data:`ROWS`), ``flags`` (4, K) bool: admissible, static collision, eq. 12 met, and
+    statically safe with eq. 12 met (the evasion's candidates); ``near`` (M,) the obstacles within
+    reach, ``best`` the largest total among the admissible (-1: none), ``counts`` the admissible
     candidates, static and dynamic collisions, eq. 12 violations and obstacles within reach."""
     c = constants
+    pose = state[S_POSE:S_POSE + 3]
+    goal = state[S_GOAL:S_GOAL + 2]
+    scalars = state[S_SCALARS:S_SCALARS + 6]
+    field_geom = state[S_GEOM:S_GEOM + 3]
     t_n, k_n = px.shape
     ts_n = sh.shape[0] - t_n
     r_fp = c[C_R_FP]
@@ -473,16 +495,17 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
     hi_x = hi_y = -np.inf
     for i in range(t_n + ts_n):
         for k in range(k_n):
-            tw = two_over_w[k]
-            s = sh[i, k]
-            big_s = ch[i, k] * s
+            tw = uvw[4, k]
+            d = col[k]
+            s = sh[i, d]
+            big_s = ch[i, d] * s
             big_s = big_s * tw
             big_c = s * s
             big_c = big_c * tw
             if i < t_n:
-                ux, uy = uv[0, k], uv[1, k]
+                ux, uy = uvw[0, k], uvw[1, k]
             else:
-                ux, uy = uv[2, k], uv[3, k]
+                ux, uy = uvw[2, k], uvw[3, k]
             x = big_s * ux - big_c * uy
             y = big_s * uy + big_c * ux
             if i < t_n:
@@ -510,7 +533,8 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
                                                  points, bounds)
     out = np.empty((13, k_n))
     min_clear, free_dist = out[R_MIN_CLEAR], out[R_FREE]
-    static_hit = np.zeros(k_n, np.bool_)
+    flags = np.zeros((4, k_n), np.bool_)
+    admissible, static_hit, eq12_ok, evade = flags[0], flags[1], flags[2], flags[3]
     if has_window:
         ny, nx = values.shape
         coef = coefficients(values)
@@ -550,7 +574,6 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
             free_dist[k] = np.inf
     # eq. 12
     brake = out[R_BRAKE]
-    eq12_ok = np.empty(k_n, np.bool_)
     for k in range(k_n):
         t_stop = max(max(abs(v[k, 0]) / c[C_AX], abs(v[k, 1]) / c[C_AY]), abs(v[k, 2]) / c[C_ALPHA])
         brake[k] = speed[k] * (c[C_PERIOD] + 0.5 * t_stop)
@@ -609,7 +632,6 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
     else:
         for k in range(k_n):
             gap[k] = np.inf
-    admissible = np.empty(k_n, np.bool_)
     counts = np.zeros(5, np.int64)  # admissible, static and dynamic collisions, eq. 12 violations, near
     counts[4] = n_near
     for k in range(k_n):
@@ -618,6 +640,7 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
         counts[1] += static_hit[k]
         counts[2] += gap[k] <= 0.0
         counts[3] += not eq12_ok[k] and not static_hit[k]
+        evade[k] = not static_hit[k] and eq12_ok[k]
     # evaluation, eqs. 13-17 (robotnav.control.critics)
     holonomic, arrived, bearing, target = scalars[0] != 0.0, scalars[1] != 0.0, scalars[2], scalars[3]
     d0, previous = scalars[4], scalars[5]
@@ -682,7 +705,7 @@ def cycle(v, speed, uv, two_over_w, sh, ch, times, t_prev, constants, pose, goal
                 best = k
         else:
             total[k] = -np.inf
-    return out, admissible, static_hit, eq12_ok, near, best, c_start, counts
+    return out, flags, near, best, c_start, counts
 
 
 def warm_up() -> None:
