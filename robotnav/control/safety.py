@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from robotnav.control import _safety_kernel
 from robotnav.core.types import ZERO_TWIST, LaserScan, Twist2D
 
 log = logging.getLogger(__name__)
@@ -43,8 +44,9 @@ class SafetyLayer:
         self._last = ZERO_TWIST
         self._active_cause = ""
         self.stops: collections.Counter[str] = collections.Counter()
-        self._scan_cache: tuple[LaserScan, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # angles, cos, sin
+        self._trig_scan: LaserScan | None = None  # the scan _trig was last checked against
+        _safety_kernel.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
 
     @property
     def last_command(self) -> Twist2D:
@@ -63,42 +65,33 @@ class SafetyLayer:
         return Twist2D(vx, vy, wz)
 
     def obstacle_in_stop_zone(self, twist: Twist2D, scan: LaserScan | None) -> bool:
+        """Whether a valid beam of ``scan`` ends in the stop zone: nearer to the robot's centre
+        than ``footprint_radius_m + stop_margin_m + v^2 / (2 a_max)``, in front of the motion and
+        within the footprint's lateral extent (``footprint_radius_m + stop_margin_m``) of it.
+        The endpoints are ``scan.points_base()``'s, beam by beam in one compiled loop."""
         speed = math.hypot(twist.vx, twist.vy)
         if scan is None or speed < 1e-3:
             return False  # rotating in place cannot hit anything with a circular footprint
-        px, py, dist = self._scan_points(scan)
-        if not len(px):
-            return False
+        _, cos_a, sin_a = self._beam_trig(scan)
         a = max(self.limits.max_ax_mps2, 1e-6)
         zone = self.footprint_radius_m + self.stop_margin_m + speed * speed / (2 * a)
-        # only points inside the zone can stop the robot (a few of the 720, usually none)
-        near = np.flatnonzero(dist < zone)
-        if not len(near):
-            return False
-        px, py = px[near], py[near]
-        ux, uy = twist.vx / speed, twist.vy / speed
-        along = px * ux + py * uy
-        # in front of the motion and inside the zone; the lateral extent is the footprint's
-        lateral = np.abs(-px * uy + py * ux)
-        hit = (along > 0) & (lateral < self.footprint_radius_m + self.stop_margin_m)
-        return bool(np.any(hit))
+        m = scan.mount
+        return _safety_kernel.hit(np.ascontiguousarray(scan.ranges, dtype=np.float64), cos_a, sin_a,
+                                  float(scan.range_min), float(scan.range_max), m.x, m.y, math.cos(m.yaw),
+                                  math.sin(m.yaw), twist.vx / speed, twist.vy / speed, zone,
+                                  self.footprint_radius_m + self.stop_margin_m)
 
-    def _scan_points(self, scan: LaserScan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x, y (base_link) and distance of the scan's valid endpoints (``scan.points_base()``),
-        computed once per scan (the loop runs twice as fast as the lidar), with the beams' cos/sin
-        reused while the beam angles stay the same."""
-        c = self._scan_cache
-        if c is not None and c[0] is scan:
-            return c[1], c[2], c[3]
+    def _beam_trig(self, scan: LaserScan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The beams' angles, cos and sin, computed again only when a new scan's angles differ
+        (checked once per scan: the loop runs twice as fast as the lidar)."""
         trig = self._trig
+        if trig is not None and self._trig_scan is scan:
+            return trig
         if trig is None or trig[0].shape != scan.angles.shape or not np.array_equal(trig[0], scan.angles):
-            trig = self._trig = (scan.angles, np.cos(scan.angles), np.sin(scan.angles))
-        m = scan.valid_mask()
-        r = scan.ranges[m]
-        pts = scan.mount.transform_points(np.stack([r * trig[1][m], r * trig[2][m]], axis=-1))
-        px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
-        self._scan_cache = (scan, px, py, np.hypot(px, py))
-        return px, py, self._scan_cache[3]
+            angles = np.ascontiguousarray(scan.angles, dtype=np.float64)
+            trig = self._trig = (angles, np.cos(angles), np.sin(angles))
+        self._trig_scan = scan
+        return trig
 
     def filter(self, twist: Twist2D, *, scan: LaserScan | None, inputs_fault: str = "") -> SafetyDecision:
         """The twist to send this cycle. ``inputs_fault`` names a stale/failed input ('' if none)."""

@@ -47,6 +47,7 @@ KERNEL_MODULES: dict[str, str] = {
     "robotnav.localization._ekf_kernels": "robotnav.localization._ekf_kernels:warm_up",
     "robotnav.sim.raycast": "robotnav.sim.raycast:warm_up",
     "robotnav.control.fused": "robotnav.control.fused:warm_up",
+    "robotnav.control._safety_kernel": "robotnav.control._safety_kernel:warm_up",
     "robotnav.navigation._room_kernel": "robotnav.navigation._room_kernel:warm_up",
     "robotnav.navigation._path_kernels": "robotnav.navigation._path_kernels:warm_up",
     "robotnav.perception._scan_kernels": "robotnav.perception._scan_kernels:warm_up",
