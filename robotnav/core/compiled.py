@@ -16,7 +16,9 @@ of :data:`KERNEL_MODULES`. Two ways to run them:
 
 The extension's own argument conversion does not check types (a float32 array where it was built
 for float64 reads the wrong memory), so each exported kernel is called through a check of its
-arguments' dtypes, dimensions and layout against what it was built for (a few microseconds). A call
+arguments' dtypes, dimensions and layout against what it was built for: a function generated for
+its argument types, one comparison per property (about 0.1 us an array), whose misses go through
+the general check (numpy scalars, subclasses, equal but distinct dtype objects). A call
 that does not match, and a kernel the build did not see called, switch every kernel module to the
 JIT for the rest of the process (one warning; the first such call compiles, as without the
 extension). The extension lives where numba's cache does: ``$NUMBA_CACHE_DIR``, else the
@@ -216,7 +218,7 @@ def kernel(fn: Callable | None = None, **options: Any) -> Any:
     if using_extension():
         parts = _REG.extension or []
         entry = _REG.manifest.get(export_name(*key))  # [[part, exported name, argument types], ...]
-        bound: Any = (_Checked(key, [(getattr(parts[k], e), specs) for k, e, specs in entry]) if entry
+        bound: Any = (_checked(key, [(getattr(parts[k], e), specs) for k, e, specs in entry]) if entry
                       else _Unbuilt(key))
     else:
         bound = _jit(key)
@@ -267,8 +269,49 @@ class _Checked:
             for fn, checks in self.variants:
                 if n == len(checks) and all(map(_accepts, checks, args)):
                     return fn(*args)
-            _demote(f"{'.'.join(self.key)} called with {_describe(args)}, not the types it was built for")
+            self._refuse(args)
         return _jit(self.key)(*args)
+
+    def _refuse(self, args: tuple) -> None:
+        _demote(f"{'.'.join(self.key)} called with {_describe(args)}, not the types it was built for")
+
+
+def _checked(key: tuple[str, str], variants: list[tuple[Callable, list]]) -> _Checked:
+    """A :class:`_Checked` whose ``__call__`` is generated for its variants: for each in turn, a
+    fast test that only ever accepts what :func:`_accepts` accepts (an exact ``ndarray`` whose
+    dtype is the built one's own object, its ndim, its C-contiguity; a scalar of exactly
+    ``float`` or ``numpy.float64``, ``int`` or ``numpy.int64``, ``bool`` or ``numpy.bool_``), then,
+    if that fails, :func:`_accepts` itself; so each call takes the variant the general check would
+    take, and refuses what it refuses."""
+    import numpy as np
+
+    cls = type(f"_Checked_{key[1]}", (_Checked,), {"__slots__": ()})
+    checked = cls(key, variants)
+    ns: dict[str, Any] = {"_REG": _REG, "_accepts": _accepts, "_jit": _jit, "_nd": np.ndarray, "_all": all,
+                          "_map": map, "_len": len, "_type": type}
+    lines = ["def __call__(self, *args):", "    if not _REG.demoted:", "        n = _len(args)"]
+    exact = {float: frozenset((float, np.float64)), int: frozenset((int, np.int64)),
+             bool: frozenset((bool, np.bool_))}
+    for i, (fn, checks) in enumerate(checked.variants):
+        ns[f"_fn{i}"], ns[f"_checks{i}"] = fn, checks
+        names = [f"a{j}" for j in range(len(checks))]
+        tests = []
+        for j, (a, chk) in enumerate(zip(names, checks, strict=True)):
+            ns[f"_t{i}_{j}"] = exact[chk[1][0]] if chk[0] is None else chk[0]  # the scalar types, or the dtype
+            if chk[0] is None:
+                tests.append(f"_type({a}) in _t{i}_{j}")
+            else:
+                tests.append(f"_type({a}) is _nd and {a}.dtype is _t{i}_{j} and {a}.ndim == {chk[1]}"
+                             + (f" and {a}.flags.c_contiguous" if chk[2] else ""))
+        lines.append(f"        if n == {len(checks)}:")
+        if names:
+            lines.append(f"            {', '.join(names)}, = args")
+        lines += [f"            if {' and '.join(tests) or 'True'}:", f"                return _fn{i}(*args)",
+                  f"            if _all(_map(_accepts, _checks{i}, args)):", f"                return _fn{i}(*args)"]
+    lines += ["        self._refuse(args)", "    return _jit(self.key)(*args)"]
+    exec("\n".join(lines), ns)  # the source is made of names and the built types' ndims only
+    setattr(cls, "__call__", ns["__call__"])
+    return checked
 
 
 def _check(spec: Any) -> tuple:
@@ -288,7 +331,8 @@ def _check(spec: Any) -> tuple:
 def _accepts(check: tuple, a: Any) -> bool:
     if check[0] is None:
         return isinstance(a, check[1]) and not (a.__class__ is bool and check[1][0] is int)
-    return (getattr(a, "dtype", None) == check[0] and a.ndim == check[1]
+    dtype = getattr(a, "dtype", None)  # (None == dtype("float64") is True: numpy reads None as float64)
+    return (dtype is not None and dtype == check[0] and getattr(a, "ndim", None) == check[1]
             and (not check[2] or a.flags.c_contiguous))
 
 
