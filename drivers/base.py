@@ -320,13 +320,17 @@ class MotorController(Driver, ABC):
 
     def command(self, wheel_speeds_radps: Iterable[float]) -> None:
         """Command four wheel speeds (rad/s, WHEEL_ORDER). Non-finite input commands a stop."""
-        w = np.asarray(list(wheel_speeds_radps), dtype=float)
-        if w.shape != (4,) or not np.all(np.isfinite(w)):
+        w_in = wheel_speeds_radps
+        if type(w_in) is np.ndarray and w_in.ndim == 1 and w_in.dtype == np.float64:
+            w = w_in.copy()  # the kinematics' wheel speeds: as below, without the list
+        else:
+            w = np.asarray(list(wheel_speeds_radps), dtype=float)
+        if w.shape != (4,) or not _finite(w):
             self.count("bad_commands")
             log.warning("motors: refusing command %r; stopping instead", w.tolist())
             self._send_stop()
             return
-        peak = float(np.max(np.abs(w)))
+        peak = max(map(abs, w.tolist()))  # every one finite: np.max(np.abs(w)), without numpy's calls
         if peak > self.max_wheel_speed_radps:
             self.count("clipped_commands")
             w = w * (self.max_wheel_speed_radps / peak)  # scale together: keeps the direction
