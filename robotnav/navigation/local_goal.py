@@ -16,6 +16,8 @@ of jumping when the key point is passed.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from robotnav.core.types import Path
@@ -40,9 +42,13 @@ class LocalGoalSelector:
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
         # arc length of each key point along the dense path
         self._kp_s = np.array([self._cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in self.key_points])
+        self._kp_xy = self.key_points.tolist()  # the key points as floats, for update's checks
         self._k = 1 if len(self.key_points) > 1 else 0
         self._s = 0.0  # progress along the path (monotone)
         self._one = np.zeros(1)  # point_at's argument for the kernel
+        # the last projection (x, y, s_min, s, d): the navigator projects the same pose twice a
+        # cycle (the replan check, then update) and the answer depends on nothing else
+        self._last_projection: tuple[float, float, float, float, float] | None = None
 
     @property
     def goal(self) -> np.ndarray:
@@ -66,8 +72,12 @@ class LocalGoalSelector:
             return 0.0, float(np.hypot(*(xy - pts[0])))
         # every segment's closest point, clamped to the segment; only those at most lookbehind_m
         # behind the current progress count: never jump back along a looping path (compiled)
-        s, dist, _ = _path_kernels.project(pts, self._cum, self._seg_len, float(xy[0]), float(xy[1]),
-                                           self._s - self.lookbehind_m)
+        x, y, s_min = float(xy[0]), float(xy[1]), self._s - self.lookbehind_m
+        last = self._last_projection
+        if last is not None and _same(last[0], x) and _same(last[1], y) and _same(last[2], s_min):
+            return last[3], last[4]
+        s, dist, _ = _path_kernels.project(pts, self._cum, self._seg_len, x, y, s_min)
+        self._last_projection = (x, y, s_min, float(s), float(dist))
         return float(s), float(dist)
 
     def point_at(self, s: float) -> np.ndarray:
@@ -105,14 +115,21 @@ class LocalGoalSelector:
         s, _ = self._project(xy)
         self._s = max(self._s, s)
         n = len(self.key_points)
-        while self._k < n - 1 and (np.hypot(*(self.key_points[self._k] - xy)) < self.reached_m
+        x, y, kps = float(xy[0]), float(xy[1]), self._kp_xy
+        # np.hypot of floats: the same libm hypot as of the arrays' elements (math.hypot is not)
+        while self._k < n - 1 and (np.hypot(kps[self._k][0] - x, kps[self._k][1] - y) < self.reached_m
                                    or self._kp_s[self._k] <= self._s):
             self._k += 1
         kp = self.key_points[self._k]
-        d = float(np.hypot(*(kp - xy)))
+        d = float(np.hypot(kps[self._k][0] - x, kps[self._k][1] - y))
         if d <= self.lookahead_m:
             if self._k < n - 1 and d < self.blend_m and self.blend_m > self.reached_m:
                 f = min(max((self.blend_m - d) / (self.blend_m - self.reached_m), 0.0), 1.0)
                 return kp + f * (self.key_points[self._k + 1] - kp)
             return kp.copy()
         return self.point_at(self._s + self.lookahead_m)
+
+
+def _same(a: float, b: float) -> bool:
+    """``a`` and ``b`` are the same float (0.0 and -0.0 are not)."""
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)

@@ -59,6 +59,8 @@ class PassingPolicy:
         self._field: Any = None
         self._offs = np.zeros(0)
         self._offs_key: tuple[float, float] | None = None
+        self._arcs = np.zeros(0)
+        self._arcs_key: tuple[float, float, float] | None = None
         _room_kernel.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
 
     def adjust(self, xy: np.ndarray, selector: Any, local_goal: np.ndarray, speed_limit_mps: float,
@@ -73,7 +75,9 @@ class PassingPolicy:
         if not p.enabled:
             return keep
         s0 = selector.progress_m()
-        a, b = selector.point_at(s0), selector.point_at(s0 + 0.5)
+        # every path point this cycle may read, in one lookup (see _arcs)
+        pts = selector.points_at(s0 + self._arcs_ahead())
+        a, b = pts[0], pts[1]
         u = b - a
         norm = math.hypot(u[0], u[1])
         if norm < 1e-6:
@@ -81,7 +85,7 @@ class PassingPolicy:
         u = u / norm
         n = np.array([-u[1], u[0]])
         if not len(moving_obstacles):
-            return self._keep_right(selector, s0, n, keep)
+            return self._keep_right(selector, s0, n, keep, pts)
         obs = np.asarray(moving_obstacles, dtype=float).reshape(-1, 5)
         rel = obs[:, :2] - xy
         along = rel @ u
@@ -93,25 +97,27 @@ class PassingPolicy:
                     & (np.abs(v_lat) < np.abs(v_along)))
         conflict = oncoming & (np.abs(lat) < reach)
         if not conflict.any():
-            return self._keep_right(selector, s0, n, keep)
+            return self._keep_right(selector, s0, n, keep, pts)
         i = int(np.flatnonzero(conflict)[np.argmin(along[conflict])])
         side = 1.0 if lat[i] < -0.05 else -1.0  # away from it; keep right when it is central or left
         want = lat[i] + side * reach[i]          # signed lateral offset that leaves gap_m
         room = self._room(selector, s0, min(float(along[i]), p.lookahead_m), n, side, static_field)
         offset = side * min(abs(want), room)  # |lat| < reach: want lies on `side`
         room_ok = abs(want) <= room + 1e-9
-        goal = selector.point_at(s0 + p.goal_ahead_m) + n * offset
+        goal = pts[3] + n * offset  # the path point goal_ahead_m ahead
         cap = min(speed_limit_mps, p.speed_mps if room_ok else p.wait_speed_mps)
         return PassingDecision(goal, cap, passing=True, offset_m=float(offset), room_ok=room_ok)
 
-    def _keep_right(self, selector: Any, s0: float, n: np.ndarray, keep: PassingDecision) -> PassingDecision:
+    def _keep_right(self, selector: Any, s0: float, n: np.ndarray, keep: PassingDecision,
+                    pts: np.ndarray) -> PassingDecision:
         """In a passage narrower than ``narrow_width_m`` over the next ``narrow_probe_m`` of
         path, the local goal keeps to the right of the path by as much as the room allows (at most
-        ``keep_right_max_m``): whoever comes the other way (tracked or not) finds its half free."""
+        ``keep_right_max_m``): whoever comes the other way (tracked or not) finds its half free.
+        ``pts``: the path points at ``s0 +`` :meth:`_arcs_ahead`."""
         p = self.p
         if p.narrow_width_m <= 0 or self._field is None:
             return keep
-        base = self._stations(selector, s0, p.narrow_probe_m)  # the same stations for both sides
+        base = pts[4:]  # _stations(selector, s0, narrow_probe_m): the same stations for both sides
         f = self._field
         if getattr(type(f), "distance_at", None) is DistanceField.distance_at:  # both sides in one call
             o = f.origin
@@ -126,7 +132,7 @@ class PassingPolicy:
         if width >= p.narrow_width_m or right <= 0.0:
             return keep
         offset = -min(right, p.keep_right_max_m)
-        goal = selector.point_at(s0 + p.narrow_goal_ahead_m) + n * offset
+        goal = pts[2] + n * offset  # the path point narrow_goal_ahead_m ahead
         return PassingDecision(goal, keep.speed_limit_mps, passing=False, offset_m=float(offset))
 
     def _offsets(self) -> np.ndarray:
@@ -138,10 +144,23 @@ class PassingPolicy:
             self._offs_key = key
         return self._offs
 
+    def _arcs_ahead(self) -> np.ndarray:
+        """The arc lengths, from the robot's progress, of every path point :meth:`adjust` may
+        read: the path's direction (0 and 0.5 m), the goals shifted ``narrow_goal_ahead_m`` and
+        ``goal_ahead_m`` ahead, then :meth:`_keep_right`'s stations (made once: the lookup of each
+        point is the same in one call as in several)."""
+        p = self.p
+        key = (p.narrow_goal_ahead_m, p.goal_ahead_m, p.narrow_probe_m)
+        if self._arcs_key != key:
+            self._arcs = np.concatenate([[0.0, 0.5, p.narrow_goal_ahead_m, p.goal_ahead_m],
+                                         _station_arcs(p.narrow_probe_m)])
+            self._arcs_key = key
+        return self._arcs
+
     @staticmethod
     def _stations(selector: Any, s0: float, ahead_m: float) -> np.ndarray:
         """The path points probed by :meth:`_room`: every 0.25 m over the next ``ahead_m``."""
-        return selector.points_at(s0 + np.arange(0.0, max(ahead_m, 0.0) + 1e-9, 0.25))
+        return selector.points_at(s0 + _station_arcs(ahead_m))
 
     def _room(self, selector: Any, s0: float, ahead_m: float, n: np.ndarray, side: float,
               static_field: Any, base: np.ndarray | None = None) -> float:
@@ -172,3 +191,8 @@ class PassingPolicy:
         if (last_free < 0).any():
             return 0.0
         return float(offs[int(last_free.min())])
+
+
+def _station_arcs(ahead_m: float) -> np.ndarray:
+    """The arc lengths of the stations from the robot's progress: every 0.25 m over ``ahead_m``."""
+    return np.arange(0.0, max(ahead_m, 0.0) + 1e-9, 0.25)

@@ -44,34 +44,36 @@ class OscillationDamper:
         self.window_s, self.flips, self.hold_s = window_s, flips, hold_s
         self.thresholds = {"vx": deadband_mps, "vy": deadband_mps, "wz": deadband_radps}
         self.damped_fraction = damped_fraction
-        self._last_sign = {c: 0 for c in self.COMPONENTS}
-        self._flip_times: dict[str, collections.deque[float]] = {c: collections.deque() for c in self.COMPONENTS}
-        self._hold_until = {c: -math.inf for c in self.COMPONENTS}
-        self._held_sign = {c: 0 for c in self.COMPONENTS}
+        # per component, in COMPONENTS' order (lists, not dicts by name: this runs every cycle)
+        self._deadband = [self.thresholds[c] for c in self.COMPONENTS]
+        self._last_sign = [0, 0, 0]
+        self._flip_times: list[collections.deque[float]] = [collections.deque() for _ in self.COMPONENTS]
+        self._hold_until = [-math.inf] * 3
+        self._held_sign = [0, 0, 0]
         self.detections = 0
 
     def apply(self, t: float, twist: Twist2D) -> Twist2D:
-        out = {}
-        for c in self.COMPONENTS:
-            v = getattr(twist, c)
-            sign = 0 if abs(v) < self.thresholds[c] else (1 if v > 0 else -1)
-            if t < self._hold_until[c]:
+        out = [twist.vx, twist.vy, twist.wz]
+        for i in range(3):
+            v = out[i]
+            sign = 0 if abs(v) < self._deadband[i] else (1 if v > 0 else -1)
+            if t < self._hold_until[i]:
                 # while damping: never reverse, and go at reduced magnitude
-                out[c] = self.damped_fraction * v if sign in (0, self._held_sign[c]) else 0.0
+                out[i] = self.damped_fraction * v if sign in (0, self._held_sign[i]) else 0.0
                 continue
-            q = self._flip_times[c]
-            if sign and self._last_sign[c] and sign != self._last_sign[c]:
+            q = self._flip_times[i]
+            last = self._last_sign[i]
+            if sign and last and sign != last:
                 q.append(t)
             while q and t - q[0] > self.window_s:
                 q.popleft()
             if len(q) >= self.flips:
                 self.detections += 1
-                self._hold_until[c] = t + self.hold_s
-                self._held_sign[c] = self._last_sign[c]
+                self._hold_until[i] = t + self.hold_s
+                self._held_sign[i] = last
                 q.clear()
-                out[c] = 0.0
+                out[i] = 0.0
                 continue
             if sign:
-                self._last_sign[c] = sign
-            out[c] = v
-        return Twist2D(out["vx"], out["vy"], out["wz"])
+                self._last_sign[i] = sign
+        return Twist2D(out[0], out[1], out[2])
