@@ -18,7 +18,7 @@ The extension's own argument conversion does not check types (a float32 array wh
 for float64 reads the wrong memory), so each exported kernel is called through a check of its
 arguments' dtypes, dimensions and layout against what it was built for: a function generated for
 its argument types, one comparison per property (about 0.1 us an array), whose misses go through
-the general check (numpy scalars, subclasses, equal but distinct dtype objects). A call
+the general check (array subclasses, other scalar types). A call
 that does not match, and a kernel the build did not see called, switch every kernel module to the
 JIT for the rest of the process (one warning; the first such call compiles, as without the
 extension). The extension lives where numba's cache does: ``$NUMBA_CACHE_DIR``, else the
@@ -279,7 +279,8 @@ class _Checked:
 def _checked(key: tuple[str, str], variants: list[tuple[Callable, list]]) -> _Checked:
     """A :class:`_Checked` whose ``__call__`` is generated for its variants: for each in turn, a
     fast test that only ever accepts what :func:`_accepts` accepts (an exact ``ndarray`` whose
-    dtype is the built one's own object, its ndim, its C-contiguity; a scalar of exactly
+    dtype is the built one (by identity first: an array a kernel returned has a dtype object of
+    its own), its ndim, its C-contiguity; a scalar of exactly
     ``float`` or ``numpy.float64``, ``int`` or ``numpy.int64``, ``bool`` or ``numpy.bool_``), then,
     if that fails, :func:`_accepts` itself; so each call takes the variant the general check would
     take, and refuses what it refuses."""
@@ -301,7 +302,8 @@ def _checked(key: tuple[str, str], variants: list[tuple[Callable, list]]) -> _Ch
             if chk[0] is None:
                 tests.append(f"_type({a}) in _t{i}_{j}")
             else:
-                tests.append(f"_type({a}) is _nd and {a}.dtype is _t{i}_{j} and {a}.ndim == {chk[1]}"
+                tests.append(f"_type({a}) is _nd and ({a}.dtype is _t{i}_{j} or {a}.dtype == _t{i}_{j})"
+                             f" and {a}.ndim == {chk[1]}"
                              + (f" and {a}.flags.c_contiguous" if chk[2] else ""))
         lines.append(f"        if n == {len(checks)}:")
         if names:
