@@ -113,3 +113,16 @@ def test_a_motor_command_as_an_array_is_sent_as_the_same_command_as_a_list(speed
         arr[:] = 99.0  # the caller's array is its own: what was sent does not change with it
         assert b.tolist() == a.tolist()
     assert by_list.counters() == by_array.counters()
+
+
+def test_obstacle_rows_with_a_negative_radius_are_dropped_even_when_every_value_is_finite():
+    from robotnav.control.dwa import _clean_obstacles
+
+    rows = [(1.0, 0.5, -0.3, 0.0, 0.2), (1.0, 5.0, 0.0, 0.0, -1.0), (2.0, -1.0, 0.0, 0.4, 0.0)]
+    stats: dict = {}
+    got = _clean_obstacles(rows, stats)
+    assert stats["dropped_obstacles"] == 1 and got.tolist() == [list(rows[0]), list(rows[2])]
+    stats = {}
+    assert _clean_obstacles(rows[:1] + rows[2:], stats).tolist() == got.tolist() and stats["dropped_obstacles"] == 0
+    stats = {}
+    assert _clean_obstacles(np.array(rows), stats).tolist() == got.tolist() and stats["dropped_obstacles"] == 1

@@ -68,6 +68,7 @@ in ``result.stats``. An empty scan or None is valid (no scan obstacles).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from functools import cached_property
 from typing import Any
@@ -521,6 +522,11 @@ def _clean_obstacles(obstacles, stats: dict) -> np.ndarray:
         return np.zeros((0, 5))
     if obs.ndim != 2 or obs.shape[1] != 5:
         raise ValueError(f"dynamic_obstacles must be (x, y, vx, vy, radius) rows, got shape {obs.shape}")
+    if not isinstance(obstacles, np.ndarray):  # rows made here: a few, usually every one good
+        rows = obs.tolist()
+        if all(map(math.isfinite, itertools.chain.from_iterable(rows))) and all(r[4] >= 0 for r in rows):
+            stats["dropped_obstacles"] = 0
+            return obs
     good = np.isfinite(obs).all(axis=1) & (obs[:, 4] >= 0)
     stats["dropped_obstacles"] = int((~good).sum())
     return obs[good]
