@@ -93,15 +93,16 @@ class PassingPolicy:
         v_along = obs[:, 2:4] @ u
         v_lat = obs[:, 2:4] @ n
         reach = obs[:, 4] + self.footprint_radius_m + p.gap_m
-        oncoming = ((along > 0) & (along <= p.lookahead_m) & (v_along <= -p.min_speed_mps)
-                    & (np.abs(v_lat) < np.abs(v_along)))
-        conflict = oncoming & (np.abs(lat) < reach)
-        if not conflict.any():
+        # oncoming and in conflict, of a handful of rows: compared as floats, not a dozen ufunc calls
+        al, la, va, vl, re = along.tolist(), lat.tolist(), v_along.tolist(), v_lat.tolist(), reach.tolist()
+        conflict = [j for j in range(len(al)) if 0 < al[j] <= p.lookahead_m and va[j] <= -p.min_speed_mps
+                    and abs(vl[j]) < abs(va[j]) and abs(la[j]) < re[j]]
+        if not conflict:
             return self._keep_right(selector, s0, n, keep, pts)
-        i = int(np.flatnonzero(conflict)[np.argmin(along[conflict])])
-        side = 1.0 if lat[i] < -0.05 else -1.0  # away from it; keep right when it is central or left
-        want = lat[i] + side * reach[i]          # signed lateral offset that leaves gap_m
-        room = self._room(selector, s0, min(float(along[i]), p.lookahead_m), n, side, static_field)
+        i = min(conflict, key=al.__getitem__)  # the nearest along the path (the first of equals)
+        side = 1.0 if la[i] < -0.05 else -1.0  # away from it; keep right when it is central or left
+        want = la[i] + side * re[i]            # signed lateral offset that leaves gap_m
+        room = self._room(selector, s0, min(al[i], p.lookahead_m), n, side, static_field)
         offset = side * min(abs(want), room)  # |lat| < reach: want lies on `side`
         room_ok = abs(want) <= room + 1e-9
         goal = pts[3] + n * offset  # the path point goal_ahead_m ahead
