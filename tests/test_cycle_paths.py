@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.base import DriverDeps, MotorController
+from drivers.base import MotorController
 from robotnav.config import LimitsConfig
 from robotnav.control.safety import SafetyLayer
 from robotnav.core.clock import SimClock

@@ -286,14 +286,13 @@ def _checked(key: tuple[str, str], variants: list[tuple[Callable, list]]) -> _Ch
     take, and refuses what it refuses."""
     import numpy as np
 
-    cls = type(f"_Checked_{key[1]}", (_Checked,), {"__slots__": ()})
-    checked = cls(key, variants)
+    checked = tuple((fn, tuple(_check(s) for s in specs)) for fn, specs in variants)  # as _Checked's
     ns: dict[str, Any] = {"_REG": _REG, "_accepts": _accepts, "_jit": _jit, "_nd": np.ndarray, "_all": all,
                           "_map": map, "_len": len, "_type": type}
     lines = ["def __call__(self, *args):", "    if not _REG.demoted:", "        n = _len(args)"]
     exact = {float: frozenset((float, np.float64)), int: frozenset((int, np.int64)),
              bool: frozenset((bool, np.bool_))}
-    for i, (fn, checks) in enumerate(checked.variants):
+    for i, (fn, checks) in enumerate(checked):
         ns[f"_fn{i}"], ns[f"_checks{i}"] = fn, checks
         names = [f"a{j}" for j in range(len(checks))]
         tests = []
@@ -312,8 +311,8 @@ def _checked(key: tuple[str, str], variants: list[tuple[Callable, list]]) -> _Ch
                   f"            if _all(_map(_accepts, _checks{i}, args)):", f"                return _fn{i}(*args)"]
     lines += ["        self._refuse(args)", "    return _jit(self.key)(*args)"]
     exec("\n".join(lines), ns)  # the source is made of names and the built types' ndims only
-    setattr(cls, "__call__", ns["__call__"])
-    return checked
+    cls = type(f"_Checked_{key[1]}", (_Checked,), {"__slots__": (), "__call__": ns["__call__"]})
+    return cls(key, variants)
 
 
 def _check(spec: Any) -> tuple:
