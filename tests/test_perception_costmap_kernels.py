@@ -57,3 +57,21 @@ def test_costmap_is_the_static_map_and_the_layer_with_a_whole_map_edt(seed):
         assert np.array_equal(cm.occupied, want)
         assert np.array_equal(cm.distance.values, static.with_occupied(want).distance.values)
         assert (cm is static) == np.array_equal(want, static.occupied)
+
+
+def test_union_cells_outside_the_box_it_is_given_copies_the_map():
+    """Outside the rows and columns it is told to look at, the union is the map's cells and
+    nothing there counts as a change or an addition (the caller's window of the layer and of the
+    previous costmap); inside, it is the whole-map union."""
+    rng = np.random.default_rng(2)
+    occupied = rng.random((40, 50)) < 0.05
+    covered = np.zeros_like(occupied)
+    covered[10:20, 5:25] = rng.random((10, 20)) < 0.3
+    previous = occupied.copy()
+    previous[12:18, 8:12] = True
+    whole = k.union_cells(occupied, covered, occupied, previous, 0, 40, 0, 50)
+    boxed = k.union_cells(occupied, covered, occupied, previous, 10, 20, 5, 25)
+    assert np.array_equal(whole[0], occupied | covered) and np.array_equal(boxed[0], whole[0])
+    assert boxed[1:3] == whole[1:3] and np.array_equal(boxed[3], whole[3]) and boxed[4:] == whole[4:]
+    outside = k.union_cells(occupied, covered, occupied, previous, 30, 40, 30, 50)
+    assert np.array_equal(outside[0], occupied) and outside[1:3] == (False, False) and not outside[3].any()

@@ -27,6 +27,16 @@ from robotnav.core.compiled import kernel
 
 
 @kernel
+def cover_window(n, res, sres, x0, y0, ny, nx):
+    """The map cells (rows ``iy_lo:iy_hi``, columns ``ix_lo:ix_hi``; empty when a bound
+    crosses) that an ``n x n`` layer window (resolution ``res``, lower-left corner ``x0, y0``) can
+    cover on a map of ``ny x nx`` cells of ``sres``: :func:`overlay` is ``False`` outside them."""
+    ix_lo, ix_hi = max(0, int(math.floor(x0 / sres))), min(nx, int(math.ceil((x0 + n * res) / sres)))
+    iy_lo, iy_hi = max(0, int(math.floor(y0 / sres))), min(ny, int(math.ceil((y0 + n * res) / sres)))
+    return iy_lo, iy_hi, ix_lo, ix_hi
+
+
+@kernel
 def overlay(occ, g0x, g0y, res, sres, x0, y0, ny, nx):
     """``(ny, nx)`` mask of the map cells (resolution ``sres``) covered by a ``True`` cell of the
     layer window ``occ`` (``[iy, ix]``, resolution ``res``, lattice index of cell 0 ``g0x, g0y``,
@@ -34,11 +44,17 @@ def overlay(occ, g0x, g0y, res, sres, x0, y0, ny, nx):
     (``k = ceil(sres / res)``) falls in such a cell."""
     out = np.zeros((ny, nx), dtype=np.bool_)
     n = occ.shape[0]
-    ix_lo, ix_hi = max(0, int(math.floor(x0 / sres))), min(nx, int(math.ceil((x0 + n * res) / sres)))
-    iy_lo, iy_hi = max(0, int(math.floor(y0 / sres))), min(ny, int(math.ceil((y0 + n * res) / sres)))
+    iy_lo, iy_hi, ix_lo, ix_hi = cover_window(n, res, sres, x0, y0, ny, nx)
     if ix_lo >= ix_hi or iy_lo >= iy_hi:
         return out
     k = max(1, int(math.ceil(sres / res - 1e-9)))
+    if k == 1 and sres == res:
+        # the layer's lattice is the map's, shifted by (g0x, g0y): each map cell's one sub-sample,
+        # floor((i + 0.5) * sres / res + 1e-9) = i, falls in layer cell i - g0; so a block copy
+        for iy in range(max(iy_lo, g0y), min(iy_hi, g0y + n)):
+            for ix in range(max(ix_lo, g0x), min(ix_hi, g0x + n)):
+                out[iy, ix] = occ[iy - g0y, ix - g0x]
+        return out
     jx = np.empty((ix_hi - ix_lo, k), dtype=np.int64)
     jy = np.empty((iy_hi - iy_lo, k), dtype=np.int64)
     for b in range(k):
@@ -211,18 +227,20 @@ def union_values(d0, d0_max, extra, y0, y1, x0, x1, res):
 
 
 @kernel
-def union_cells(occupied, covered, blocked, previous):
+def union_cells(occupied, covered, blocked, previous, r0, r1, c0, c1):
     """The costmap's cells: ``occ = occupied | covered``; whether ``occ`` differs from
     ``previous``; whether it adds any cell to ``occupied``; the cells it blocks that ``blocked``
     (the static map's blocked cells) does not, and their bounding box ``(y0, y1, x0, x1)``
-    (``y1 < y0`` when there are none)."""
+    (``y1 < y0`` when there are none). Outside rows ``r0:r1`` and columns ``c0:c1`` the caller
+    vouches that ``covered`` is ``False`` and ``previous`` is ``occupied`` (the layer's window now
+    and the previous costmap's): there ``occ`` is ``occupied``, the same and adding nothing."""
     ny, nx = occupied.shape
-    occ = np.empty((ny, nx), dtype=np.bool_)
+    occ = occupied.copy()
     extra = np.zeros((ny, nx), dtype=np.bool_)
     differs, added = False, False
     y0, y1, x0, x1 = ny, -1, nx, -1
-    for y in range(ny):
-        for x in range(nx):
+    for y in range(max(r0, 0), min(r1, ny)):
+        for x in range(max(c0, 0), min(c1, nx)):
             o = occupied[y, x] or covered[y, x]
             occ[y, x] = o
             differs = differs or o != previous[y, x]
@@ -242,4 +260,5 @@ def warm_up() -> None:
     overlay(occ, 0, 0, 0.05, 0.05, 0.0, 0.0, 4, 4)
     d0 = np.ones((4, 4))
     union_values(d0, 1.0, occ, 1, 1, 1, 1, 0.05)
-    union_cells(occ, occ, occ, occ)
+    union_cells(occ, occ, occ, occ, 0, 4, 0, 4)
+    cover_window(4, 0.05, 0.05, 0.0, 0.0, 4, 4)

@@ -129,6 +129,17 @@ class LocalLayer:
         self.log_odds[:] = 0.0
         self._occ = np.zeros_like(self._occ)
 
+    def cover_window(self, grid: OccupancyGrid) -> tuple[int, int, int, int]:
+        """Rows ``r0:r1`` and columns ``c0:c1`` of ``grid`` outside which :meth:`overlay` is
+        ``False`` (the window's footprint on the grid; empty, ``r1 <= r0``, when the layer holds
+        no obstacle)."""
+        if not self._occ.any():
+            return 0, 0, 0, 0
+        x0, y0 = self.corner
+        ny, nx = grid.shape
+        return _costmap_kernels.cover_window(self.n, self.resolution, float(grid.resolution), float(x0),
+                                             float(y0), ny, nx)
+
     def overlay(self, grid: OccupancyGrid) -> np.ndarray:
         """``grid``-shaped mask of the grid's cells covered by an obstacle cell of the layer.
 

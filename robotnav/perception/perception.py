@@ -63,6 +63,7 @@ class Perception:
         self.layer = LocalLayer(params, static_grid.origin)
         self.tracker = Tracker(params)
         self._costmap = static_grid
+        self._costmap_box = _NO_BOX  # rows r0:r1, columns c0:c1 holding every cell it adds to the map
         self._costmap_version = self.layer.version
         self._counters = {"scans": 0, "points_valid": 0, "points_invalid": 0, "points_self": 0,
                           "points_unexplained": 0, "clusters": 0, "clusters_attached_to_map": 0,
@@ -105,13 +106,18 @@ class Perception:
         if self._costmap_version != self.layer.version:
             self._costmap_version = self.layer.version
             static = self.static_grid
+            # only where the layer covers cells now, or the current costmap differs from the map
+            win = self.layer.cover_window(static)
+            r0, r1, c0, c1 = _union_box(win, self._costmap_box)
             occ, differs, added, extra, *box = _costmap_kernels.union_cells(
-                static.occupied, self.layer.overlay(static), static.blocked, self._costmap.occupied)
+                static.occupied, self.layer.overlay(static), static.blocked, self._costmap.occupied,
+                r0, r1, c0, c1)
             if differs:
                 if not added:
-                    self._costmap = static
+                    self._costmap, self._costmap_box = static, _NO_BOX
                 else:  # its clearance field from the static one, updated near the layer only
                     self._costmap = with_extra_cells(static, occ, extra, tuple(box), self._static_max)
+                    self._costmap_box = win
                 self._counters["costmap_rebuilds"] += 1
         return self._costmap
 
@@ -138,3 +144,16 @@ class Perception:
         out["tracks"] = len(self.tracker)
         out["layer_obstacle_cells"] = int(np.count_nonzero(self.layer.occupied()))
         return out
+
+
+_NO_BOX = (0, 0, 0, 0)
+
+
+def _union_box(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """The bounding box of two boxes (rows r0:r1, columns c0:c1; an empty one, r1 <= r0 or
+    c1 <= c0, adds nothing)."""
+    if a[1] <= a[0] or a[3] <= a[2]:
+        return b
+    if b[1] <= b[0] or b[3] <= b[2]:
+        return a
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
