@@ -1,6 +1,9 @@
 """The EKF's compiled prediction against its numpy reference (robotnav.localization.ekf)."""
 
+import copy
+
 import numpy as np
+import pytest
 
 from robotnav.localization import _ekf_kernels as k
 from robotnav.localization.ekf import N_STATE, ProcessNoise, process_noise, propagate
@@ -91,3 +94,72 @@ def test_the_compiled_update_equals_the_joseph_form_for_scalar_and_vector_measur
         k.update(np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), GYRO.H, np.zeros(1), np.zeros((1, 1)), -1, -1.0)
     with pytest.raises(np.linalg.LinAlgError):
         k.update(np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), ODOM.H, np.zeros(3), np.zeros((3, 3)), -1, -1.0)
+
+
+def _two_calls(ekf, dt, z, model, R, rel, threshold):
+    """What the localiser did before predict_and_update: predict_dt (a failure keeps the state),
+    the wheel's relative noise from the predicted twist, then gated_update (a failure keeps the
+    predicted state). Returns (predicted, fused, failed) as predict_and_update does."""
+    predicted = 0
+    if dt > 0.0:
+        x0, P0 = ekf.x, ekf.P
+        try:
+            ekf.predict_dt(dt)
+            predicted = 1
+        except np.linalg.LinAlgError:
+            ekf.x, ekf.P, predicted = x0, P0, -1
+    if rel is not None:
+        std = R + rel * np.abs(ekf.x[3:6])
+        R = np.diag(std * std)
+    x1, P1 = ekf.x, ekf.P
+    try:
+        fused, _ = ekf.gated_update(z, model, R, threshold)
+        return predicted, fused, False
+    except np.linalg.LinAlgError:
+        ekf.x, ekf.P = x1, P1
+        return predicted, False, True
+
+
+def test_predict_and_update_is_the_prediction_then_the_update_bit_for_bit():
+    """One compiled call against the two it replaced, on every measurement model, with and without
+    the gate, the wheel's relative noise, no time step, a prediction that overflows and an update
+    whose covariance does not come out finite; and a singular innovation raises before the filter
+    changes, as the update alone does."""
+    from robotnav.localization.ekf import GYRO, ODOM, POSE, YAW_ONLY, MecanumEKF
+
+    rng = np.random.default_rng(11)
+    noise = ProcessNoise(accel_std_mps2=0.8, alpha_std_radps2=2.0, gyro_bias_walk_radps=1e-3,
+                         pose_walk_m=1e-3, yaw_walk_rad=1e-3)
+    outcomes = set()
+    for i in range(400):
+        ekf = MecanumEKF(noise)
+        ekf.x = rng.normal(size=N_STATE) * np.array([3, 3, 3, 0.5, 0.4, 1.5, 0.01])
+        A = rng.normal(size=(N_STATE, N_STATE)) * 0.1
+        ekf.P = A @ A.T + 1e-4 * np.eye(N_STATE)
+        model = (ODOM, GYRO, YAW_ONLY, POSE)[i % 4]
+        m = model.dim
+        z = model.H @ ekf.x + rng.normal(size=m) * rng.choice([0.01, 3.0])
+        rel = 0.05 if model is ODOM and i % 8 == 0 else None
+        R = rng.uniform(0.01, 0.2, m) if rel is not None else np.diag(rng.uniform(1e-4, 0.05, m))
+        dt = float(rng.choice([0.0, -0.01, rng.uniform(1e-3, 0.1)]))
+        threshold = None if i % 3 == 0 else 9.0
+        if i % 50 == 7:
+            ekf.x = ekf.x.copy()
+            ekf.x[3] = 1e308  # the prediction overflows
+        if i % 50 == 13:
+            z = z * np.inf  # the update does not come out finite
+        other = copy.deepcopy(ekf)
+        got = ekf.predict_and_update(dt, z, model, R, rel, threshold)
+        want = _two_calls(other, dt, z, model, R, rel, threshold)
+        assert got == want, i
+        assert np.array_equal(ekf.x, other.x, equal_nan=True) and np.array_equal(ekf.P, other.P, equal_nan=True), i
+        assert ekf.repairs == other.repairs
+        outcomes.add((got[0], got[1], got[2]))
+    assert {(1, True, False), (1, False, False), (0, True, False), (-1, True, False)} <= outcomes
+    assert any(o[2] for o in outcomes)  # an update that failed
+    ekf = MecanumEKF(noise)
+    ekf.P = np.zeros((N_STATE, N_STATE))
+    x0 = ekf.x
+    with pytest.raises(np.linalg.LinAlgError):
+        ekf.predict_and_update(0.0, np.zeros(3), POSE, np.zeros((3, 3)), None, None)
+    assert ekf.x is x0

@@ -217,6 +217,36 @@ def update(x, P, H, z, R, angle_index, threshold):
     return FUSED, d2, xn, Pn
 
 
+@kernel
+def predict_update(x, P, dt, accel_std, alpha_std, bias_walk, pose_walk, yaw_walk, H, z, R, rstd, rel_std,
+                   angle_index, threshold):
+    """:func:`predict` over ``dt`` (none when ``dt`` <= 0), then :func:`update`, in one call.
+
+    With ``rel_std`` >= 0 the noise is ``diag((rstd + rel_std |v|)^2)``, ``v`` the predicted
+    twist's components (the wheel odometry's slip noise, scaled by the filter's speed), else
+    ``R``. Returns ``(predicted, status, d2, xp, Pp, x', P')``: ``predicted`` 1 (predicted), 0
+    (``dt`` <= 0) or -1 (the prediction was not finite: ``xp, Pp`` are ``x, P``), the state the
+    update started from, and :func:`update`'s results. Raises as :func:`update` does."""
+    predicted = 0
+    xp, Pp = x, P
+    if dt > 0.0:
+        xq, Pq, finite = predict(x, P, dt, accel_std, alpha_std, bias_walk, pose_walk, yaw_walk)
+        if finite:
+            xp, Pp, predicted = xq, Pq, 1
+        else:
+            predicted = -1
+    if rel_std >= 0.0:
+        m = rstd.shape[0]
+        Rm = np.zeros((m, m))
+        for i in range(m):
+            sd = rstd[i] + rel_std * abs(xp[3 + i])
+            Rm[i, i] = sd * sd
+    else:
+        Rm = R.copy()
+    status, d2, xn, Pn = update(xp, Pp, H, z, Rm, angle_index, threshold)
+    return predicted, status, d2, xp, Pp, xn, Pn
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first control cycle needs it."""
     x = np.zeros(7)
@@ -228,3 +258,6 @@ def warm_up() -> None:
             H[i, i] = 1.0
         H.setflags(write=False)  # the models' H are read-only
         update(x, P, H, np.zeros(m), np.eye(m), ai, -1.0)
+        for rel in (-1.0, 0.1):
+            predict_update(x, P, 0.01, 1.0, 1.0, 1e-3, 1e-3, 1e-3, H, np.zeros(m), np.eye(m), np.ones(m),
+                           rel, ai, -1.0)

@@ -149,6 +149,10 @@ def repair_covariance(P: np.ndarray) -> tuple[np.ndarray, bool]:
     return (v * np.maximum(w, floor)) @ v.T, True
 
 
+_NO_STD = np.zeros(0)      # predict_and_update without relative noise: no standard deviations
+_NO_R = np.zeros((0, 0))   # ... and with it: no matrix
+
+
 class MecanumEKF:
     """An EKF with the mecanum process model (``predict_dt``) and a gated update.
 
@@ -195,12 +199,42 @@ class MecanumEKF:
         ai = -1 if model.angle_index is None else model.angle_index
         status, d2, x, P = _k.update(self.x, self.P, H, np.asarray(z, dtype=float), np.asarray(R, dtype=float),
                                      ai, -1.0 if threshold is None else float(threshold))
+        return self._apply(status, d2, x, P), d2
+
+    def predict_and_update(self, dt: float, z: np.ndarray, model: LinearModel, R: np.ndarray,
+                           rel_std: float | None, threshold: float | None) -> tuple[int, bool, bool]:
+        """:meth:`predict_dt` (if ``dt`` > 0) and :meth:`gated_update` in one compiled call
+        (:func:`robotnav.localization._ekf_kernels.predict_update`); ``rel_std`` not None: ``R``
+        is the noise's standard deviations, each grown by ``rel_std`` times the predicted twist's
+        component (the wheel odometry's slip noise). Returns ``(predicted, fused, failed)``:
+        ``predicted`` as the kernel's (a prediction that is not finite is dropped and the update
+        made on the state before it; the caller counts it), ``failed`` when the update came out
+        not finite (or not repairable), where :meth:`gated_update` raises; the filter then holds
+        the state the update started from. Raises, with the filter untouched, when the update's
+        innovation covariance is singular."""
+        nz = self.noise
+        ai = -1 if model.angle_index is None else model.angle_index
+        R = np.asarray(R, dtype=float)
+        rstd, rel, Rm = (R, float(rel_std), _NO_R) if rel_std is not None else (_NO_STD, -1.0, R)
+        predicted, status, d2, xp, Pp, x, P = _k.predict_update(
+            self.x, self.P, dt, nz.accel_std_mps2, nz.alpha_std_radps2, nz.gyro_bias_walk_radps, nz.pose_walk_m,
+            nz.yaw_walk_rad, model.H, np.asarray(z, dtype=float), Rm, rstd, rel, ai,
+            -1.0 if threshold is None else float(threshold))
+        self.x, self.P = xp, Pp
+        try:
+            return predicted, self._apply(status, d2, x, P), False
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            return predicted, False, True  # not finite, or not repairable: the predicted state stays
+
+    def _apply(self, status: int, d2: float, x: np.ndarray, P: np.ndarray) -> bool:
+        """Take the update kernel's result: whether it was fused (raises LinAlgError if it is not
+        finite; a covariance not positive definite is repaired)."""
         if status == _k.GATED:
-            return False, d2
+            return False
         if status == _k.NOT_FINITE:
             raise np.linalg.LinAlgError("covariance is not finite")
         if status == _k.NOT_PD:
             P, _ = repair_covariance(P)
             self.repairs += 1
         self.x, self.P = x, P
-        return True, d2
+        return True

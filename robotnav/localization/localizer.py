@@ -401,6 +401,15 @@ class Localizer:
                 items.append(rec)
         items.sort(key=item_order)
         for rec in self._batcher.regroup(items, lead):
+            if not isinstance(rec, ScanMatchMeasurement):  # the prediction and the update in one call
+                again = rec.fused
+                self._step_fuse(rec, first=not again)
+                if again:
+                    self._counts["replayed"] += 1
+                elif isinstance(rec, WheelMeasurement):
+                    self._health.wheels_heard(rec.wheel_t)
+                hist.append(rec)
+                continue
             self._step_to(rec.t)
             if rec.fused:
                 self._fuse(rec, first=False)
@@ -480,6 +489,49 @@ class Localizer:
             fused = False
             if first:
                 self._count(rec, "numerical_failures")
+        return self._settle(rec, first, fused, bad)
+
+    def _step_fuse(self, rec: Measurement, first: bool) -> bool:
+        """``_step_to(rec.t)`` and ``_fuse(rec, first)`` of an odometry, gyro, yaw or pose
+        measurement (one compiled call: :meth:`MecanumEKF.predict_and_update`; the scan's match
+        needs the predicted state first, and its relocalisation the innovation)."""
+        p = self.params
+        ekf = self._ekf
+        kind = rec.kind
+        z, R = rec.z, rec.R
+        if z is None or R is None:
+            raise RuntimeError(f"a {kind} measurement reached the filter without its values")
+        if (first and isinstance(rec, YawRateMeasurement) and p.gate_force_after
+                and self._consec.get(kind, 0) >= p.gate_force_after):
+            rec.force = True
+        threshold = None if (rec.force or not p.gating) else self._gate[rec.model.dim]
+        rel = rec.rel_std if isinstance(rec, WheelMeasurement) else None
+        dt = rec.t - self._ekf_t
+        x_in = ekf.x
+        try:
+            predicted, fused, failed = ekf.predict_and_update(dt, z, rec.model, R, rel, threshold)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            if ekf.x is not x_in:
+                raise  # (the filter took the predicted state: not the kernel's own error)
+            self._step_to(rec.t)  # raised inside the kernel: the two calls handle it as they did
+            return self._fuse(rec, first)
+        if dt > 0.0:
+            if predicted < 0:  # as _step_to: the prediction was dropped, the filter's time moves on
+                self._counts["numerical_failures"] += 1
+            self._ekf_t = rec.t
+        # the filter holds the state the update started from unless it fused; a gated one is
+        # checked here, as _fuse does
+        bad = failed or (not fused and not np.isfinite(ekf.x).all())
+        if bad:
+            fused = False
+            if first:
+                self._count(rec, "numerical_failures")
+        return self._settle(rec, first, fused, bad)
+
+    def _settle(self, rec: Measurement, first: bool, fused: bool, bad: bool) -> bool:
+        """After ``rec``'s update: store the state on it and count what its first fusion did."""
+        ekf = self._ekf
+        kind = rec.kind
         rec.x, rec.P = ekf.x, ekf.P
         if first and not bad:
             if fused:
