@@ -205,3 +205,26 @@ def test_smallest_eigenvalue_kernel_is_eigvalsh():
         want = np.linalg.eigvalsh(H)[0]
         got = _kernels.smallest_eigenvalue(H)
         assert abs(got - want) <= 1e-13 * np.abs(H).max() + 1e-300, (H, got, want)
+
+
+def test_the_compiled_base_points_are_the_scans_points_base_bit_for_bit():
+    """The localiser's scan endpoints (one compiled pass) against LaserScan.points_base, through
+    mounts turned and offset, with invalid beams dropped."""
+    import math
+
+    from robotnav.core.types import BeamTrig, LaserScan, Pose2D
+    from robotnav.localization import _kernels
+
+    rng = np.random.default_rng(4)
+    trig = BeamTrig()
+    for yaw in (0.0, math.pi, 0.3, -2.0):
+        n = int(rng.integers(300, 720))
+        ranges = rng.uniform(0.1, 8.0, n)
+        ranges[rng.random(n) < 0.1] = np.nan
+        scan = LaserScan(0.0, np.linspace(-math.pi, math.pi, n, endpoint=False), ranges, np.zeros(n),
+                         mount=Pose2D(0.12, -0.03, yaw))
+        m = scan.valid_mask()
+        idx = np.flatnonzero(m)
+        ca, sa = trig(scan.angles)
+        got = _kernels.base_points(scan.ranges[idx], ca, sa, idx, 0.12, -0.03, math.cos(yaw), math.sin(yaw))
+        assert np.array_equal(got, scan.points_base(m))

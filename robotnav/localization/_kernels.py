@@ -163,6 +163,23 @@ def gauss_newton(px, py, x, y, th, flat, wp, hp, inv_res, w_m, h_m, offset_m, ca
 
 
 @kernel
+def base_points(r, ca, sa, idx, mx, my, cm, sm):
+    """Endpoints (N, 2) in base_link of the beams ``idx`` (ranges ``r``, one per beam of ``idx``;
+    the beams' cos/sin ``ca``/``sa``) through the mount ``mx, my`` (cos/sin ``cm, sm``): the
+    arithmetic of ``LaserScan.points_base`` (``r cos a``, ``r sin a``, then the mount's
+    ``Pose2D.transform_points``), one pass instead of a dozen numpy calls."""
+    n = idx.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        j = idx[i]
+        lx = r[i] * ca[j]
+        ly = r[i] * sa[j]
+        out[i, 0] = mx + cm * lx - sm * ly
+        out[i, 1] = my + sm * lx + cm * ly
+    return out
+
+
+@kernel
 def deskew(pts, dts, vx, vy, wz):
     """:func:`robotnav.localization.scanmatch.deskew` point by point, the same operations in the
     same order (one pass instead of a dozen numpy calls on a ~700-point scan)."""
@@ -224,4 +241,5 @@ def warm_up() -> None:
     gauss_newton(pts, pts, 0.5, 0.5, 0.0, flat, 4, 4, 10.0, 0.2, 0.2, 0.05, True, 0.4, 0.08, 0.25, 0.03,
                  2, 1e-4, 1e-4)
     deskew(np.zeros((2, 2)), pts, 0.1, 0.0, 0.5)
+    base_points(pts, pts, pts, np.arange(2), 0.1, 0.0, 1.0, 0.0)
     smallest_eigenvalue(np.eye(3))

@@ -244,8 +244,12 @@ class Localizer:
                 ref = 0.5 * (float(offs.min()) + float(offs.max()))
             else:
                 ref = 0.0
-            pts = scan.points_base(mask, self._trig)
-            dts = offs[mask] - ref
+            idx = np.flatnonzero(mask)
+            ca, sa = self._trig(scan.angles)
+            m = scan.mount  # scan.points_base(mask) compiled
+            pts = _kernels.base_points(scan.ranges[idx], ca, sa, idx, float(m.x), float(m.y), math.cos(m.yaw),
+                                       math.sin(m.yaw))
+            dts = offs[idx] - ref
 
             def match() -> tuple[np.ndarray, np.ndarray] | None:
                 return self._match(pts, dts)
