@@ -118,3 +118,26 @@ def test_the_compiled_keep_right_probe_equals_the_numpy_one(seed, yaw):
         assert (got.offset_m, got.passing, got.speed_limit_mps) == (want.offset_m, want.passing, want.speed_limit_mps)
         offsets.add(got.offset_m)
     assert len(offsets) > 3  # free, kept-right and squeezed cases
+
+
+def test_key_point_arcs_are_the_numpy_argmin_bit_for_bit():
+    """Each key point's arc length along the dense path (its nearest path point, the first of
+    equals, as np.argmin picks it), on random paths whose key points lie on, beside and
+    between path points (ties included)."""
+    from robotnav.navigation import _path_kernels
+
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        n = int(rng.integers(2, 200))
+        pts = np.cumsum(rng.normal(0, 0.05, (n, 2)), axis=0)
+        if rng.random() < 0.3:
+            pts[n // 2:] = pts[n // 2]  # a repeated point: equal distances
+        pts.setflags(write=False)
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        kps = np.vstack([pts[[0, -1]], pts[rng.integers(0, n, 3)] + rng.normal(0, 0.02, (3, 2))])
+        want = np.array([cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in kps])
+        assert np.array_equal(_path_kernels.key_point_arcs(pts, cum, kps), want)
+    # equidistant from two path points of different arc lengths: the first wins
+    pts = np.array([[0.0, 0.0], [2.0, 0.0]])
+    pts.setflags(write=False)
+    assert _path_kernels.key_point_arcs(pts, np.array([0.0, 2.0]), np.array([[1.0, 3.0]])).tolist() == [0.0]

@@ -65,9 +65,26 @@ def project(points, cum, seg_len, x, y, s_min):
     return best_s, best_d, best_i
 
 
+@kernel
+def key_point_arcs(points, cum, kps):
+    """Arc length ``cum[i]`` of the path point ``points[i]`` nearest each key point (the first
+    nearest, as ``np.argmin`` of ``np.hypot`` picks it)."""
+    n, m = points.shape[0], kps.shape[0]
+    out = np.empty(m)
+    for j in range(m):
+        best, bd = -1, 0.0
+        for i in range(n):
+            d = np.hypot(points[i, 0] - kps[j, 0], points[i, 1] - kps[j, 1])
+            if best < 0 or d < bd or (d != d and bd == bd):
+                best, bd = i, d
+        out[j] = cum[best]
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) before the first control cycle needs it."""
     pts = np.zeros((2, 2))
     pts.setflags(write=False)  # a Path's points are read-only
     points_at(pts, np.array([0.0, 1.0]), np.array([1.0]), np.zeros(1))
     project(pts, np.array([0.0, 1.0]), np.array([1.0]), 0.5, 0.5, 0.0)
+    key_point_arcs(pts, np.array([0.0, 1.0]), np.zeros((2, 2)))

@@ -41,7 +41,7 @@ class LocalGoalSelector:
         self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
         # arc length of each key point along the dense path
-        self._kp_s = np.array([self._cum[int(np.argmin(np.hypot(*(pts - k).T)))] for k in self.key_points])
+        self._kp_s = _path_kernels.key_point_arcs(pts, self._cum, np.array(self.key_points, dtype=float))
         self._kp_xy = self.key_points.tolist()  # the key points as floats, for update's checks
         self._k = 1 if len(self.key_points) > 1 else 0
         self._s = 0.0  # progress along the path (monotone)
