@@ -9,10 +9,11 @@ probability ``dropout_prob``; nothing within ``range_max_m`` reads ``inf``, clos
 ``range_min_m`` reads 0 (the sensor reports no distance).
 
 Like the real driver's reader thread, the work happens beside the control loop, in a world step
-hook: as the physics steps pass, the beams whose time has come are cast (a fifth of a revolution
-at a time, each beam from the pose history at its own time, so the batching changes nothing but
-the cost), and when the revolution is complete it is published. ``latest_scan()`` only picks up
-the newest revolution.
+hook: as the physics steps pass, the beams whose time has come are cast, ``cast_chunk`` of them
+at a time (by default the whole revolution, once it is over: one compiled pass per revolution
+rather than several, each pass costing ~25 µs of calling overhead here), each beam from the pose
+history at its own time, so the batching changes nothing but the cost; when the revolution is
+complete it is published. ``latest_scan()`` only picks up the newest revolution.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ class SimLidar(Lidar):
                 raise Invalid("range_max_m", f"a number > range_min_m ({self.range_min_m:g})",
                               self.range_max_m)
 
-    def __init__(self, params: Params, deps: DriverDeps) -> None:
+    def __init__(self, params: Params, deps: DriverDeps, cast_chunk: int | None = None) -> None:
+        """``cast_chunk``: beams cast together (default: a whole revolution)."""
         super().__init__(deps.clock, deps.stale_or(params.stale_after_s))
         self.params = params
         self.world = deps.need_world("the simulated lidar")
@@ -65,7 +67,7 @@ class SimLidar(Lidar):
         self._start: float | None = None  # start time of the revolution in progress
         self._next = 0  # its next beam to cast
         self._true = np.empty(n)  # its true ranges so far
-        self._chunk = max(1, n // 5)  # beams cast together (from the pose history at their times)
+        self._chunk = n if cast_chunk is None else max(1, int(cast_chunk))  # beams cast together
 
     def _open(self) -> None:
         self._start = self.clock.now()

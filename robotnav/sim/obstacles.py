@@ -164,11 +164,8 @@ class ObstacleSet:
 
     def states(self, t: float) -> np.ndarray:
         """(M, 4) rows of x, y, vx, vy at time ``t``, in the order of ``obstacles``."""
-        out = np.zeros((len(self.obstacles), 4))
-        for i, o in enumerate(self.obstacles):
-            out[i, :2] = o.position(t)
-            out[i, 2:] = o.velocity(t)
-        return out
+        return np.array([o.position(t) + o.velocity(t) for o in self.obstacles],
+                        dtype=float).reshape(-1, 4)
 
     def nearest(self, px: float, py: float, t: float) -> tuple[float, int]:
         """Smallest signed distance from a point to any obstacle at ``t``, and its index (-1: none)."""

@@ -25,10 +25,16 @@ class WorldClock:
 
     def sleep_until(self, t: float) -> None:
         n_target = math.ceil((t - self._t0) / self.dt_s - 1e-9)
-        while self._n < n_target:
-            self._n += 1
-            self.base.sleep_until(self._t0 + self._n * self.dt_s)
-            self.world.step(self.dt_s)
+        n0 = self._n
+        if n_target <= n0:
+            return
+        t0, dt, base = self._t0, self.dt_s, self.base.sleep_until
+
+        def before_step(k: int) -> None:  # the clock reads each step's time while it runs
+            self._n = n0 + k
+            base(t0 + (n0 + k) * dt)
+
+        self.world.advance(n_target - n0, before_step)
 
 
 def realtime_world_clock(cfg, grid, start):

@@ -225,10 +225,10 @@ class Recorder:
         dist = np.hypot(dx, dy)
         bearing = np.arctan2(dy, dx)
         half = 0.8 * np.arcsin(np.clip(self._radii / np.maximum(dist, 1e-9), 0.0, 1.0))
-        visible = np.zeros(len(states), dtype=bool)
-        for k in (-1.0, 0.0, 1.0):
-            wall = self.world.caster.cast(np.array([p.x, p.y]), bearing + k * half, 12.0)
-            visible |= wall > dist - self._radii
+        # the three rays of every obstacle in one cast (each beam is cast on its own)
+        rays = np.concatenate([bearing + k * half for k in (-1.0, 0.0, 1.0)])
+        wall = self.world.caster.cast(np.array([p.x, p.y]), rays, 12.0).reshape(3, -1)
+        visible = (wall > dist - self._radii).any(axis=0)
         keep = moving & visible
         return np.column_stack([states[keep], self._radii[keep]])
 

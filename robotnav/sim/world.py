@@ -126,6 +126,8 @@ class World:
         self._w = [0.0] * 4
         self._angle = [0.0] * 4
         self._slip = [0.0] * 4
+        self._half = [0.0] * 4  # each wheel's mean speed over the last step (what it turned)
+        self._wmax = float(robot.max_wheel_speed_radps)
         self._noise: list[list[float]] = []
         self._noise_i = 0
         self._consts: tuple[float, float, float, float] | None = None
@@ -138,10 +140,7 @@ class World:
         self._hooks: list[Callable[[float], None]] = []
         self._hist: list[tuple] = []
         self._hist_cap = int(math.ceil(params.pose_history_s * params.physics_rate_hz)) + 2
-        # the same history's t, x, y, yaw as rows of an array, for the compiled scan (no copies)
-        self._poses = np.empty((2 * self._hist_cap + 1, 4))
-        self._poses_n = 0
-        self._record()
+        self._hist.append((self.t, self._x, self._y, self._yaw, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     # ---------------------------------------------------------------------------- truth access
     @property
@@ -258,19 +257,6 @@ class World:
                                  times, angles_laser, mount, max_range_m)
 
     # ---------------------------------------------------------------------------- history
-    def _record(self) -> None:
-        h = self._hist
-        h.append((self.t, self._x, self._y, self._yaw, self._vx, self._vy, self._wz,
-                  self._ax, self._ay))
-        if len(h) > 2 * self._hist_cap:
-            del h[: len(h) - self._hist_cap]
-        n, poses = self._poses_n, self._poses
-        if n == poses.shape[0]:
-            poses[: self._hist_cap] = poses[n - self._hist_cap:]
-            n = self._hist_cap
-        poses[n] = (self.t, self._x, self._y, self._yaw)
-        self._poses_n = n + 1
-
     def history(self, since: float) -> np.ndarray:
         """(K, 9) rows t, x, y, yaw (unwrapped), vx, vy, wz, ax, ay from ``since`` (at least 2)."""
         k = int(math.ceil((self.t - since) * self.params.physics_rate_hz)) + 3
@@ -278,12 +264,12 @@ class World:
         return np.array(self._hist[-k:])
 
     def _history_rows(self, since: float) -> np.ndarray:
-        """(K, 4) t, x, y, yaw: the fewest last history rows reaching back to ``since`` (a view)."""
-        h, n = self._hist, self._poses_n
-        k, kmax = 2, min(len(h), n)
+        """(K, 4) t, x, y, yaw: the fewest last history rows reaching back to ``since``."""
+        h = self._hist
+        k, kmax = 2, len(h)
         while k < kmax and h[-k][0] > since:
             k += 1
-        return self._poses[n - min(k, kmax): n]
+        return np.array(h[-min(k, kmax):])[:, :4]
 
     def recent_states(self, k: int = 2) -> list[tuple]:
         """The last ``k`` history rows (t, x, y, yaw, vx, vy, wz, ax, ay) as tuples of floats."""
@@ -306,14 +292,6 @@ class World:
         return np.stack(cols, axis=-1)
 
     # ---------------------------------------------------------------------------- physics
-    def _slip_noise(self) -> list[float]:
-        if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal((1024, 4)).tolist()
-            self._noise_i = 0
-        row = self._noise[self._noise_i]
-        self._noise_i += 1
-        return row
-
     def _step_constants(self, dt: float) -> tuple[float, float, float, float]:
         """For a step of ``dt``: wheel speed change limit, motor lag gain, slip AR(1) a and b."""
         if dt == self.dt_s and self._consts is not None:  # the usual step: computed once
@@ -327,32 +305,72 @@ class World:
         return c
 
     def step(self, dt: float | None = None) -> None:
-        """Advance the physics by ``dt`` (default: one step at ``physics_rate_hz``)."""
-        on_grid = dt is None or dt == self.dt_s
-        dt = self.dt_s if dt is None else float(dt)
-        wmax = self.robot.max_wheel_speed_radps
-        dw_max, gain, a, b = self._step_constants(dt)
-        noise = self._slip_noise() if b > 0 else None
-        w, ang, slip, cmd = self._w, self._angle, self._slip, self._cmd
-        ground = [0.0] * 4
-        old_w = list(w)
+        """Advance the physics by ``dt`` (default: one step at ``physics_rate_hz``).
+
+        Plain floats, no allocation but the history row: the arithmetic of each wheel and of the
+        pose is spelled out in a fixed order (the order is the result: a simulated run is
+        reproduced to the last bit), and clamps are comparisons rather than ``min``/``max`` calls
+        (the same values, signed zeros included)."""
+        if dt is None or dt == self.dt_s:
+            on_grid = True
+            dt = self.dt_s
+            consts = self._consts
+            if consts is None:
+                consts = self._step_constants(dt)
+        else:
+            on_grid = False
+            dt = float(dt)
+            consts = self._step_constants(dt)
+        dw_max, gain, a, b = consts
+        wmax = self._wmax
+        lo = -wmax
+        ndw = -dw_max
+        w, ang, slip, cmd, half = self._w, self._angle, self._slip, self._cmd, self._half
+        if b > 0:
+            noise = self._noise
+            if self._noise_i >= len(noise):
+                noise = self._noise = self._rng.standard_normal((1024, 4)).tolist()
+                self._noise_i = 0
+            row = noise[self._noise_i]
+            self._noise_i += 1
+        else:
+            row = None
         for i in range(4):
-            target = min(max(cmd[i], -wmax), wmax)
-            dw = min(max((target - w[i]) * gain, -dw_max), dw_max)
-            wn = min(max(w[i] + dw, -wmax), wmax)
-            ang[i] += 0.5 * (w[i] + wn) * dt
-            if noise is not None:
-                slip[i] = a * slip[i] + b * noise[i]
-            ground[i] = 0.5 * (w[i] + wn) * (1.0 + slip[i])  # the same mean speed the encoder sees
+            target = cmd[i]
+            if target < lo:
+                target = lo
+            if target > wmax:
+                target = wmax
+            wi = w[i]
+            dw = (target - wi) * gain
+            if dw < ndw:
+                dw = ndw
+            if dw > dw_max:
+                dw = dw_max
+            wn = wi + dw
+            if wn < lo:
+                wn = lo
+            if wn > wmax:
+                wn = wmax
+            m = 0.5 * (wi + wn)
+            half[i] = m
+            ang[i] += m * dt
+            if row is not None:
+                slip[i] = a * slip[i] + b * row[i]
             w[i] = wn
+        g0 = half[0] * (1.0 + slip[0])  # the same mean speed the encoder sees, slipping
+        g1 = half[1] * (1.0 + slip[1])
+        g2 = half[2] * (1.0 + slip[2])
+        g3 = half[3] * (1.0 + slip[3])
         f0, f1, f2 = self._fwd
-        vx = f0[0] * ground[0] + f0[1] * ground[1] + f0[2] * ground[2] + f0[3] * ground[3]
-        vy = f1[0] * ground[0] + f1[1] * ground[1] + f1[2] * ground[2] + f1[3] * ground[3]
-        wz = f2[0] * ground[0] + f2[1] * ground[1] + f2[2] * ground[2] + f2[3] * ground[3]
+        vx = f0[0] * g0 + f0[1] * g1 + f0[2] * g2 + f0[3] * g3
+        vy = f1[0] * g0 + f1[1] * g1 + f1[2] * g2 + f1[3] * g3
+        wz = f2[0] * g0 + f2[1] * g1 + f2[2] * g2 + f2[3] * g3
         th = self._yaw
         bx, by = body_arc(vx, vy, wz, dt)  # exact arc for a constant body twist over dt
         ct, st = math.cos(th), math.sin(th)
-        nx, ny = self._x + ct * bx - st * by, self._y + st * bx + ct * by
+        x, y = self._x, self._y
+        nx, ny = x + ct * bx - st * by, y + st * bx + ct * by
         n_new = self.steps + 1
         on_grid = on_grid and self._on_grid
         t_new = self._t0 + n_new * dt if on_grid else self.t + dt
@@ -360,14 +378,14 @@ class World:
         sidx = n_new if on_grid else None
         c_new = self.clearance_at(nx, ny, t_new, sidx)
         if c_new < 0.0 and (bx != 0.0 or by != 0.0):
-            c_here = self.clearance_at(self._x, self._y, t_new, sidx)
+            c_here = self.clearance_at(x, y, t_new, sidx)
             refused = c_new < c_here
         else:
             refused = False
         if refused:
             # the body stops where it is, the wheels stall
             for i in range(4):
-                ang[i] -= 0.5 * (old_w[i] + w[i]) * dt
+                ang[i] -= half[i] * dt
                 w[i] = 0.0
                 slip[i] = 0.0
             vx = vy = wz = 0.0
@@ -376,20 +394,37 @@ class World:
             self._x, self._y, self._yaw = nx, ny, th + wz * dt
             clearance = c_new
         # contact lasts until the robot is clear by CONTACT_RELEASE_M (one touch, one event)
-        contact = refused or clearance < 0.0 or (self.in_contact and clearance < CONTACT_RELEASE_M)
-        if contact and not self.in_contact:
+        in_contact = self.in_contact
+        contact = refused or clearance < 0.0 or (in_contact and clearance < CONTACT_RELEASE_M)
+        if contact and not in_contact:
             self.collisions.append(CollisionEvent(t_new, self._x, self._y,
                                                   self._what(nx, ny, t_new)))
         self.in_contact = contact
-        self._ax = (vx - self._vx) / dt - wz * vy
-        self._ay = (vy - self._vy) / dt + wz * vx
+        ax = (vx - self._vx) / dt - wz * vy
+        ay = (vy - self._vy) / dt + wz * vx
+        self._ax, self._ay = ax, ay
         self._vx, self._vy, self._wz = vx, vy, wz
         self.t = t_new
         self.clearance_m = clearance
-        low = min(clearance, 0.0) if contact else clearance
+        low = (0.0 if 0.0 < clearance else clearance) if contact else clearance  # min(c, 0)
         if low < self.min_clearance_m:
             self.min_clearance_m = low
-        self.steps += 1
-        self._record()
+        self.steps = n_new
+        h = self._hist
+        h.append((t_new, self._x, self._y, self._yaw, vx, vy, wz, ax, ay))
+        if len(h) > 2 * self._hist_cap:
+            del h[: len(h) - self._hist_cap]
         for fn in self._hooks:
             fn(t_new)
+
+    def advance(self, n: int, before_step: Callable[[int], None] | None = None) -> None:
+        """``n`` default steps (as ``n`` calls of :meth:`step`); ``before_step(k)`` before the
+        ``k``-th of them (k = 1 .. n): the clock that drives the world sets its time there."""
+        step = self.step
+        if before_step is None:
+            for _ in range(n):
+                step()
+        else:
+            for k in range(1, n + 1):
+                before_step(k)
+                step()
