@@ -218,15 +218,17 @@ class World:
         if not 0 <= k < self._cache_len:
             self._cache_n0 = n
             times = self._t0 + (n + np.arange(self._cache_len)) * self.dt_s
-            self._cache = [tuple(c.tolist() for c in o.positions(times)) for o in self._obs]
+            # per shape: circle?, radius or half sizes, and its centres at the chunk's steps
+            self._cache = [(o.shape == "circle", o.radius_m, o.half_x_m, o.half_y_m,
+                            *(c.tolist() for c in o.positions(times))) for o in self._obs]
             k = 0
         best = math.inf
-        for o, (xs, ys) in zip(self._obs, self._cache, strict=True):
+        for circle, radius, hx, hy, xs, ys in self._cache:
             dx, dy = x - xs[k], y - ys[k]
-            if o.shape == "circle":
-                d = math.sqrt(dx * dx + dy * dy) - o.radius_m
+            if circle:
+                d = math.sqrt(dx * dx + dy * dy) - radius
             else:
-                qx, qy = abs(dx) - o.half_x_m, abs(dy) - o.half_y_m
+                qx, qy = abs(dx) - hx, abs(dy) - hy
                 d = math.hypot(max(qx, 0.0), max(qy, 0.0)) + min(max(qx, qy), 0.0)
             if d < best:
                 best = d
