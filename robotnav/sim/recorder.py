@@ -224,13 +224,18 @@ class Recorder:
         dx, dy = states[:, 0] - p.x, states[:, 1] - p.y
         dist = np.hypot(dx, dy)
         bearing = np.arctan2(dy, dx)
-        half = 0.8 * np.arcsin(np.clip(self._radii / np.maximum(dist, 1e-9), 0.0, 1.0))
+        radii = self._radii
+        # np.clip(q, 0, 1) as two comparisons: the same values without np.clip's ~5 µs of overhead
+        half = 0.8 * np.arcsin(np.minimum(np.maximum(radii / np.maximum(dist, 1e-9), 0.0), 1.0))
         # the three rays of every obstacle in one cast (each beam is cast on its own)
         rays = np.concatenate([bearing + k * half for k in (-1.0, 0.0, 1.0)])
         wall = self.world.caster.cast(np.array([p.x, p.y]), rays, 12.0).reshape(3, -1)
-        visible = (wall > dist - self._radii).any(axis=0)
-        keep = moving & visible
-        return np.column_stack([states[keep], self._radii[keep]])
+        reach = dist - radii
+        keep = moving & ((wall[0] > reach) | (wall[1] > reach) | (wall[2] > reach))
+        out = np.empty((int(keep.sum()), 5))
+        out[:, :4] = states[keep]
+        out[:, 4] = radii[keep]
+        return out
 
     def perception_figures(self) -> dict:
         """Tracking scored against truth: only when the stack reports tracks."""
