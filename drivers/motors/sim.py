@@ -16,7 +16,7 @@ import numpy as np
 
 from drivers.base import DriverDeps, MotorController
 from robotnav.core.configschema import param
-from robotnav.core.types import DeviceInfo, WheelState
+from robotnav.core.types import DeviceInfo
 
 
 class SimMotors(MotorController):
@@ -73,10 +73,7 @@ class SimMotors(MotorController):
                 speeds = [(c - p) * k for c, p in zip(counts, self._prev_counts, strict=True)]
             self._prev_counts, self._prev_t = counts, t
             self._next_report += self._period * max(1, math.floor((t - self._next_report) / self._period) + 1)
-            # whole counts and finite speeds by construction: straight to the state (the raw
-            # checks of _publish_wheels are for what a real MCU sends)
-            self._publish_state(WheelState(stamp=float(t), encoder_counts=np.array(counts, dtype=np.int64),
-                                           wheel_speeds_radps=np.array(speeds, dtype=float)))
+            self._publish_wheels(t, counts, speeds)
 
     @property
     def watchdog_tripped(self) -> bool:
