@@ -11,7 +11,7 @@ probability ``dropout_prob``; nothing within ``range_max_m`` reads ``inf``, clos
 Like the real driver's reader thread, the work happens beside the control loop, in a world step
 hook: as the physics steps pass, the beams whose time has come are cast, ``cast_chunk`` of them
 at a time (by default the whole revolution, once it is over: one compiled pass per revolution
-rather than several, each pass costing ~25 µs of calling overhead here), each beam from the pose
+rather than five, each pass costing ~30 µs of calling overhead here), each beam from the pose
 history at its own time, so the batching changes nothing but the cost; when the revolution is
 complete it is published. ``latest_scan()`` only picks up the newest revolution.
 """

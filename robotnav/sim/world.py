@@ -4,7 +4,8 @@ Truth lives here and only here. The robot's map (what the stack is given) is ``s
 world's own occupancy adds ``static_additions`` (boxes put down after mapping). Moving obstacles
 are analytic (:mod:`robotnav.sim.obstacles`).
 
-Physics, once per ``step(dt)`` (plain floats: a step costs tens of microseconds):
+Physics, once per ``step(dt)`` (plain floats: a step costs under ten microseconds here;
+:meth:`World.advance` runs a batch of them, as :class:`robotnav.sim.realtime.WorldClock` does):
 wheel command -> saturation at the wheel speed limit -> first-order motor lag -> wheel
 acceleration saturation -> wheel-ground slip (a Gauss-Markov ratio per wheel) -> mecanum forward
 kinematics (:mod:`robotnav.control.kinematics`) -> exact arc integration of the pose.
