@@ -335,33 +335,36 @@ def layer_update(L, occ_before, n, res, g0x, g0y, decay, pts, mark, sx, sy, ba, 
     ``br``: the beams' bearings and ranges from the sensor, ``order`` sorting ``ba``), mark the
     cells of the ``mark`` endpoints. Returns ``L > occupied_log_odds`` (flat) and whether it
     differs from ``occ_before``."""
-    if decay != 1.0:
-        for c in range(L.size):
-            L[c] *= decay
     hit = np.zeros(L.size, dtype=np.bool_)
-    n_hit = 0
     for i in range(pts.shape[0]):
         if mark[i]:
             ix = int(math.floor(pts[i, 0] / res)) - g0x
             iy = int(math.floor(pts[i, 1] / res)) - g0y
             if ix >= 0 and iy >= 0 and ix < n and iy < n:
                 hit[iy * n + ix] = True
-                n_hit += 1
     m = ba.size
+    # bearings padded by one beam each side so every cell has a neighbour below and above
+    A = np.empty(m + 2)
+    R = np.empty(m + 2)
     if m:
-        # bearings padded by one beam each side so every cell has a neighbour below and above
-        A = np.empty(m + 2)
-        R = np.empty(m + 2)
         for j in range(m):
             A[j + 1] = ba[order[j]]
             R[j + 1] = br[order[j]]
         A[0], R[0] = A[m] - 2 * math.pi, R[m]
         A[m + 1], R[m + 1] = A[1] + 2 * math.pi, R[1]
-        ox = g0x * res - sx
-        oy = g0y * res - sy
-        for c in range(L.size):
-            if not L[c] > 0.0 or hit[c]:
-                continue
+    ox = g0x * res - sx
+    oy = g0y * res - sy
+    occ = np.empty(L.size, dtype=np.bool_)
+    changed = False
+    # one pass, each cell on its own: decay, then cleared if a beam passed it short of its
+    # endpoint (cells holding evidence and not hit), then the hit, then the threshold
+    for c in range(L.size):
+        v = L[c]
+        if decay != 1.0:
+            v *= decay
+        if hit[c]:
+            v = min(v + hit_log_odds, max_log_odds)
+        elif m and v > 0.0:
             iy, ix = divmod(c, n)
             cx = (ix + 0.5) * res + ox
             cy = (iy + 0.5) * res + oy
@@ -382,16 +385,11 @@ def layer_update(L, occ_before, n, res, g0x, g0y, decay, pts, mark, sx, sy, ba, 
             else:
                 rng, gap = R[k], d_hi
             if gap <= max_gap and cr < rng - clear_margin:
-                L[c] = max(L[c] - miss_log_odds, 0.0)
-    if n_hit:
-        for c in range(L.size):
-            if hit[c]:
-                L[c] = min(L[c] + hit_log_odds, max_log_odds)
-    occ = np.empty(L.size, dtype=np.bool_)
-    changed = False
-    for c in range(L.size):
-        occ[c] = L[c] > occupied_log_odds
-        changed = changed or occ[c] != occ_before[c]
+                v = max(v - miss_log_odds, 0.0)
+        L[c] = v
+        o = v > occupied_log_odds
+        occ[c] = o
+        changed = changed or o != occ_before[c]
     return occ, changed
 
 
