@@ -112,7 +112,8 @@ def scan_points(r, ca, sa, idx, dt, c, s, mx, my, cm, sm, vx, vy, wz, px, py, cp
         pm[i, 1] = m1
         d = _at(pad, ox, oy, c0, s0, rotated, res, h, w, m0, m1)
         d_map[i] = d
-        ok = np.hypot(b0, b1) > self_m
+        # (hypot is at least either coordinate's size, so either one beyond self_m decides)
+        ok = abs(b0) > self_m or abs(b1) > self_m or np.hypot(b0, b1) > self_m
         real[i] = ok
         mark[i] = ok and d > ignore_m + ignore_per_m * r[i]
         near[i] = ok and r[i] <= tracking_m
@@ -125,18 +126,27 @@ def _explained_turned(pad, ox, oy, c0, s0, rotated, res, h, w, px, py, sx, sy, c
     n = px.shape[0]
     out = np.empty(n, dtype=np.bool_)
     for k in range(n):
+        # unexplained if the map is farther than thr all along its beam, or from every turned
+        # copy: each test stops at its first lookup that decides it
+        free_along = True
+        for j in range(along.shape[0]):
+            v = _at(pad, ox, oy, c0, s0, rotated, res, h, w, px[k] + along[j] * ux[k], py[k] + along[j] * uy[k])
+            if not v > thr[k]:
+                free_along = False
+                break
+        if free_along:
+            out[k] = True
+            continue
         relx = px[k] - sx
         rely = py[k] - sy
-        d = np.inf
+        none_near = True
         for j in range(cos_a.shape[0]):
             c, s = cos_a[j], sin_a[j]
             v = _at(pad, ox, oy, c0, s0, rotated, res, h, w, sx + c * relx - s * rely, sy + s * relx + c * rely)
-            d = min(d, v)
-        f = np.inf
-        for j in range(along.shape[0]):
-            v = _at(pad, ox, oy, c0, s0, rotated, res, h, w, px[k] + along[j] * ux[k], py[k] + along[j] * uy[k])
-            f = min(f, v)
-        out[k] = f > thr[k] or d > thr[k]
+            if not v > thr[k]:
+                none_near = False
+                break
+        out[k] = none_near
     return out
 
 
