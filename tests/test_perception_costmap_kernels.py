@@ -75,3 +75,33 @@ def test_union_cells_outside_the_box_it_is_given_copies_the_map():
     assert boxed[1:3] == whole[1:3] and np.array_equal(boxed[3], whole[3]) and boxed[4:] == whole[4:]
     outside = k.union_cells(occupied, covered, occupied, previous, 30, 40, 30, 50)
     assert np.array_equal(outside[0], occupied) and outside[1:3] == (False, False) and not outside[3].any()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_clearance_at_points_is_the_costmap_fields_lookup_without_building_the_field(seed):
+    """The costmap's clearance at points (the blocked-path check's question) is its field's
+    bilinear lookup bit for bit, whether the field was built or not, and asking it does not
+    build the field: on points over the layer, on cell centres and edges, near the map's border
+    and off the map."""
+    from robotnav.perception.perception import Perception
+
+    rng = np.random.default_rng(100 + seed)
+    occ = np.zeros((80, 70), bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ |= rng.random(occ.shape) < 0.003
+    static = OccupancyGrid(occ, 0.05, Pose2D(), unknown=np.zeros_like(occ))
+    perc = Perception(PerceptionParams(local_size_m=2.0), static, 0.2)
+    lazy = 0
+    for _ in range(4):
+        perc.layer.recenter(rng.uniform(0.5, 3.0, 2))
+        perc.layer._occ = rng.random((perc.layer.n, perc.layer.n)) < rng.choice([0.0, 0.01, 0.1])
+        perc.layer.version += 1
+        xy = np.vstack([rng.uniform(-0.2, 3.7, (300, 2)),                       # on and off the map
+                        (rng.integers(0, 70, (40, 2)) + rng.choice([0.0, 0.5], (40, 2))) * 0.05])
+        got = perc.clearance_at(xy)
+        built = "distance" in perc._costmap.__dict__
+        lazy += not built
+        want = static.with_occupied(perc.costmap().occupied).distance.distance_at(xy)
+        assert np.array_equal(got, want)
+        assert np.array_equal(perc.clearance_at(xy), want)  # and once the field is built
+    assert lazy > 0  # some answers came without the field

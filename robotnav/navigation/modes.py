@@ -24,13 +24,11 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from robotnav.core.types import ZERO_TWIST, Path, Pose2D, Twist2D
-from robotnav.maps.grid import DistanceField
 from robotnav.navigation.local_goal import LocalGoalSelector
 from robotnav.navigation.params import NavigationParams, NavMode
 from robotnav.navigation.passing import PassingPolicy
 from robotnav.navigation.tracker import PurePursuit
 from robotnav.navigation.types import Goal, MotionLimits, WorldView
-from robotnav.perception._scan_kernels import distance_at as field_lookup
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,12 +172,7 @@ class HybridMode(Mode):
         if not len(s):
             return False
         pts = selector.points_at(s)
-        f = view.field
-        if getattr(type(f), "distance_at", None) is DistanceField.distance_at:
-            d = field_lookup(f, pts)  # compiled, the same values (~75 us of numpy calls on a few points)
-        else:
-            d = f.distance_at(pts)
-        return bool(np.any(d < self.footprint_radius_m))
+        return bool(np.any(view.clearance_at(pts) < self.footprint_radius_m))
 
     def drive(self, now: float, pose: Pose2D, velocity: Twist2D, view: WorldView, goal: Goal,
               selector: LocalGoalSelector | None, speed_limit_mps: float) -> ModeCommand:

@@ -38,9 +38,11 @@ class WorldView:
     """
 
     def __init__(self, static_field: Any, costmap_fn: Callable[[], Any], field_fn: Callable[[], Any],
-                 scan_points_xy: np.ndarray | None, moving_obstacles: Sequence[tuple]) -> None:
+                 scan_points_xy: np.ndarray | None, moving_obstacles: Sequence[tuple],
+                 clearance_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.static_field = static_field
         self._costmap_fn, self._field_fn = costmap_fn, field_fn
+        self._clearance_fn = clearance_fn  # the field's lookup at points, without the field if it can
         self.scan_points_xy = scan_points_xy
         self.moving_obstacles = moving_obstacles  # (x, y, vx, vy, radius_m), predicted to now
 
@@ -58,6 +60,12 @@ class WorldView:
     @property
     def field(self) -> Any:
         return self._field_fn()
+
+    def clearance_at(self, xy: np.ndarray) -> np.ndarray:
+        """``field.distance_at(xy)``: the costmap's clearance at points (N, 2)."""
+        if self._clearance_fn is not None:
+            return self._clearance_fn(xy)
+        return self.field.distance_at(xy)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -26,8 +26,10 @@ from robotnav.maps.grid import DistanceField
 
 
 @kernel(inline="always")
-def _at(pad, ox, oy, c, s, rotated, res, h, w, x, y):
-    """The bilinear lookup of one point (``DistanceField.distance_at``'s arithmetic)."""
+def _corner(ny_pad, nx_pad, ox, oy, c, s, rotated, res, h, w, x, y):
+    """Where the bilinear lookup of one point reads a padded field: ``(k, x0, y0, tx, ty)``, ``k``
+    0 inside the map, 1 outside it (reads 0), 2 not a number (``DistanceField.distance_at``'s
+    arithmetic)."""
     dx = x - ox
     dy = y - oy
     if rotated:
@@ -35,17 +37,71 @@ def _at(pad, ox, oy, c, s, rotated, res, h, w, x, y):
     fx = dx / res
     fy = dy / res
     if not (fx == fx and fy == fy):
-        return np.nan  # (numpy's lookup would index out of the array)
+        return 2, 0, 0, 0.0, 0.0  # (numpy's lookup would index out of the array)
     if fx < 0 or fy < 0 or fx >= w or fy >= h:
-        return 0.0
-    gx = min(max(fx - 0.5 + 1.0, 0.0), pad.shape[1] - 1.000001)
-    gy = min(max(fy - 0.5 + 1.0, 0.0), pad.shape[0] - 1.000001)
+        return 1, 0, 0, 0.0, 0.0
+    gx = min(max(fx - 0.5 + 1.0, 0.0), nx_pad - 1.000001)
+    gy = min(max(fy - 0.5 + 1.0, 0.0), ny_pad - 1.000001)
     x0 = int(gx)
     y0 = int(gy)
-    tx = gx - x0
-    ty = gy - y0
+    return 0, x0, y0, gx - x0, gy - y0
+
+
+@kernel(inline="always")
+def _at(pad, ox, oy, c, s, rotated, res, h, w, x, y):
+    """The bilinear lookup of one point (``DistanceField.distance_at``'s arithmetic)."""
+    k, x0, y0, tx, ty = _corner(pad.shape[0], pad.shape[1], ox, oy, c, s, rotated, res, h, w, x, y)
+    if k == 2:
+        return np.nan
+    if k == 1:
+        return 0.0
     return (pad[y0, x0] * (1 - tx) * (1 - ty) + pad[y0, x0 + 1] * tx * (1 - ty)
             + pad[y0 + 1, x0] * (1 - tx) * ty + pad[y0 + 1, x0 + 1] * tx * ty)
+
+
+@kernel(inline="always")
+def _union_cell(pad, yp, xp, ey, ex, res):
+    """The union field's value at padded index ``(yp, xp)``: the static field's, or the distance to
+    the nearest extra cell (rows ``ey``, columns ``ex``) if that is smaller, as
+    :func:`robotnav.perception._costmap_kernels.union_values` gives it (both ``res`` times the
+    root of an integer squared distance in cells)."""
+    v = pad[yp, xp]
+    if v == 0.0:
+        return v  # the border, or blocked in the static map
+    e = np.inf
+    for k in range(ey.shape[0]):
+        dy = yp - 1 - ey[k]
+        dx = xp - 1 - ex[k]
+        d = float(dy * dy + dx * dx)
+        if d < e:
+            e = d
+    local = math.sqrt(e) * res
+    return local if local < v else v
+
+
+@kernel
+def union_at(pad, ox, oy, c, s, rotated, res, h, w, ey, ex, xy):
+    """The bilinear lookup, at points ``xy`` (N, 2), of the static field (padded ``pad``) with the
+    cells ``ey, ex`` blocked too, without the field: each of the four cells read is the union's
+    value, so the result is the lookup in the union's field, bit for bit."""
+    n = xy.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        k, x0, y0, tx, ty = _corner(pad.shape[0], pad.shape[1], ox, oy, c, s, rotated, res, h, w,
+                                    xy[i, 0], xy[i, 1])
+        if k == 2:
+            out[i] = np.nan
+            continue
+        if k == 1:
+            out[i] = 0.0
+            continue
+        v00 = _union_cell(pad, y0, x0, ey, ex, res)
+        v10 = _union_cell(pad, y0, x0 + 1, ey, ex, res)
+        v01 = _union_cell(pad, y0 + 1, x0, ey, ex, res)
+        v11 = _union_cell(pad, y0 + 1, x0 + 1, ey, ex, res)
+        out[i] = (v00 * (1 - tx) * (1 - ty) + v10 * tx * (1 - ty)
+                  + v01 * (1 - tx) * ty + v11 * tx * ty)
+    return out
 
 
 @kernel
@@ -118,6 +174,14 @@ def scan_points(r, ca, sa, idx, dt, c, s, mx, my, cm, sm, vx, vy, wz, px, py, cp
         mark[i] = ok and d > ignore_m + ignore_per_m * r[i]
         near[i] = ok and r[i] <= tracking_m
     return pb, pm, d_map, real, mark, near
+
+
+def union_distance_at(field: DistanceField, rows: np.ndarray, cols: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``union.distance_at(xy)`` for the union of the map of ``field`` (its clearance) and the
+    cells ``rows, cols`` (at least one; none blocked in that map), without the union's field
+    (:func:`union_at`)."""
+    flat = np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2))
+    return union_at(*_geometry(field), rows, cols, flat)
 
 
 @kernel
@@ -414,6 +478,7 @@ def warm_up() -> None:
                      np.zeros(2))
     z = np.zeros(2)
     clusters(pts, np.ones(2, dtype=bool), 0.0, 0.0, 0.01, 0.15, 1, z, z, True, 0.2, 0.4, 3.5, 0.1, 0.02)
+    union_at(*_geometry(field), np.array([1]), np.array([1]), pts)
     o = np.ones(2)
     i2 = np.arange(2)
     for wz in (0.5, 0.0):

@@ -33,7 +33,7 @@ from robotnav.perception.local_layer import LocalLayer
 from robotnav.perception.params import PerceptionParams
 from robotnav.perception.scan_points import BeamTrig, scan_to_map_points
 from robotnav.perception.tracking import Track, Tracker
-from robotnav.perception.union_field import with_extra_cells
+from robotnav.perception.union_field import union_field_values, with_extra_cells
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -64,6 +64,8 @@ class Perception:
         self.tracker = Tracker(params)
         self._costmap = static_grid
         self._costmap_box = _NO_BOX  # rows r0:r1, columns c0:c1 holding every cell it adds to the map
+        self._field_due: tuple[np.ndarray, tuple[int, int, int, int]] | None = None  # its field's extra cells, box
+        self._extra_cells: tuple[np.ndarray, np.ndarray] | None = None  # their rows and columns
         self._costmap_version = self.layer.version
         self._counters = {"scans": 0, "points_valid": 0, "points_invalid": 0, "points_self": 0,
                           "points_unexplained": 0, "clusters": 0, "clusters_attached_to_map": 0,
@@ -103,27 +105,57 @@ class Perception:
         is filled in (:mod:`robotnav.perception.union_field`: a windowed update of the static
         field, identical to a whole-map EDT), so neither this loop nor a planner worker pays for a
         whole-map distance transform."""
-        if self._costmap_version != self.layer.version:
-            self._costmap_version = self.layer.version
-            static = self.static_grid
-            # only where the layer covers cells now, or the current costmap differs from the map
-            win = self.layer.cover_window(static)
-            r0, r1, c0, c1 = _union_box(win, self._costmap_box)
-            occ, differs, added, extra, *box = _costmap_kernels.union_cells(
-                static.occupied, self.layer.overlay(static), static.blocked, self._costmap.occupied,
-                r0, r1, c0, c1)
-            if differs:
-                if not added:
-                    self._costmap, self._costmap_box = static, _NO_BOX
-                else:  # its clearance field from the static one, updated near the layer only
-                    self._costmap = with_extra_cells(static, occ, extra, tuple(box), self._static_max)
-                    self._costmap_box = win
-                self._counters["costmap_rebuilds"] += 1
+        self._union()
+        if self._field_due is not None:
+            extra, box = self._field_due
+            self._field_due = None
+            # OccupancyGrid.distance is a functools.cached_property: its value lives in the instance dict
+            self._costmap.__dict__["distance"] = union_field_values(self.static_grid, extra, box, self._static_max)
         return self._costmap
 
     def costmap_field(self) -> DistanceField:
         """Clearance field of :meth:`costmap` (computed once per costmap)."""
         return self.costmap().distance
+
+    def clearance_at(self, xy: np.ndarray) -> np.ndarray:
+        """``costmap_field().distance_at(xy)``, the same values, without building the field when
+        it is not built yet: each of the few cells a lookup reads is the static field's value or
+        the distance to the layer's nearest extra cell (the navigator's blocked-path check asks
+        every 0.25 s, at some twenty points)."""
+        self._union()
+        if self._field_due is None:
+            return _scan_kernels.distance_at(self._costmap.distance, xy)
+        if self._extra_cells is None:
+            extra, (y0, y1, x0, x1) = self._field_due
+            rows, cols = np.nonzero(extra[y0:y1 + 1, x0:x1 + 1])
+            self._extra_cells = (rows + y0, cols + x0)
+        return _scan_kernels.union_distance_at(self._static_field, *self._extra_cells, xy)
+
+    def _union(self) -> None:
+        """The costmap's cells for the layer as it is now (its field is filled by :meth:`costmap`)."""
+        if self._costmap_version == self.layer.version:
+            return
+        self._costmap_version = self.layer.version
+        static = self.static_grid
+        # only where the layer covers cells now, or the current costmap differs from the map
+        win = self.layer.cover_window(static)
+        r0, r1, c0, c1 = _union_box(win, self._costmap_box)
+        occ, differs, added, extra, *box = _costmap_kernels.union_cells(
+            static.occupied, self.layer.overlay(static), static.blocked, self._costmap.occupied,
+            r0, r1, c0, c1)
+        if not differs:
+            return
+        self._counters["costmap_rebuilds"] += 1
+        self._field_due, self._extra_cells = None, None
+        if not added:
+            self._costmap, self._costmap_box = static, _NO_BOX
+            return
+        self._costmap_box = win
+        if box[1] < box[0] or not static.blocked.any():  # the field at once (no extra cells, or no map)
+            self._costmap = with_extra_cells(static, occ, extra, tuple(box), self._static_max)
+        else:  # its clearance field from the static one, updated near the layer only, when asked
+            self._costmap = static.with_occupied(occ)
+            self._field_due = (extra, tuple(box))
 
     def moving_tracks(self, t: float) -> list[Track]:
         """Confirmed moving tracks predicted to time ``t``."""

@@ -34,11 +34,11 @@ def union_distance(base: OccupancyGrid, grid: OccupancyGrid, base_max: float | N
     rows = np.flatnonzero(extra.any(axis=1))
     y0, y1 = int(rows[0]), int(rows[-1])
     cols = np.flatnonzero(extra[y0:y1 + 1].any(axis=0))
-    return _with_extra(base, extra, (y0, y1, int(cols[0]), int(cols[-1])), base_max)
+    return union_field_values(base, extra, (y0, y1, int(cols[0]), int(cols[-1])), base_max)
 
 
-def _with_extra(base: OccupancyGrid, extra: np.ndarray, box: tuple[int, int, int, int],
-                base_max: float | None) -> DistanceField:
+def union_field_values(base: OccupancyGrid, extra: np.ndarray, box: tuple[int, int, int, int],
+                       base_max: float | None) -> DistanceField:
     """``base.distance`` with the ``extra`` cells (at least one, within ``box`` = rows ``y0..y1``,
     columns ``x0..x1``) blocked too; ``base`` has blocked cells."""
     d0 = base.distance.values
@@ -60,7 +60,7 @@ def with_extra_cells(base: OccupancyGrid, occupied: np.ndarray, extra: np.ndarra
     elif not base.blocked.any():
         field = grid.distance
     else:
-        field = _with_extra(base, extra, box, base_max)
+        field = union_field_values(base, extra, box, base_max)
     # OccupancyGrid.distance is a functools.cached_property: its value lives in the instance dict
     grid.__dict__["distance"] = field
     return grid

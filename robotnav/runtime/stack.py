@@ -246,7 +246,7 @@ class Stack:
             view = WorldView(self.static_field, self.perception.costmap, self.perception.costmap_field,
                              self._points_map,
                              [(t.position[0], t.position[1], t.velocity[0], t.velocity[1], t.radius)
-                              for t in tracks])
+                              for t in tracks], getattr(self.perception, "clearance_at", None))
         with stages("navigation"):
             localising = self.global_loc is not None
             manual = self.manual_twist
