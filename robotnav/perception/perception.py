@@ -125,11 +125,12 @@ class Perception:
         self._union()
         if self._field_due is None:
             return _scan_kernels.distance_at(self._costmap.distance, xy)
-        if self._extra_cells is None:
+        cells = self._extra_cells
+        if cells is None:
             extra, (y0, y1, x0, x1) = self._field_due
             rows, cols = np.nonzero(extra[y0:y1 + 1, x0:x1 + 1])
-            self._extra_cells = (rows + y0, cols + x0)
-        return _scan_kernels.union_distance_at(self._static_field, *self._extra_cells, xy)
+            cells = self._extra_cells = (rows + y0, cols + x0)
+        return _scan_kernels.union_distance_at(self._static_field, cells[0], cells[1], xy)
 
     def _union(self) -> None:
         """The costmap's cells for the layer as it is now (its field is filled by :meth:`costmap`)."""
