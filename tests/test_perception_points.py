@@ -108,7 +108,7 @@ def test_deskew_with_pose_at_start():
     assert np.max(np.abs(wall[:, 0] - 9.9)) < 0.04
 
 
-def test_kept_beam_trig_gives_the_points_of_a_fresh_computation_when_the_angles_change():
+def test_kept_beam_trig_gives_the_endpoints_of_a_fresh_computation_when_the_angles_change():
     """A BeamTrig kept across scans (the localiser's and perception's) recomputes when a scan's
     beam angles differ from the last one's: the endpoints are those computed from scratch."""
     from robotnav.core.types import BeamTrig, LaserScan, Pose2D
@@ -121,4 +121,5 @@ def test_kept_beam_trig_gives_the_points_of_a_fresh_computation_when_the_angles_
         ranges[::17] = np.nan
         scan = LaserScan(1.0, angles, ranges, np.linspace(0.0, 0.1, n), mount=Pose2D(0.1, 0.02, 0.3))
         m = scan.valid_mask()
-        assert np.array_equal(scan.points_base(m, trig), scan.points_base(m))
+        for got, want in zip(scan.laser_xy(m, trig), scan.laser_xy(m), strict=True):
+            assert np.array_equal(got, want)

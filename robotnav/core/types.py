@@ -143,15 +143,14 @@ class LaserScan:
     def __len__(self) -> int:
         return int(self.angles.shape[0])
 
-    def points_base(self, mask: np.ndarray | None = None, trig: BeamTrig | None = None) -> np.ndarray:
-        """Beam endpoints (N, 2) in base_link, ignoring motion during the revolution. ``trig``
-        (optional) keeps the beams' cos and sin from one scan to the next."""
+    def points_base(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Beam endpoints (N, 2) in base_link, ignoring motion during the revolution."""
         m = self.valid_mask() if mask is None else mask
-        return self.mount.transform_points(np.stack(self.laser_xy(m, trig), axis=-1))
+        return self.mount.transform_points(np.stack(self.laser_xy(m), axis=-1))
 
     def laser_xy(self, sel: np.ndarray, trig: BeamTrig | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Endpoints ``(x, y)`` in the laser frame of the beams ``sel`` (a mask or indices);
-        ``trig`` as for :meth:`points_base`."""
+        ``trig`` (optional) keeps the beams' cos and sin from one scan to the next."""
         r = self.ranges[sel]
         if trig is None:
             a = self.angles[sel]
