@@ -463,9 +463,7 @@ class Localizer:
         ekf = self._ekf
         x0, P0 = ekf.x, ekf.P   # never changed in place: references suffice
         kind = rec.kind
-        z, R = rec.z, rec.R
-        if z is None or R is None:
-            raise RuntimeError(f"a {kind} measurement reached the filter without its values")
+        z, R = _values(rec)
         if isinstance(rec, WheelMeasurement) and rec.rel_std is not None:
             std = R + rec.rel_std * np.abs(x0[VX:WZ + 1])
             R = np.diag(std * std)
@@ -475,12 +473,12 @@ class Localizer:
                 if p.scan_match.relocalize_after and n_gated >= p.scan_match.relocalize_after:
                     y, _, _ = ekf.innovation(z, rec.model, R)
                     rec.inflate, rec.force = y * y, True
-            elif isinstance(rec, YawRateMeasurement) and p.gate_force_after and n_gated >= p.gate_force_after:
-                rec.force = True
+            else:
+                self._force_if_gated_too_often(rec)
         if rec.inflate is not None:
             ekf.P = P0.copy()
             ekf.P[:3, :3] += np.diag(rec.inflate)
-        threshold = None if (rec.force or not p.gating) else self._gate[rec.model.dim]
+        threshold = self._threshold(rec)
         try:
             fused, _ = ekf.gated_update(z, rec.model, R, threshold)
             # a fused state is finite (the update raises otherwise, and so does repair_covariance
@@ -499,16 +497,11 @@ class Localizer:
         """``_step_to(rec.t)`` and ``_fuse(rec, first)`` of an odometry, gyro, yaw or pose
         measurement (one compiled call: :meth:`MecanumEKF.predict_and_update`; the scan's match
         needs the predicted state first, and its relocalisation the innovation)."""
-        p = self.params
         ekf = self._ekf
-        kind = rec.kind
-        z, R = rec.z, rec.R
-        if z is None or R is None:
-            raise RuntimeError(f"a {kind} measurement reached the filter without its values")
-        if (first and isinstance(rec, YawRateMeasurement) and p.gate_force_after
-                and self._consec.get(kind, 0) >= p.gate_force_after):
-            rec.force = True
-        threshold = None if (rec.force or not p.gating) else self._gate[rec.model.dim]
+        z, R = _values(rec)
+        if first:
+            self._force_if_gated_too_often(rec)
+        threshold = self._threshold(rec)
         rel = rec.rel_std if isinstance(rec, WheelMeasurement) else None
         dt = rec.t - self._ekf_t
         x_in = ekf.x
@@ -531,6 +524,16 @@ class Localizer:
             if first:
                 self._count(rec, "numerical_failures")
         return self._settle(rec, first, fused, bad)
+
+    def _force_if_gated_too_often(self, rec: Measurement) -> None:
+        """A yaw rate gated ``gate_force_after`` times in a row is fused past the gate."""
+        p = self.params
+        if isinstance(rec, YawRateMeasurement) and p.gate_force_after and self._consec.get(rec.kind, 0) >= p.gate_force_after:
+            rec.force = True
+
+    def _threshold(self, rec: Measurement) -> float | None:
+        """The gate's d^2 threshold for ``rec`` (None: not gated)."""
+        return None if (rec.force or not self.params.gating) else self._gate[rec.model.dim]
 
     def _settle(self, rec: Measurement, first: bool, fused: bool, bad: bool) -> bool:
         """After ``rec``'s update: store the state on it and count what its first fusion did."""
@@ -592,3 +595,10 @@ class Localizer:
         xn, Pn, _ = _ekf_kernels.predict(x, P, dt, nz.accel_std_mps2, nz.alpha_std_radps2,
                                          nz.gyro_bias_walk_radps, nz.pose_walk_m, nz.yaw_walk_rad)
         return xn, Pn, t
+
+
+def _values(rec: Measurement) -> tuple[np.ndarray, np.ndarray]:
+    """``rec``'s measurement and noise (a record without them is a bug upstream)."""
+    if rec.z is None or rec.R is None:
+        raise RuntimeError(f"a {rec.kind} measurement reached the filter without its values")
+    return rec.z, rec.R
