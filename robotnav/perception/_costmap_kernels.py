@@ -165,17 +165,11 @@ def _near(d0, y, x, y0, y1, x0, x1, inv):
 
 
 @kernel
-def _near_in_row(d0, y, c0, c1, y0, y1, x0, x1, inv):
-    for x in range(c0, c1 + 1):
-        if _near(d0, y, x, y0, y1, x0, x1, inv):
-            return True
-    return False
-
-
-@kernel
-def _near_in_column(d0, x, r0, r1, y0, y1, x0, x1, inv):
-    for y in range(r0, r1 + 1):
-        if _near(d0, y, x, y0, y1, x0, x1, inv):
+def _near_on_line(d0, fixed, lo, hi, row, y0, y1, x0, x1, inv):
+    """Whether any cell of row ``fixed`` (``row``; else column ``fixed``), from ``lo`` to ``hi``,
+    is :func:`_near` the box."""
+    for k in range(lo, hi + 1):
+        if _near(d0, fixed, k, y0, y1, x0, x1, inv) if row else _near(d0, k, fixed, y0, y1, x0, x1, inv):
             return True
     return False
 
@@ -197,19 +191,19 @@ def union_values(d0, d0_max, extra, y0, y1, x0, x1, res):
     inv = 1.0 / res
     wr0, wr1, wc0, wc1 = r1 + 1, r0 - 1, c1 + 1, c0 - 1
     for y in range(r0, r1 + 1):
-        if _near_in_row(d0, y, c0, c1, y0, y1, x0, x1, inv):
+        if _near_on_line(d0, y, c0, c1, True, y0, y1, x0, x1, inv):
             wr0 = y
             break
     for y in range(r1, wr0 - 1, -1):
-        if _near_in_row(d0, y, c0, c1, y0, y1, x0, x1, inv):
+        if _near_on_line(d0, y, c0, c1, True, y0, y1, x0, x1, inv):
             wr1 = y
             break
     for x in range(c0, c1 + 1):
-        if _near_in_column(d0, x, wr0, wr1, y0, y1, x0, x1, inv):
+        if _near_on_line(d0, x, wr0, wr1, False, y0, y1, x0, x1, inv):
             wc0 = x
             break
     for x in range(c1, wc0 - 1, -1):
-        if _near_in_column(d0, x, wr0, wr1, y0, y1, x0, x1, inv):
+        if _near_on_line(d0, x, wr0, wr1, False, y0, y1, x0, x1, inv):
             wc1 = x
             break
     values = d0.copy()
