@@ -119,6 +119,11 @@ class LoopParams:
         False, doc="a new scan is processed (scan match, perception) in a cycle of its own and the "
                    "DWA runs in the next, so a cycle costs the larger of the two instead of their sum; "
                    "with the lidar at half the loop rate the DWA then runs at half the loop rate")
+    defer_layer_update: bool = param(
+        True, doc="a new scan's update of the local obstacle layer runs in the next cycle, not in the "
+                  "scan's own (its points, the tracks and the DWA stay there): with the lidar slower "
+                  "than the loop, a scan's cost is shared by two cycles. The layer comes out the same; "
+                  "only a replan or blocked-path check in the scan's cycle sees it one scan old")
 
 
 @dataclasses.dataclass(frozen=True)

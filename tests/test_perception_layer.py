@@ -147,3 +147,49 @@ def test_map_with_an_offset_origin():
     near = _box_cells(dataclasses.replace(static, origin=Pose2D()))  # same cells, unshifted test
     assert added[near].sum() >= 6
     assert not added[~_box_cells(dataclasses.replace(static, origin=Pose2D()), 0.2)].any()
+
+
+def test_a_deferred_layer_update_gives_the_same_layer_and_costmap_once_applied():
+    # the control loop puts a scan's layer update in the next cycle: until then the costmap is
+    # the one before the scan; after, the same as an update made at once, bit for bit
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
+    now = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    later = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    pose, twist = START, Twist2D(0.3, 0.0, 0.2)
+    for k in range(6):
+        scan_a = scan_from(world, 0.1 * k, pose, twist, rng=rng_a)
+        scan_b = scan_from(world, 0.1 * k, pose, twist, rng=rng_b)
+        at_end = integrate_twist(pose, twist, float(scan_a.time_offsets[-1]))
+        before = _added(now, static)
+        out_a = now.update(scan_a, at_end, twist)
+        out_b = later.update(scan_b, at_end, twist, defer_layer=True)
+        np.testing.assert_array_equal(out_a.points_map, out_b.points_map)
+        assert [t.position.tolist() for t in now.tracks()] == [t.position.tolist() for t in later.tracks()]
+        np.testing.assert_array_equal(_added(later, static), before)  # the layer of the scan before
+        if k != 4:  # (after scan 4: the next update applies it first)
+            later.apply_deferred_layer()
+            np.testing.assert_array_equal(_added(later, static), _added(now, static))
+        pose = integrate_twist(pose, twist, 0.1)
+    later.apply_deferred_layer()
+    assert _added(now, static).sum() >= 6
+    np.testing.assert_array_equal(now.layer.log_odds, later.layer.log_odds)
+    np.testing.assert_array_equal(now.costmap().occupied, later.costmap().occupied)
+    probe = np.array([[BOX_C[0] - 0.3, BOX_C[1]], [BOX_C[0], BOX_C[1] - 0.4], [2.0, 2.0]])
+    np.testing.assert_array_equal(now.costmap_field().distance_at(probe), later.costmap_field().distance_at(probe))
+    later.apply_deferred_layer()  # nothing left: a no-op
+    np.testing.assert_array_equal(now.layer.log_odds, later.layer.log_odds)
+
+
+def test_clear_local_drops_a_deferred_layer_update_too():
+    static = sim.room()
+    world = sim.Scene(static, [sim.box(*BOX_C, *BOX_S)])
+    perc = Perception(PerceptionParams(), static, footprint_radius_m=0.25)
+    _run(perc, world, 0.0, 3)
+    assert _added(perc, static).any()
+    scan = scan_from(world, 0.3, START, ZERO_TWIST, rng=np.random.default_rng(1))
+    perc.update(scan, START, ZERO_TWIST, defer_layer=True)
+    perc.clear_local()  # as after an update made at once: the box is forgotten
+    perc.apply_deferred_layer()
+    assert not _added(perc, static).any()

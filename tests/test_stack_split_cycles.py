@@ -25,7 +25,7 @@ class _Log:
         self.events.append((self.cycle, what))
 
 
-def _stack(log: _Log, scan_every: list[int], split: bool) -> Stack:
+def _stack(log: _Log, scan_every: list[int], split: bool, defer_layer: bool = False) -> Stack:
     """A stack whose parts record what ran in which cycle; a scan arrives in ``scan_every``."""
 
     class Lidar:
@@ -62,10 +62,21 @@ def _stack(log: _Log, scan_every: list[int], split: bool) -> Stack:
 
     class Perception:
         costmap = costmap_field = None
+        due = None
 
-        def update(self, scan, pose, twist):
+        def update(self, scan, pose, twist, defer_layer=False):
+            self.apply_deferred_layer()
             log.add("perception")
+            if defer_layer:
+                self.due = scan.stamp
+            else:
+                log.add(f"layer {scan.stamp:g}")
             return types.SimpleNamespace(points_map=None)
+
+        def apply_deferred_layer(self):
+            if self.due is not None:
+                log.add(f"layer {self.due:g}")
+                self.due = None
 
         def moving_tracks(self, now):
             return []
@@ -92,12 +103,12 @@ def _stack(log: _Log, scan_every: list[int], split: bool) -> Stack:
     return Stack(drivers=drivers, localizer=Localizer(), perception=Perception(), navigator=Navigator(),
                  safety=Safety(), kinematics=kin, mission=MissionPlan((Goal(1.0, 0.0),)),
                  scan_timeout_s=1.0, wheel_timeout_s=1.0, static_grid=types.SimpleNamespace(distance=None),
-                 split_scan_cycles=split)
+                 split_scan_cycles=split, defer_layer_update=defer_layer)
 
 
-def _run(scan_every, split, cycles=12):
+def _run(scan_every, split, cycles=12, defer_layer=False):
     log = _Log()
-    stack = _stack(log, scan_every, split)
+    stack = _stack(log, scan_every, split, defer_layer)
     for k in range(cycles):
         log.cycle = k
         stack.cycle(0.05 * k, lambda name: contextlib.nullcontext())
@@ -142,3 +153,19 @@ def test_a_reissued_command_does_not_repeat_its_status():
         stack.cycle(0.05 * k, lambda name: contextlib.nullcontext())
     dwa = sum(1 for _, w in log.events if w == "dwa")
     assert stack.goals_started == 1 + dwa
+
+
+@pytest.mark.parametrize("scan_every", [list(range(0, 12, 2)), [0, 1, 2, 3, 7, 8, 11]])
+def test_a_deferred_layer_update_runs_in_the_next_cycle_once_per_scan(scan_every):
+    per, _ = _run(scan_every, split=False, defer_layer=True)
+    layered = [(k, float(w.split()[1])) for k, e in per.items() for w in e if w.startswith("layer")]
+    assert [t for _, t in layered] == scan_every[:-1] or [t for _, t in layered] == scan_every
+    for k, t in layered:
+        assert k == t + 1  # the cycle after its scan's, whether that one has a scan or not
+    assert all("dwa" in e for e in per.values())
+
+
+def test_without_deferring_a_scan_updates_the_layer_in_its_own_cycle():
+    scan_every = list(range(0, 12, 2))
+    per, _ = _run(scan_every, split=False)
+    assert [k for k, e in per.items() if any(w.startswith("layer") for w in e)] == scan_every

@@ -61,6 +61,7 @@ class Perception:
         _scan_kernels.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
         _costmap_kernels.warm_up()
         self.layer = LocalLayer(params, static_grid.origin)
+        self._layer_due: tuple | None = None  # a deferred layer update's arguments
         self.tracker = Tracker(params)
         self._costmap = static_grid
         self._costmap_box = _NO_BOX  # rows r0:r1, columns c0:c1 holding every cell it adds to the map
@@ -72,14 +73,28 @@ class Perception:
                           "clusters_too_few_points": 0, "costmap_rebuilds": 0, "local_clears": 0}
 
     # per scan --------------------------------------------------------------------------------
-    def update(self, scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST) -> PerceptionOutput:
+    def update(self, scan: LaserScan, pose: Pose2D, twist: Twist2D = ZERO_TWIST, *,
+               defer_layer: bool = False) -> PerceptionOutput:
+        """Points, clusters and tracks of ``scan``; its local-layer update too, unless
+        ``defer_layer``: then that waits for :meth:`apply_deferred_layer` (or the next update, or
+        is dropped by :meth:`clear_local`), and until then the layer and the costmap are the ones
+        of the scan before. Either way the layer ends up the same, bit for bit: its update depends
+        on the scan's stamp, not on when it runs. (The control loop defers it to the next cycle,
+        which has no scan to process: the DWA reads the scan's points and the tracks, not the
+        layer, so only a replan or the blocked-path check in the scan's own cycle sees the layer
+        one scan old.)"""
+        self.apply_deferred_layer()
         p = self.params
         mp = scan_to_map_points(scan, pose, twist, self._static_field, self.pose_at, self._beam_trig,
                                 self.footprint_radius_m, p.layer_ignore_within_m, p.layer_ignore_per_m,
                                 p.tracking_range_m)
         sp, d_map, real, mark, near = mp.points, mp.d_map, mp.real, mp.mark, mp.near
         pb, pm, r = sp.points_base, sp.points_map, sp.ranges
-        self.layer.update(sp.t_ref, pm, mark, sp.sensor_map, sp.angle_increment)
+        due = (sp.t_ref, pm, mark, sp.sensor_map, sp.angle_increment)
+        if defer_layer:
+            self._layer_due = due
+        else:
+            self.layer.update(*due)
         unexplained = near & explain.unexplained(
             self._static_field, pm, sp.sensor_map, r, np.where(near, d_map, 0.0),
             p.dynamic_threshold_m, p.dynamic_threshold_per_m, math.radians(p.heading_tolerance_deg))
@@ -98,6 +113,12 @@ class Perception:
         return PerceptionOutput(stamp=sp.t_ref, points_map=pm, points_base=pb,
                                 invalid_count=sp.invalid_count, clusters=res.clusters,
                                 unexplained=unexplained)
+
+    def apply_deferred_layer(self) -> None:
+        """The local-layer update an ``update(..., defer_layer=True)`` left, if any."""
+        due, self._layer_due = self._layer_due, None
+        if due is not None:
+            self.layer.update(*due)
 
     # what the navigator asks for ------------------------------------------------------------
     def costmap(self) -> OccupancyGrid:
@@ -167,7 +188,8 @@ class Perception:
         return self.tracker.tracks()
 
     def clear_local(self) -> None:
-        """Recovery behaviour: forget the local obstacle layer."""
+        """Recovery behaviour: forget the local obstacle layer (a deferred update of it too)."""
+        self._layer_due = None
         self.layer.clear()
         self._counters["local_clears"] += 1
 
