@@ -119,10 +119,12 @@ class LoopParams:
         False, doc="a new scan is processed (scan match, perception) in a cycle of its own and the "
                    "DWA runs in the next, so a cycle costs the larger of the two instead of their sum; "
                    "with the lidar at half the loop rate the DWA then runs at half the loop rate")
-    defer_layer_update: bool = param(
-        True, doc="a new scan's update of the local obstacle layer runs in the next cycle, not in the "
-                  "scan's own (its points, the tracks and the DWA stay there): with the lidar slower "
-                  "than the loop, a scan's cost is shared by two cycles. The layer comes out the same; "
+    balance_scan_cycles: bool = param(
+        True, doc="work that can wait a cycle leaves a cycle that processes a new scan: the scan's update "
+                  "of the local obstacle layer runs in the next cycle, and a periodic replan's request "
+                  "or result waits up to one cycle (the scan's points, the tracks and the DWA stay in "
+                  "the scan's cycle; a replan for a reason never waits). With the lidar slower than the "
+                  "loop, a scan's cost is then shared by two cycles; the layer comes out the same, and "
                   "only a replan or blocked-path check in the scan's cycle sees it one scan old")
 
 

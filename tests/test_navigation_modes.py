@@ -293,3 +293,54 @@ def test_wiring_builds_the_configured_mode_and_rejects_an_unknown_one():
     with pytest.raises(ConfigError, match="navigation.mode"):
         build_stack(cfg, GRID, drivers, initial_pose=START, t0=0.0, mission=MissionPlan(()),
                     deterministic=True, mode="wander")
+
+
+def _busy_view(busy: bool):
+    v = view_of(GRID)
+    v.busy = busy
+    return v
+
+
+def test_in_busy_cycles_a_plan_is_asked_for_and_applied_a_cycle_later_never_more(make):
+    # busy = the cycle processed a new scan (loop.balance_scan_cycles): a request or a result that
+    # falls in it waits for the next cycle, and only one cycle, however many are busy. (Times in
+    # sixteenths of a second: a request every 8 cycles, its answer due 2 cycles after it.)
+    dt = 0.0625
+
+    def run(busy_of_cycle, cycles=80):
+        planner = FakePlanner()
+        nav = make("hybrid", plan_fn=planner, controller=FakeController(Twist2D()), planner_frequency_hz=2.0,
+                   replan_min_gain_m=0.0, plan_latency_s=2 * dt)
+        asked, applied = [], []
+        for k in range(cycles):
+            n_calls, n_replans = len(planner.calls), nav.counters["replans"]
+            nav.step(dt * k, START, Twist2D(), _busy_view(busy_of_cycle(k)))
+            if len(planner.calls) > n_calls:
+                asked.append(k)
+            if nav.counters["replans"] > n_replans:
+                applied.append(k)
+        assert len(applied) >= len(asked) - 1
+        gaps = [b - a for a, b in zip(asked, asked[1:], strict=False)]
+        return asked, applied, gaps, [b - a for a, b in zip(asked, applied, strict=False)]
+
+    asked, applied, gaps, delays = run(lambda k: False)
+    assert asked[:3] == [0, 8, 16] and set(gaps) == {8} and set(delays) == {2}
+    asked, applied, gaps, delays = run(lambda k: k % 2 == 0)  # a scan every other cycle
+    assert asked[0] == 0 and applied[0] == 2  # the first plan never waits: there is no path yet
+    assert all(k % 2 == 1 for k in asked[1:] + applied[1:])  # then the calm cycles take them
+    assert set(gaps) <= {8, 9} and set(delays) <= {2, 3}
+    asked, applied, gaps, delays = run(lambda k: True)  # a scan in every cycle: one cycle's wait each
+    assert asked[0] == 0 and applied[0] == 2
+    assert set(gaps[1:]) == {9} and set(delays[1:]) == {3}
+
+
+def test_in_busy_cycles_a_replan_for_a_reason_does_not_wait(make):
+    planner = FakePlanner()
+    nav = make("hybrid", plan_fn=planner, controller=FakeController(Twist2D()), planner_frequency_hz=0.0)
+    dt, off = 0.0625, Pose2D(START.x + 0.5, START.y + 1.0, 0.0)  # 1 m off the straight path: strayed
+    events = []
+    for k in range(12):
+        n_calls, n_replans = len(planner.calls), nav.counters["replans"]
+        nav.step(dt * k, START if k < 5 else off, Twist2D(), _busy_view(True))
+        events += [("asked", k)] * (len(planner.calls) - n_calls) + [("applied", k)] * (nav.counters["replans"] - n_replans)
+    assert events[:4] == [("asked", 0), ("applied", 2), ("asked", 5), ("applied", 7)]

@@ -103,7 +103,7 @@ def _stack(log: _Log, scan_every: list[int], split: bool, defer_layer: bool = Fa
     return Stack(drivers=drivers, localizer=Localizer(), perception=Perception(), navigator=Navigator(),
                  safety=Safety(), kinematics=kin, mission=MissionPlan((Goal(1.0, 0.0),)),
                  scan_timeout_s=1.0, wheel_timeout_s=1.0, static_grid=types.SimpleNamespace(distance=None),
-                 split_scan_cycles=split, defer_layer_update=defer_layer)
+                 split_scan_cycles=split, balance_scan_cycles=defer_layer)
 
 
 def _run(scan_every, split, cycles=12, defer_layer=False):

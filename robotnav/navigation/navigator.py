@@ -125,6 +125,11 @@ class Navigator:
         self.status = Status.IDLE
         self.reason = ""
         self._last_plan_t = -math.inf
+        # a periodic replan's request or result that falls in a busy cycle (WorldView.busy: it
+        # processed a new scan) waits for the next cycle, one cycle at most: the path in use is
+        # still good, and the scan's cycle is the loop's dearest (a replan for a reason never waits)
+        self._held_plan: tuple | None = None
+        self._periodic_held = False
         self._progress_mark = 0.0
         self.counters = {"replans": 0, "plans_kept": 0, "plan_failures": 0, "recoveries": 0, "no_admissible": 0,
                          "oscillations": 0}
@@ -148,12 +153,14 @@ class Navigator:
         self.progress.reset(now, pose.x, pose.y)
         self._progress_mark = self._progress_measure(pose)
         self._last_plan_t = -math.inf
+        self._held_plan, self._periodic_held = None, False
 
     def cancel(self) -> None:
         """Drop the goal: stand still (IDLE) until the next :meth:`set_goal`."""
         self.goal = None
         self.path, self.selector, self.tracker = None, None, None
         self.status, self.reason = Status.IDLE, "cancelled"
+        self._held_plan, self._periodic_held = None, False
         self._recovery = None
 
     def close(self) -> None:
@@ -241,7 +248,12 @@ class Navigator:
             log.debug("navigator: replan (%s)", why)
 
     def _collect_plan(self, now: float, pose: Pose2D, view: WorldView) -> None:
-        got = self.worker.poll(now)
+        got, self._held_plan = self._held_plan, None
+        if got is None:
+            got = self.worker.poll(now)
+            if got is not None and got[1] == "periodic" and view.busy and self.selector is not None:
+                self._held_plan = got
+                return
         if got is None:
             return
         outcome, why = got
@@ -271,13 +283,17 @@ class Navigator:
         self._progress_mark = self.selector.progress_m()
 
     def _maybe_replan(self, now: float, pose: Pose2D, view: WorldView) -> None:
-        if not self.mode.plans or self.worker.busy:
+        if not self.mode.plans or self.worker.busy or self._held_plan is not None:
             return
         if self.selector is None:
             if now - self._last_plan_t >= self.p.plan_retry_s:  # first plan, retried while failing
                 self._request_plan(now, pose, view, "new goal")
             return
         why = self.mode.replan_reason(now, pose, self.selector, self._last_plan_t, view)
+        if why == "periodic" and view.busy and not self._periodic_held:
+            self._periodic_held = True  # still due in the next cycle
+            return
+        self._periodic_held = False
         if why is not None:
             self._request_plan(now, pose, view, why)
 

@@ -39,12 +39,14 @@ class WorldView:
 
     def __init__(self, static_field: Any, costmap_fn: Callable[[], Any], field_fn: Callable[[], Any],
                  scan_points_xy: np.ndarray | None, moving_obstacles: Sequence[tuple],
-                 clearance_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+                 clearance_fn: Callable[[np.ndarray], np.ndarray] | None = None, busy: bool = False) -> None:
         self.static_field = static_field
         self._costmap_fn, self._field_fn = costmap_fn, field_fn
         self._clearance_fn = clearance_fn  # the field's lookup at points, without the field if it can
         self.scan_points_xy = scan_points_xy
         self.moving_obstacles = moving_obstacles  # (x, y, vx, vy, radius_m), predicted to now
+        # a busy cycle (it processed a new scan): the navigator leaves a periodic replan for the next
+        self.busy = busy
 
     @classmethod
     def fixed(cls, costmap: Any, scan_points_xy: np.ndarray | None = None,

@@ -68,7 +68,7 @@ class CycleRecord:
 class Stack:
     def __init__(self, *, drivers, localizer, perception, navigator, safety, kinematics,
                  mission: MissionPlan, scan_timeout_s: float, wheel_timeout_s: float,
-                 static_grid, split_scan_cycles: bool = False, defer_layer_update: bool = False) -> None:
+                 static_grid, split_scan_cycles: bool = False, balance_scan_cycles: bool = False) -> None:
         self.lidar, self.imu, self.motors = drivers.lidar, drivers.imu, drivers.motors
         self.localizer = localizer
         self.perception = perception
@@ -88,7 +88,8 @@ class Stack:
         self._t_start: float | None = None
         self.static_field = static_grid.distance
         self.split_scan_cycles = bool(split_scan_cycles)
-        self.defer_layer_update = bool(defer_layer_update)  # a scan's local-layer update in the next cycle
+        # what can wait a cycle leaves a scan's cycle (the layer's update, a plan's request and use)
+        self.balance_scan_cycles = bool(balance_scan_cycles)
         self._scan_cycle = False   # split: this cycle processes a scan and re-issues the command
         self._last_cmd: NavCommand | None = None
         self.last_record: CycleRecord | None = None  # only the latest: the loop runs for days
@@ -239,17 +240,18 @@ class Stack:
             est = self.localizer.estimate(now)
         with stages("perception"):
             if new_scan:
-                out = self.perception.update(scan, est.pose, est.twist, defer_layer=self.defer_layer_update)
+                out = self.perception.update(scan, est.pose, est.twist, defer_layer=self.balance_scan_cycles)
                 self._scan, self._last_scan_stamp = scan, scan.stamp
                 self._points_map = out.points_map
-            elif self.defer_layer_update:
+            elif self.balance_scan_cycles:
                 self.perception.apply_deferred_layer()  # the last scan's, in a cycle without one
             tracks = self.perception.moving_tracks(now)
             self.current_tracks = tracks
             view = WorldView(self.static_field, self.perception.costmap, self.perception.costmap_field,
                              self._points_map,
                              [(t.position[0], t.position[1], t.velocity[0], t.velocity[1], t.radius)
-                              for t in tracks], getattr(self.perception, "clearance_at", None))
+                              for t in tracks], getattr(self.perception, "clearance_at", None),
+                             busy=new_scan and self.balance_scan_cycles)
         with stages("navigation"):
             localising = self.global_loc is not None
             manual = self.manual_twist

@@ -138,7 +138,7 @@ def build_stack(cfg: RobotConfig, grid, drivers: Drivers, *, initial_pose: Pose2
                  safety=safety, kinematics=kin, mission=mission,
                  scan_timeout_s=cfg.safety.scan_timeout_s, wheel_timeout_s=cfg.safety.wheel_timeout_s,
                  static_grid=grid, split_scan_cycles=cfg.loop.split_scan_cycles,
-                 defer_layer_update=cfg.loop.defer_layer_update)
+                 balance_scan_cycles=cfg.loop.balance_scan_cycles)
 
 
 def build_sim_stack(ctx) -> Stack:
