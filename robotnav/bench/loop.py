@@ -38,10 +38,11 @@ def _pct(a: np.ndarray, q: float) -> float:
 
 
 def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CONFIG,
-                fused_dwa: bool = True, split_scan_cycles: bool | None = None) -> tuple[dict, dict]:
+                fused_dwa: bool = True, split_scan_cycles: bool | None = None,
+                balance_scan_cycles: bool | None = None) -> tuple[dict, dict]:
     """Run the scenario once; return (the mission's result, per-stage samples in ms).
     ``fused_dwa`` False runs the DWA's numpy reference instead of its compiled kernel;
-    ``split_scan_cycles`` overrides the config's ``loop.split_scan_cycles``."""
+    ``split_scan_cycles`` and ``balance_scan_cycles`` override the config's ``loop`` keys."""
     from robotnav.config import load_config
     from robotnav.runtime.sim_harness import Mission
     from robotnav.runtime.wiring import build_sim_stack
@@ -49,7 +50,9 @@ def run_mission(rate_hz: float = RATE_HZ, scenario_path=SCENARIO, config_path=CO
 
     cfg = load_config(config_path)
     split = cfg.loop.split_scan_cycles if split_scan_cycles is None else split_scan_cycles
-    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate_hz, split_scan_cycles=split))
+    balance = cfg.loop.balance_scan_cycles if balance_scan_cycles is None else balance_scan_cycles
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate_hz, split_scan_cycles=split,
+                                                            balance_scan_cycles=balance))
     scenario = load_scenario(scenario_path, cfg.geometry.footprint_radius_m,
                              unknown_is_occupied=cfg.map.unknown_is_occupied)
     mission = Mission(cfg, scenario)
@@ -103,25 +106,9 @@ def run(quick: bool = False) -> dict:
                                                                  "path_length_m", "end_pose")),
         }
         # loop.split_scan_cycles on: a scan's cycle and the DWA's cycle apart
-        ref_c = reference_ms(5)
-        res_c, smp_c = run_mission(split_scan_cycles=True)
-        ref_c = statistics.median([ref_c, reference_ms(5)])
-        st = np.zeros(len(smp_c["loop_cycle"]))
-        for name in STACK_STAGES:
-            if name in smp_c and len(smp_c[name]) == len(st):
-                st += smp_c[name]
-        variants["split_scan_cycles"] = {
-            "reference_ms": round(ref_c, 3),
-            "cycle_ms_p50": round(_pct(st, 50), 4), "cycle_ms_p99": round(_pct(st, 99), 4),
-            "cycle_ms_p50_normalised": round(normalised(_pct(st, 50), ref_c), 4),
-            "cycle_ms_p99_normalised": round(normalised(_pct(st, 99), ref_c), 4),
-            "overruns": int((st > 1e3 / RATE_HZ).sum()),
-            "realtime_factor": round(res_c["time_s"] / max(res_c["wall_s"], 1e-9), 2),
-            "reached": res_c["reached"], "collisions": res_c["collisions"], "time_s": res_c["time_s"],
-            "min_clearance_m": res_c["min_clearance_m"],
-        }
-        variants["split_scan_cycles"]["realtime_factor_normalised"] = round(
-            variants["split_scan_cycles"]["realtime_factor"] * ref_c / 64.0, 2)
+        variants["split_scan_cycles"] = _variant(split_scan_cycles=True)
+        # loop.balance_scan_cycles off: all of a scan's work in its own cycle
+        variants["balance_scan_cycles_off"] = _variant(balance_scan_cycles=False)
 
     period_ms = 1e3 / RATE_HZ
     cycles = len(samples["loop_cycle"])
@@ -165,6 +152,30 @@ def run(quick: bool = False) -> dict:
     return out
 
 
+def _variant(**loop_keys) -> dict:
+    """The same mission with ``loop_keys`` overriding the config's, timed the same way."""
+    ref = reference_ms(5)
+    res, smp = run_mission(**loop_keys)
+    ref = statistics.median([ref, reference_ms(5)])
+    st = np.zeros(len(smp["loop_cycle"]))
+    for name in STACK_STAGES:
+        if name in smp and len(smp[name]) == len(st):
+            st += smp[name]
+    rtf = res["time_s"] / max(res["wall_s"], 1e-9)
+    return {
+        "reference_ms": round(ref, 3),
+        "cycle_ms_p50": round(_pct(st, 50), 4), "cycle_ms_p99": round(_pct(st, 99), 4),
+        "cycle_ms_p50_normalised": round(normalised(_pct(st, 50), ref), 4),
+        "cycle_ms_p99_normalised": round(normalised(_pct(st, 99), ref), 4),
+        "cycle_cpu_ms_p50": round(_pct(smp["stack_cpu"], 50), 4),
+        "cycle_cpu_ms_p99": round(_pct(smp["stack_cpu"], 99), 4),
+        "overruns": int((st > 1e3 / RATE_HZ).sum()),
+        "realtime_factor": round(rtf, 2), "realtime_factor_normalised": round(rtf * ref / 64.0, 2),
+        "reached": res["reached"], "collisions": res["collisions"], "time_s": res["time_s"],
+        "min_clearance_m": res["min_clearance_m"],
+    }
+
+
 def _print(o: dict) -> None:
     print(f"lab_dynamic at {o['rate_hz']:g} Hz: {o['cycles']} cycles, "
           f"{'reached' if o['reached'] else 'NOT reached'}, collisions {o['collisions']}; "
@@ -192,10 +203,13 @@ def _print(o: dict) -> None:
               f"{v['navigation_ms_p50_normalised']:.3f} / {v['navigation_ms_p99_normalised']:.3f} normalised "
               f"(reference {v['reference_ms']:.1f} ms); compiled kernel: {n.get('p50', 0):.3f} / {n.get('p99', 0):.3f} raw, "
               f"{nn.get('p50', 0):.3f} / {nn.get('p99', 0):.3f} normalised; same outcome: {v['same_outcome']}")
-    v = o["variants"].get("split_scan_cycles")
-    if v:
-        print(f"loop.split_scan_cycles on (run after, reference {v['reference_ms']:.1f} ms): cycle p50 / p99 "
-              f"{v['cycle_ms_p50']:.3f} / {v['cycle_ms_p99']:.3f} ms raw, {v['cycle_ms_p50_normalised']:.3f} / "
-              f"{v['cycle_ms_p99_normalised']:.3f} normalised, overruns {v['overruns']}, "
-              f"{v['realtime_factor']:.1f}x real time ({v['realtime_factor_normalised']:.1f}x normalised), "
-              f"{'reached' if v['reached'] else 'NOT reached'} in {v['time_s']:.2f} s, collisions {v['collisions']}")
+    for key, what in (("split_scan_cycles", "loop.split_scan_cycles on"),
+                      ("balance_scan_cycles_off", "loop.balance_scan_cycles off")):
+        v = o["variants"].get(key)
+        if v:
+            print(f"{what} (run after, reference {v['reference_ms']:.1f} ms): cycle p50 / p99 "
+                  f"{v['cycle_ms_p50']:.3f} / {v['cycle_ms_p99']:.3f} ms raw, {v['cycle_ms_p50_normalised']:.3f} / "
+                  f"{v['cycle_ms_p99_normalised']:.3f} normalised, CPU time p50 / p99 {v['cycle_cpu_ms_p50']:.3f} / "
+                  f"{v['cycle_cpu_ms_p99']:.3f} ms, overruns {v['overruns']}, "
+                  f"{v['realtime_factor']:.1f}x real time ({v['realtime_factor_normalised']:.1f}x normalised), "
+                  f"{'reached' if v['reached'] else 'NOT reached'} in {v['time_s']:.2f} s, collisions {v['collisions']}")
