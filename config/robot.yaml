@@ -36,11 +36,13 @@ drivers:
     port: /dev/robotnav-mcu     # ditto (was /dev/ttyACM0)
 
 # The Pi 3B+ is about 10x slower than the development machine, where a 20 Hz cycle of the full
-# stack measures ~3.9 ms p50 / ~8.5 ms p99 (README, Benchmarks): ~39 ms / ~85 ms on the Pi.
-# 10 Hz (100 ms) keeps the median cycle under half the period. (A smaller DWA window, 7x5x7,
-# saved little and collided once on lab_dynamic in the sim at 10 Hz; the default 9x7x9 did not.)
+# stack measures ~1.65 ms p50 / ~2.9 ms p99 normalised (README, Benchmarks: `robotnav bench loop`,
+# 2026-12-22): ~17 / ~29 ms on the Pi, so the 50 ms period keeps 40 % headroom at p99. The p99
+# holds with loop.balance_scan_cycles (on by default): without it the scan cycles reach ~37 ms.
+# (A smaller DWA window, 7x5x7, saved little and collided once on lab_dynamic in the sim at 10 Hz;
+# the default 9x7x9 did not.)
 loop:
-  rate_hz: 10.0
+  rate_hz: 20.0
 
 dwa:
   yaw_mode: hold                # issue 15: turning the base to face each local goal bent the driven
