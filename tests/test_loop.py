@@ -100,4 +100,40 @@ def test_a_loop_run_in_slices_collects_on_its_first_slice_only(monkeypatch):
     for _ in range(3):
         loop.run(max_cycles=1)
         assert gc.get_freeze_count() == 0  # unfrozen after every slice
-    assert len(calls) == 1
+    assert [a for a in calls if not a] == [()]  # one full collection (collect_due's take a generation)
+
+
+def test_with_freeze_gc_collections_fall_between_cycles_and_still_free_cyclic_garbage():
+    import gc
+    import weakref
+
+    clock = SimClock(0.0)
+    in_cycle = [False]
+    during, between = [], []
+    refs: list = []
+
+    def watch(phase, info):
+        if phase == "start":
+            (during if in_cycle[0] else between).append(info["generation"])
+
+    class Litter(Body):
+        def cycle(self, now, stages):
+            in_cycle[0] = True
+            for _ in range(300):  # reference cycles: only the cyclic collector frees them
+                g = _Cycle()
+                refs.append(weakref.ref(g))
+            del g
+            in_cycle[0] = False
+            return super().cycle(now, stages)
+
+    was_enabled = gc.isenabled()
+    gc.callbacks.append(watch)
+    try:
+        ControlLoop(clock, Litter(clock, stop_after=40), rate_hz=20, freeze_gc=True).run()
+    finally:
+        gc.callbacks.remove(watch)
+    assert during == []                           # never inside a cycle
+    assert len(between) >= 10 and 1 in between    # but as often as the collector would, gen 1 too
+    alive = sum(r() is not None for r in refs)
+    assert alive <= gc.get_threshold()[0] + 300   # what the last collection left, at most
+    assert gc.isenabled() == was_enabled          # the automatic collector back as it was

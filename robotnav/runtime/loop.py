@@ -19,7 +19,11 @@ With ``freeze_gc`` the loop collects once before its first cycle and moves every
 collector's reach (``gc.freeze``) until it ends. Otherwise every full collection, due whenever the
 long-lived objects have grown by a quarter, walks all of them inside some cycle: tens of ms here,
 ten times that on a Pi. Frozen objects are still freed by reference counting; the loop unfreezes
-them when it returns, so cycles among them are collected again afterwards.
+them when it returns, so cycles among them are collected again afterwards. While it runs the
+automatic collector is off: after each cycle the loop makes the collection the collector would
+have made by then, if any (:func:`collect_due`), so a collection of the young objects (0.4-1 ms
+here, a few times a mission) falls in the loop's sleep instead of inside a cycle, and garbage
+with reference cycles is still freed as often as before.
 """
 
 from __future__ import annotations
@@ -193,6 +197,8 @@ class ControlLoop:
             self.cycles += 1
             self.cycle_s_max = max(self.cycle_s_max, took)
             k += 1
+            if self.freeze_gc:
+                collect_due()  # in the period's slack, not in a cycle
             if took > self.period_s:
                 self.overruns += 1
                 log.debug("cycle %d overran: %.1f ms > %.1f ms", k, took * 1e3, self.period_s * 1e3)
@@ -237,7 +243,25 @@ def _frozen_gc(collect: bool):
     if collect:
         gc.collect()
     gc.freeze()
+    enabled = gc.isenabled()
+    gc.disable()  # collect_due after each cycle instead
     try:
         yield
     finally:
+        if enabled:
+            gc.enable()
         gc.unfreeze()
+
+
+def collect_due() -> int | None:
+    """The collection the automatic collector would have made by now, if any: the oldest
+    generation whose count is over its threshold, once the young one's is (CPython's rule,
+    without its extra condition for the oldest, which the frozen start-up objects make cheap).
+    Returns the generation collected, or None."""
+    t0, t1, t2 = gc.get_threshold()
+    c0, c1, c2 = gc.get_count()
+    if t0 <= 0 or c0 <= t0:
+        return None
+    gen = 2 if c2 > t2 else 1 if c1 > t1 else 0
+    gc.collect(gen)
+    return gen
