@@ -62,3 +62,32 @@ def test_a_scans_valid_mask_is_shared_and_no_consumer_can_change_it():
     with pytest.raises(ValueError):
         m[1] = True
     assert s.valid_mask().tolist() == [True, False, False]
+
+
+def test_a_scan_copies_what_could_change_and_shares_what_cannot():
+    a = np.linspace(-3.0, 3.0, 8)
+    scan = LaserScan(0.0, a, np.ones(8), np.zeros(8))
+    a[0] = 9.0  # the driver reuses its buffer: the scan keeps what it was given
+    assert scan.angles[0] == -3.0 and not scan.angles.flags.writeable
+    fixed = np.arange(8) * 0.75 - 3.0
+    fixed.setflags(write=False)  # a driver's fixed beam angles: no one can change them
+    assert LaserScan(0.0, fixed, np.ones(8), np.zeros(8)).angles is fixed
+    view = np.linspace(-3.0, 3.0, 16)[::2]
+    view.setflags(write=False)  # read-only, but its base is not: copied
+    assert LaserScan(0.0, view, np.ones(8), np.zeros(8)).angles is not view
+
+
+def test_beam_trig_follows_the_angles_whether_shared_copied_or_changed():
+    from robotnav.core.types import BeamTrig
+
+    trig = BeamTrig()
+    one, two = np.arange(8) * 0.75 - 3.0, np.arange(8) * 0.5 - 2.0
+    for arr in (one, two):
+        arr.setflags(write=False)
+    base = np.linspace(-1.0, 1.0, 8)
+    for angles in (one, one, two, one, base, base, two):
+        c, s = trig(angles)
+        assert np.array_equal(c, np.cos(angles)) and np.array_equal(s, np.sin(angles))
+    base[3] = 0.5  # a writable array changed in place: recomputed, not taken from the last call
+    c, _ = trig(base)
+    assert c[3] == math.cos(0.5)

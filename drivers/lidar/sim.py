@@ -58,6 +58,8 @@ class SimLidar(Lidar):
         self.period_s = 1.0 / params.rate_hz
         self._angles = -math.pi + (np.arange(n) + 1.0) * (2.0 * math.pi / n)  # in (-pi, pi]
         self._offsets = np.arange(n) * (self.period_s / n)
+        for fixed in (self._angles, self._offsets):  # read-only: every scan shares them, uncopied
+            fixed.setflags(write=False)
         self.mount = Pose2D(params.mount_x_m, params.mount_y_m, params.mount_yaw_rad)  # as believed
         # the beams are cast from where the lidar really sits (the world's sim.truth, if it says)
         truth = getattr(self.world, "truth", None)

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from robotnav.control import _safety_kernel
-from robotnav.core.types import ZERO_TWIST, LaserScan, Twist2D
+from robotnav.core.types import ZERO_TWIST, LaserScan, Twist2D, immutable
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +85,7 @@ class SafetyLayer:
         """The beams' angles, cos and sin, computed again only when a new scan's angles differ
         (checked once per scan: the loop runs twice as fast as the lidar)."""
         trig = self._trig
-        if trig is not None and self._trig_scan is scan:
+        if trig is not None and (self._trig_scan is scan or (trig[0] is scan.angles and immutable(trig[0]))):
             return trig
         if trig is None or trig[0].shape != scan.angles.shape or not np.array_equal(trig[0], scan.angles):
             angles = np.ascontiguousarray(scan.angles, dtype=np.float64)

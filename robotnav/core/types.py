@@ -17,7 +17,7 @@ WHEEL_ORDER = ("front_left", "front_right", "rear_left", "rear_right")
 
 def wrap_angle(a):
     """Wrap an angle (scalar or array) to (-pi, pi]."""
-    if np.ndim(a) == 0:
+    if isinstance(a, (float, int)) or np.ndim(a) == 0:  # (a Python or numpy float without np.ndim's cost)
         w = math.remainder(float(a), 2.0 * math.pi)  # in [-pi, pi]
         return math.pi if w == -math.pi else w
     arr = np.asarray(a, dtype=float)
@@ -25,8 +25,18 @@ def wrap_angle(a):
     return np.where(wa == -np.pi, np.pi, wa)
 
 
+def immutable(a: np.ndarray) -> bool:
+    """Read-only and the owner of its data: nothing can change it (short of setflags)."""
+    return not a.flags.writeable and a.flags.owndata
+
+
 def _readonly(a, dtype=float, shape_tail: tuple[int, ...] | None = None) -> np.ndarray:
-    arr = np.array(a, dtype=dtype, copy=True)
+    """``a`` as a read-only array of ``dtype``: a copy, unless ``a`` already is one that owns its
+    data (nothing else can write to it then: a driver's fixed beam angles, shared by every scan)."""
+    if type(a) is np.ndarray and a.dtype == dtype and immutable(a):
+        arr = a
+    else:
+        arr = np.array(a, dtype=dtype, copy=True)
     if shape_tail is not None and arr.shape[1:] != shape_tail:
         raise ValueError(f"expected shape (N, {', '.join(map(str, shape_tail))}), got {arr.shape}")
     arr.setflags(write=False)
@@ -102,12 +112,16 @@ class BeamTrig:
     def __init__(self) -> None:
         self._angles: np.ndarray | None = None
         self._cs: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+        self._seen: np.ndarray | None = None  # the last array checked, if read-only (it cannot change)
 
     def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if angles is self._seen:
+            return self._cs
         a = self._angles
         if a is None or a.shape != angles.shape or not np.array_equal(a, angles):
             self._angles = np.array(angles, dtype=float)
             self._cs = (np.cos(self._angles), np.sin(self._angles))
+        self._seen = angles if immutable(angles) else None
         return self._cs
 
 
