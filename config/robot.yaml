@@ -36,8 +36,8 @@ drivers:
     port: /dev/robotnav-mcu     # ditto (was /dev/ttyACM0)
 
 # The Pi 3B+ is about 10x slower than the development machine, where a 20 Hz cycle of the full
-# stack measures ~1.65 ms p50 / ~2.9 ms p99 normalised (README, Benchmarks: `robotnav bench loop`,
-# 2026-12-22): ~17 / ~29 ms on the Pi, so the 50 ms period keeps 40 % headroom at p99. The p99
+# stack measures ~1.65 ms p50 / ~2.9-3.4 ms p99 normalised (README, Benchmarks: `robotnav bench
+# loop`, 2026-12-22): ~17 / ~29-34 ms on the Pi, about the 40 % headroom at p99 in 50 ms. The p99
 # holds with loop.balance_scan_cycles (on by default): without it the scan cycles reach ~37 ms.
 # (A smaller DWA window, 7x5x7, saved little and collided once on lab_dynamic in the sim at 10 Hz;
 # the default 9x7x9 did not.)
