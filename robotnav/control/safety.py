@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from robotnav.control import _safety_kernel
-from robotnav.core.types import ZERO_TWIST, LaserScan, Twist2D, immutable
+from robotnav.core.types import ZERO_TWIST, BeamTrig, LaserScan, Twist2D
 
 log = logging.getLogger(__name__)
 
@@ -44,8 +44,7 @@ class SafetyLayer:
         self._last = ZERO_TWIST
         self._active_cause = ""
         self.stops: collections.Counter[str] = collections.Counter()
-        self._trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # angles, cos, sin
-        self._trig_scan: LaserScan | None = None  # the scan _trig was last checked against
+        self._trig = BeamTrig()  # the beams' cos and sin, kept from one scan to the next
         _safety_kernel.warm_up()  # compiled once per machine (``robotnav warmup``), loaded after
 
     @property
@@ -72,7 +71,7 @@ class SafetyLayer:
         speed = math.hypot(twist.vx, twist.vy)
         if scan is None or speed < 1e-3:
             return False  # rotating in place cannot hit anything with a circular footprint
-        _, cos_a, sin_a = self._beam_trig(scan)
+        cos_a, sin_a = self._trig(scan.angles)
         a = max(self.limits.max_ax_mps2, 1e-6)
         zone = self.footprint_radius_m + self.stop_margin_m + speed * speed / (2 * a)
         m = scan.mount
@@ -80,18 +79,6 @@ class SafetyLayer:
                                   float(scan.range_min), float(scan.range_max), m.x, m.y, math.cos(m.yaw),
                                   math.sin(m.yaw), twist.vx / speed, twist.vy / speed, zone,
                                   self.footprint_radius_m + self.stop_margin_m)
-
-    def _beam_trig(self, scan: LaserScan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The beams' angles, cos and sin, computed again only when a new scan's angles differ
-        (checked once per scan: the loop runs twice as fast as the lidar)."""
-        trig = self._trig
-        if trig is not None and (self._trig_scan is scan or (trig[0] is scan.angles and immutable(trig[0]))):
-            return trig
-        if trig is None or trig[0].shape != scan.angles.shape or not np.array_equal(trig[0], scan.angles):
-            angles = np.ascontiguousarray(scan.angles, dtype=np.float64)
-            trig = self._trig = (angles, np.cos(angles), np.sin(angles))
-        self._trig_scan = scan
-        return trig
 
     def filter(self, twist: Twist2D, *, scan: LaserScan | None, inputs_fault: str = "") -> SafetyDecision:
         """The twist to send this cycle. ``inputs_fault`` names a stale/failed input ('' if none)."""

@@ -25,7 +25,7 @@ def wrap_angle(a):
     return np.where(wa == -np.pi, np.pi, wa)
 
 
-def immutable(a: np.ndarray) -> bool:
+def _immutable(a: np.ndarray) -> bool:
     """Read-only and the owner of its data: nothing can change it (short of setflags)."""
     return not a.flags.writeable and a.flags.owndata
 
@@ -33,7 +33,7 @@ def immutable(a: np.ndarray) -> bool:
 def _readonly(a, dtype=float, shape_tail: tuple[int, ...] | None = None) -> np.ndarray:
     """``a`` as a read-only array of ``dtype``: a copy, unless ``a`` already is one that owns its
     data (nothing else can write to it then: a driver's fixed beam angles, shared by every scan)."""
-    if type(a) is np.ndarray and a.dtype == dtype and immutable(a):
+    if type(a) is np.ndarray and a.dtype == dtype and _immutable(a):
         arr = a
     else:
         arr = np.array(a, dtype=dtype, copy=True)
@@ -121,7 +121,7 @@ class BeamTrig:
         if a is None or a.shape != angles.shape or not np.array_equal(a, angles):
             self._angles = np.array(angles, dtype=float)
             self._cs = (np.cos(self._angles), np.sin(self._angles))
-        self._seen = angles if immutable(angles) else None
+        self._seen = angles if _immutable(angles) else None
         return self._cs
 
 
