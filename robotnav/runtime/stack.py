@@ -88,7 +88,7 @@ class Stack:
         self._t_start: float | None = None
         self.static_field = static_grid.distance
         self.split_scan_cycles = bool(split_scan_cycles)
-        # what can wait a cycle leaves a scan's cycle (the layer's update, a plan's request and use)
+        # what can wait a cycle leaves a scan's cycle (the layer's update, a periodic replan)
         self.balance_scan_cycles = bool(balance_scan_cycles)
         self._scan_cycle = False   # split: this cycle processes a scan and re-issues the command
         self._last_cmd: NavCommand | None = None
